@@ -1,0 +1,43 @@
+# Every target that needs the environment creates it first when .venv is missing.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+SCENARIO ?= scenarios/paper_triangle.toml
+ALGORITHM ?= reconfigurable
+ARGS ?=
+
+.PHONY: install test test-long lint bench compare fleet sim clean
+
+$(BIN)/fleet: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(BIN)/fleet
+
+install: $(BIN)/fleet
+
+test: $(BIN)/fleet
+	$(BIN)/python -m pytest -m "not long" $(ARGS)
+
+test-long: $(BIN)/fleet
+	$(BIN)/python -m pytest -m long $(ARGS)
+
+lint: $(BIN)/fleet
+	$(BIN)/ruff check agents bus orchestrator tests bench
+	$(BIN)/ruff format --check agents bus orchestrator tests bench
+	$(BIN)/mypy
+
+bench: $(BIN)/fleet
+	$(BIN)/python -m bench
+
+compare: $(BIN)/fleet
+	$(BIN)/fleet compare $(SCENARIO) --out runs/compare
+
+sim: $(BIN)/fleet
+	$(BIN)/fleet sim $(SCENARIO) --algorithm $(ALGORITHM) --out runs/sim
+
+fleet: $(BIN)/fleet
+	$(BIN)/fleet live $(SCENARIO) --algorithm $(ALGORITHM) --out runs/live $(ARGS)
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -1,0 +1,362 @@
+"""Fault detection and isolation of the fast channel (paper section III.A).
+
+A pure state machine: time is injected by the caller (seconds on the fleet's shared time axis),
+nothing here reads a clock, sleeps, threads or does I/O.
+
+Rules (see DESIGN.md section 6):
+
+- Per neighbour and channel a timer holds the last time an accepted message was heard. At
+  construction every neighbour counts as heard on both channels at ``start`` (grace period).
+- A neighbour is *fast-silent* when ``now - last_fast > t_c``. If every neighbour is fast-silent,
+  my own fast channel has failed and ``V_F`` is all neighbours; otherwise ``V_F`` holds the
+  fast-silent neighbours ("heard from some: the silent ones are faulty").
+- A neighbour silent on both channels, ``now - max(last_fast, last_slow) > lost_after``, is lost.
+  It is fast-silent too (``lost_after > t_c``), so it is also in ``V_F``. It is found again as soon
+  as anything is heard from it on either channel; it stays in ``V_F`` until its fast link
+  satisfies the hysteresis below.
+- Hysteresis: a neighbour in ``V_F`` (all of them while I am own-faulty) leaves only once fast
+  messages from it have spanned ``recovery_hold`` without a gap longer than ``t_c``: the *run*
+  starts at the first fast message after a gap ``> t_c`` and qualifies when
+  ``last_fast - run_start >= recovery_hold`` while the link is not silent. The span is measured
+  between messages actually heard, so the passing of time alone never recovers anything. My own
+  fault clears when at least one neighbour qualifies; ``V_F`` is then recomputed per neighbour.
+- Per (neighbour, channel) the last ``boot`` and ``seq`` are tracked: a new boot resets the
+  tracking (the sender restarted), a jump ``seq > last + 1`` counts ``seq - last - 1`` lost
+  packets, and ``seq <= last`` is a duplicate or reordered sample: counted, not accepted, and it
+  does not refresh the timer.
+
+Time comparisons tolerate ``_EPS`` (1 ns) of float rounding, so that grid-aligned times (``k *
+dt`` plus a latency) compare as intended.
+
+Events in :attr:`DetectorState.events` describe the membership changes of that update, so that
+replaying them reconstructs ``own_fast_failed``, ``faulty`` and ``lost``: ``own_fault`` /
+``own_recovered`` (neighbour ``None``), ``neighbour_fault`` / ``neighbour_recovered`` (entering
+or leaving ``V_F``, including the neighbours added to ``V_F`` because of an own fault), ``lost`` /
+``found``. Within one update the own event comes first, then neighbours in ascending id order,
+each with its ``V_F`` event before its lost/found event.
+
+Known limitation (the paper's): with fewer than two neighbours a vehicle cannot tell its own
+fault from its neighbour's; scenario validation must reject such graphs. A vehicle with no
+neighbours never raises an alarm (there is no one to hear).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+from bus.messages import Channel, VehicleMode
+
+__all__ = [
+    "DetectorEvent",
+    "DetectorParams",
+    "DetectorState",
+    "EventKind",
+    "FaultDetector",
+    "HeardResult",
+]
+
+_EPS = 1e-9  # s, tolerance of time comparisons against float rounding
+
+EventKind = Literal[
+    "own_fault", "own_recovered", "neighbour_fault", "neighbour_recovered", "lost", "found"
+]
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorParams:
+    """Timeouts of the detector, all in seconds."""
+
+    t_c: float  # fast-channel silence that means "that link failed"
+    recovery_hold: float  # fast messages heard without a gap > t_c this long -> recovered
+    lost_after: float  # silent on BOTH channels this long -> neighbour lost (> t_c)
+
+    def __post_init__(self) -> None:
+        if not self.t_c > 0.0:
+            raise ValueError(f"t_c must be > 0, got {self.t_c}")
+        if not self.recovery_hold >= 0.0:
+            raise ValueError(f"recovery_hold must be >= 0, got {self.recovery_hold}")
+        if not self.lost_after > self.t_c:
+            raise ValueError(f"lost_after ({self.lost_after}) must be > t_c ({self.t_c})")
+
+
+@dataclass(frozen=True, slots=True)
+class HeardResult:
+    """What :meth:`FaultDetector.heard` made of one message."""
+
+    accepted: bool  # new sample: the timer was refreshed
+    duplicate: bool  # seq <= last seen for this boot: counted, timer not refreshed
+    gap: int  # packets missed just before this one (seq - last - 1), 0 if none
+    new_boot: bool = False  # the sender restarted (boot differs from the last one seen)
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorEvent:
+    """One transition noticed by :meth:`FaultDetector.update`."""
+
+    kind: EventKind
+    neighbour: int | None  # None for own_fault / own_recovered
+    at: float  # s, the ``now`` of the update that noticed it
+    silent_since: float | None  # s, last-heard time that made it silent; None for recoveries
+
+
+_EMPTY: frozenset[int] = frozenset()
+
+
+@dataclass(frozen=True, slots=True)
+class DetectorState:
+    """The detector's view after one update. Immutable: safe to hand to telemetry."""
+
+    at: float  # s, the ``now`` of the update (``start`` before the first)
+    own_fast_failed: bool
+    faulty: frozenset[int]  # V_F
+    lost: frozenset[int]
+    mode: VehicleMode
+    link_channel: Mapping[int, Channel]  # neighbour -> channel its plans are taken from
+    lost_packets: Mapping[tuple[int, Channel], int]  # cumulative, per (neighbour, channel)
+    duplicates: int  # cumulative
+    events: tuple[DetectorEvent, ...] = field(default=())
+
+    def channel_for(self, neighbour: int) -> Channel:
+        return self.link_channel[neighbour]
+
+
+@dataclass(slots=True)
+class _Link:
+    """Mutable per-neighbour bookkeeping."""
+
+    last_fast: float
+    last_slow: float
+    run_start: float  # first fast message of the current unbroken fast run
+    in_vf: bool = False
+    lost: bool = False
+
+
+@dataclass(slots=True)
+class _SeqTrack:
+    boot: int | None = None
+    seq: int = 0
+
+
+def _mode(own: bool, faulty: frozenset[int], lost: frozenset[int]) -> VehicleMode:
+    if own:
+        return VehicleMode.FAULTY
+    if lost:
+        return VehicleMode.LOST_NEIGHBOUR
+    if faulty:
+        return VehicleMode.NEIGHBOUR_FAULTY
+    return VehicleMode.NORMAL
+
+
+class FaultDetector:
+    """Fast-channel fault detection and isolation for vehicle ``me``.
+
+    Call :meth:`heard` on every received plan message and :meth:`update` once per control step.
+    """
+
+    __slots__ = (
+        "_duplicates",
+        "_faulty",
+        "_link_channel",
+        "_links",
+        "_lost",
+        "_lost_packets",
+        "_lost_packets_view",
+        "_me",
+        "_order",
+        "_own",
+        "_params",
+        "_seq",
+        "_state",
+    )
+
+    def __init__(
+        self, me: int, neighbours: Sequence[int], params: DetectorParams, start: float
+    ) -> None:
+        order = tuple(sorted(neighbours))
+        if len(set(order)) != len(order):
+            raise ValueError(f"vehicle {me}: duplicate neighbours in {list(neighbours)}")
+        if me in order:
+            raise ValueError(f"vehicle {me} cannot be its own neighbour")
+        self._me = me
+        self._params = params
+        self._order = order
+        self._links = {n: _Link(last_fast=start, last_slow=start, run_start=start) for n in order}
+        self._seq = {(n, ch): _SeqTrack() for n in order for ch in Channel}
+        self._lost_packets = {(n, ch): 0 for n in order for ch in Channel}
+        self._lost_packets_view: Mapping[tuple[int, Channel], int] | None = None
+        self._duplicates = 0
+        self._own = False
+        self._faulty = _EMPTY
+        self._lost = _EMPTY
+        self._link_channel = self._channels()
+        self._state = DetectorState(
+            at=start,
+            own_fast_failed=False,
+            faulty=_EMPTY,
+            lost=_EMPTY,
+            mode=VehicleMode.NORMAL,
+            link_channel=self._link_channel,
+            lost_packets=self._packets_view(),
+            duplicates=0,
+        )
+
+    # -- queries ---------------------------------------------------------------------------
+
+    @property
+    def me(self) -> int:
+        return self._me
+
+    @property
+    def neighbours(self) -> tuple[int, ...]:
+        return self._order
+
+    @property
+    def params(self) -> DetectorParams:
+        return self._params
+
+    @property
+    def state(self) -> DetectorState:
+        """The state computed by the last :meth:`update` (the initial state before any)."""
+        return self._state
+
+    def last_heard(self, neighbour: int, channel: Channel) -> float:
+        """Time of the last accepted message from ``neighbour`` on ``channel``."""
+        link = self._link(neighbour)
+        return link.last_fast if channel is Channel.FAST else link.last_slow
+
+    # -- inputs ----------------------------------------------------------------------------
+
+    def heard(
+        self, neighbour: int, channel: Channel, boot: int, seq: int, now: float
+    ) -> HeardResult:
+        """Record a message from ``neighbour`` on ``channel`` received at ``now``."""
+        link = self._link(neighbour)
+        key = (neighbour, channel)
+        track = self._seq[key]
+        gap = 0
+        new_boot = False
+        if track.boot != boot:
+            new_boot = track.boot is not None
+            track.boot = boot
+            track.seq = seq
+        elif seq <= track.seq:
+            self._duplicates += 1
+            return HeardResult(accepted=False, duplicate=True, gap=0)
+        else:
+            gap = seq - track.seq - 1
+            track.seq = seq
+            if gap:
+                self._lost_packets[key] += gap
+                self._lost_packets_view = None
+        if channel is Channel.FAST:
+            if now - link.last_fast > self._params.t_c + _EPS:
+                link.run_start = now  # the previous run broke: a new one starts here
+            if now > link.last_fast:
+                link.last_fast = now
+        elif now > link.last_slow:
+            link.last_slow = now
+        return HeardResult(accepted=True, duplicate=False, gap=gap, new_boot=new_boot)
+
+    def update(self, now: float) -> DetectorState:
+        """Apply the rules at time ``now`` and return the new state with its transitions."""
+        p = self._params
+        silent_after = p.t_c + _EPS
+        hold = p.recovery_hold - _EPS
+        lost_after = p.lost_after + _EPS
+        links = self._links
+
+        # Pass 1: raw silence and qualifying runs.
+        all_silent = bool(links)
+        any_qualifying = False
+        latest_fast = float("-inf")
+        silent: dict[int, bool] = {}
+        qualifying: dict[int, bool] = {}
+        for n, link in links.items():
+            s = now - link.last_fast > silent_after
+            q = not s and link.last_fast - link.run_start >= hold
+            silent[n] = s
+            qualifying[n] = q
+            if not s:
+                all_silent = False
+            if q:
+                any_qualifying = True
+            if link.last_fast > latest_fast:
+                latest_fast = link.last_fast
+
+        events: list[DetectorEvent] = []
+        own = self._own
+        if not own and all_silent:
+            own = True
+            events.append(DetectorEvent("own_fault", None, now, latest_fast))
+        elif own and any_qualifying:
+            own = False
+            events.append(DetectorEvent("own_recovered", None, now, None))
+
+        # Pass 2: per-neighbour membership of V_F and of the lost set.
+        changed = own != self._own
+        for n in self._order:
+            link = links[n]
+            if own:
+                in_vf = True
+            elif link.in_vf:
+                in_vf = not qualifying[n]
+            else:
+                in_vf = silent[n]
+            if in_vf != link.in_vf:
+                link.in_vf = in_vf
+                changed = True
+                if in_vf:
+                    events.append(DetectorEvent("neighbour_fault", n, now, link.last_fast))
+                else:
+                    events.append(DetectorEvent("neighbour_recovered", n, now, None))
+            last_any = link.last_fast if link.last_fast > link.last_slow else link.last_slow
+            is_lost = now - last_any > lost_after
+            if is_lost != link.lost:
+                link.lost = is_lost
+                changed = True
+                if is_lost:
+                    events.append(DetectorEvent("lost", n, now, last_any))
+                else:
+                    events.append(DetectorEvent("found", n, now, None))
+
+        if changed:
+            self._own = own
+            self._faulty = frozenset(n for n, lk in links.items() if lk.in_vf)
+            self._lost = frozenset(n for n, lk in links.items() if lk.lost)
+            self._link_channel = self._channels()
+        self._state = DetectorState(
+            at=now,
+            own_fast_failed=self._own,
+            faulty=self._faulty,
+            lost=self._lost,
+            mode=_mode(self._own, self._faulty, self._lost),
+            link_channel=self._link_channel,
+            lost_packets=self._packets_view(),
+            duplicates=self._duplicates,
+            events=tuple(events),
+        )
+        return self._state
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def _link(self, neighbour: int) -> _Link:
+        try:
+            return self._links[neighbour]
+        except KeyError:
+            raise ValueError(f"vehicle {self._me}: {neighbour} is not a neighbour") from None
+
+    def _channels(self) -> Mapping[int, Channel]:
+        return MappingProxyType(
+            {
+                n: Channel.SLOW if (self._own or lk.in_vf) else Channel.FAST
+                for n, lk in self._links.items()
+            }
+        )
+
+    def _packets_view(self) -> Mapping[tuple[int, Channel], int]:
+        if self._lost_packets_view is None:
+            self._lost_packets_view = MappingProxyType(dict(self._lost_packets))
+        return self._lost_packets_view

@@ -1,0 +1,548 @@
+"""The one QP builder for Problems 1 and 3 of the paper, solved by PIQP.
+
+Decision vector ``z`` (all blocks stacked in this order)::
+
+    u_0 .. u_{H-1}          own inputs, m/s^2                     (2H)
+    x_1 .. x_H              own predicted states                   (4H)
+    s_{j,2} .. s_{j,H}      collision slack per neighbour, m       (N (H-1))
+    per tail neighbour f:   v_0 .. v_{L-1}, y_1 .. y_L             (6L each)
+
+``y`` is the predicted tail of a faulty neighbour beyond the end of its stale plan, with that
+neighbour's own cost, dynamics and input bounds (paper eqs. 11 and 19c-19e). For a plan of age
+``a`` (``1 <= a <= L``) tail state ``y_q`` sits at our step ``tau = H - a + q`` (``q = 1..a``);
+states ``y_q`` with ``q > a`` lie beyond our horizon and carry no state cost.
+
+Objective (eq. 5 / 11, steps of the horizon, the measured state ``x_0`` is data)::
+
+    sum_{tau<H} |x_tau - xt_tau|_Q^2 + |x_H - xt_H|_P^2 + sum |u_tau|_R^2
+  + sum_j sum_tau |x_tau - xj_tau - r_j|_S^2           xj: aligned stale plan, or the tail y
+  + sum_f (sum_{q<a} |y_q - yt_q|_Q^2 + |y_a - yt_a|_P^2 + sum |v_q|_R^2)
+  + sum slack_linear * s + slack_quadratic * s^2
+
+Constraints: exact ZOH dynamics (equalities), the input box (tightened to the rate bound 19f by
+the caller in Problem 3), the velocity box, and per neighbour and step the linearized collision
+avoidance ``n^T (p_tau - pj_tau) >= d_min + margin_tau``, hard at ``tau = 1`` (the executed step)
+and softened by slack on later steps so the QP stays feasible.
+
+The sparsity pattern is fixed per :class:`QpStructure`: ``setup()`` runs once, every later step
+only updates values (``update()``); rows or couplings not used at a step keep their place with
+infinite bounds or zero values. Problem 1 is the structure without tails (and the caller leaves
+the input box untightened).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+import piqp
+import scipy.sparse as sp
+
+from agents.dynamics import NU, NX, DiscreteModel
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+INF = np.inf
+_OFF = 1e9  # m: the bound of an unused collision row (PIQP warns on infinite ones)
+
+
+@dataclass(frozen=True, slots=True)
+class QpWeights:
+    """Cost matrices (consistent SI units: errors in m and m/s, inputs in m/s^2)."""
+
+    Q: FloatArray  # (4,4) state tracking, diagonal
+    R: FloatArray  # (2,2) input, diagonal, positive
+    P: FloatArray  # (4,4) terminal, from the Riccati equation
+    S: FloatArray  # (4,4) formation, diagonal
+    slack_linear: float
+    slack_quadratic: float
+
+
+@dataclass(frozen=True, slots=True)
+class QpStructure:
+    """What fixes the sparsity pattern: horizon, neighbour count, which neighbours have tails."""
+
+    horizon: int
+    n_neighbours: int
+    tails: tuple[int, ...] = ()  # indices into the neighbour list that have tail variables
+    tail_length: int = 0  # L, steps
+
+
+@dataclass(slots=True)
+class NeighbourTerm:
+    """Per-step data of one neighbour, all over our steps ``tau = 1..H``."""
+
+    predicted: FloatArray  # (H, 4) the neighbour's states from its aligned plan (extrapolated)
+    offset: FloatArray  # (4,) desired x_me - x_neighbour (position offset, zero velocity)
+    normals: FloatArray  # (H, 2) unit vectors from the neighbour to us (linearization)
+    margins: FloatArray  # (H,) m added to d_min (tube support); zero without a tube
+    active: bool = True  # False: no plan held, the neighbour contributes nothing
+    tail_age: int = 0  # for tail neighbours: plan age a; 1..L uses the tail, otherwise not
+    tail_start: FloatArray | None = None  # (4,) last state of the stale plan
+    tail_target: FloatArray | None = None  # (L, 4) the neighbour's target states on the tail
+
+
+@dataclass(slots=True)
+class QpData:
+    x0: FloatArray  # (4,) measured own state
+    target: FloatArray  # (H, 4) own target states at tau = 1..H
+    u_lower: FloatArray  # (H, 2)
+    u_upper: FloatArray  # (H, 2)
+    neighbours: Sequence[NeighbourTerm]
+    d_min: float
+
+
+@dataclass(frozen=True, slots=True)
+class QpResult:
+    """What a solve returned; ``ok`` only when it may be applied."""
+
+    ok: bool
+    status: str
+    inputs: FloatArray  # (H, 2)
+    states: FloatArray  # (H+1, 4), states[0] = x0
+    objective: float
+    iterations: int
+    solve_time: float  # s, PIQP's own solve time
+    max_slack: float  # m
+
+
+@dataclass
+class _Pattern:
+    """A sparse matrix assembled from entries in a fixed order: values in that order are
+    scattered into the CSC data array through ``perm``."""
+
+    rows: IntArray
+    cols: IntArray
+    shape: tuple[int, int]
+    matrix: sp.csc_matrix = field(init=False)
+    perm: IntArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        ids = np.arange(1, self.rows.size + 1, dtype=np.float64)
+        m = sp.csc_matrix((ids, (self.rows, self.cols)), shape=self.shape)
+        if m.nnz != self.rows.size:
+            raise AssertionError("duplicate entries in a QP sparsity pattern")
+        m.sort_indices()
+        self.perm = (m.data - 1).astype(np.int64)
+        self.matrix = m
+
+    def with_values(self, values: FloatArray) -> sp.csc_matrix:
+        self.matrix.data = values[self.perm]
+        return self.matrix
+
+
+class _Builder:
+    """Collects sparse entries with named value slots."""
+
+    def __init__(self) -> None:
+        self.rows: list[IntArray] = []
+        self.cols: list[IntArray] = []
+        self.count = 0
+
+    def add(self, rows: IntArray | list[int], cols: IntArray | list[int]) -> slice:
+        r = np.asarray(rows, dtype=np.int64).ravel()
+        c = np.asarray(cols, dtype=np.int64).ravel()
+        self.rows.append(r)
+        self.cols.append(c)
+        start = self.count
+        self.count += r.size
+        return slice(start, self.count)
+
+    def pattern(self, shape: tuple[int, int]) -> _Pattern:
+        rows = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
+        cols = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
+        return _Pattern(rows, cols, shape)
+
+
+_UPPER_4 = [(r, c) for r in range(NX) for c in range(r, NX)]
+
+
+class DrhcQp:
+    """One PIQP problem of fixed structure, updated and solved once per control step."""
+
+    def __init__(
+        self, model: DiscreteModel, weights: QpWeights, structure: QpStructure, max_iter: int = 60
+    ) -> None:
+        H, N, L = structure.horizon, structure.n_neighbours, structure.tail_length
+        if H < 2:
+            raise ValueError(f"horizon must be >= 2 (got {H})")
+        if structure.tails and not 1 <= L:
+            raise ValueError("tail neighbours need tail_length >= 1")
+        if any(not 0 <= f < N for f in structure.tails):
+            raise ValueError(f"tail index out of range: {structure.tails}")
+        self.model, self.weights, self.structure = model, weights, structure
+        self.H, self.N, self.L = H, N, L
+        self._tail_slot = {f: i for i, f in enumerate(structure.tails)}
+
+        # ---- variable layout
+        self.iu = 0
+        self.ix = 2 * H
+        self.isl = 6 * H
+        self.itail = self.isl + N * (H - 1)
+        self.nz = self.itail + 6 * L * len(structure.tails)
+
+        self._build_equalities()
+        self._build_cost_pattern()
+        self._build_collision_pattern()
+        self._build_bounds()
+
+        self.solver = piqp.SparseSolver()
+        s = self.solver.settings
+        s.verbose = False
+        s.max_iter = max_iter
+        s.compute_timings = True
+        self._p_signature: tuple[object, ...] | None = None
+        self._is_setup = False
+
+    # ------------------------------------------------------------------ layout helpers
+    def u_index(self, tau: int) -> int:
+        return self.iu + NU * tau
+
+    def x_index(self, tau: int) -> int:
+        """Index of x_tau, tau = 1..H."""
+        return self.ix + NX * (tau - 1)
+
+    def slack_index(self, j: int, tau: int) -> int:
+        """Index of s_{j,tau}, tau = 2..H."""
+        return self.isl + j * (self.H - 1) + (tau - 2)
+
+    def v_index(self, slot: int, q: int) -> int:
+        """Index of tail input v_q, q = 0..L-1, of tail slot ``slot``."""
+        return self.itail + slot * 6 * self.L + NU * q
+
+    def y_index(self, slot: int, q: int) -> int:
+        """Index of tail state y_q, q = 1..L."""
+        return self.itail + slot * 6 * self.L + NU * self.L + NX * (q - 1)
+
+    # ------------------------------------------------------------------ equalities
+    def _chain_rows(
+        self, b: _Builder, row0: int, first_x: int, first_u: int, n: int
+    ) -> tuple[list[float], int]:
+        """Rows ``x_{t+1} - A x_t - B u_t = 0`` for ``t = 0..n-1`` (x_0 is data)."""
+        A, B = self.model.A, self.model.B
+        vals: list[float] = []
+        for t in range(n):
+            r = row0 + NX * t
+            xi = first_x + NX * t
+            ui = first_u + NU * t
+            b.add(np.arange(r, r + NX), np.arange(xi, xi + NX))
+            vals += [1.0] * NX
+            if t > 0:
+                rr, cc = np.nonzero(A)
+                b.add(r + rr, xi - NX + cc)
+                vals += list(-A[rr, cc])
+            rr, cc = np.nonzero(B)
+            b.add(r + rr, ui + cc)
+            vals += list(-B[rr, cc])
+        return vals, row0 + NX * n
+
+    def _build_equalities(self) -> None:
+        b = _Builder()
+        vals, row = self._chain_rows(b, 0, self.x_index(1), self.u_index(0), self.H)
+        self._tail_rows: list[int] = []
+        for slot in range(len(self.structure.tails)):
+            self._tail_rows.append(row)
+            v, row = self._chain_rows(b, row, self.y_index(slot, 1), self.v_index(slot, 0), self.L)
+            vals += v
+        self.n_eq = row
+        pat = b.pattern((self.n_eq, self.nz))
+        self.A_eq = pat.with_values(np.asarray(vals)).copy()
+        self.b_eq = np.zeros(self.n_eq)
+
+    # ------------------------------------------------------------------ cost
+    def _build_cost_pattern(self) -> None:
+        H, L = self.H, self.L
+        b = _Builder()
+        ui = np.arange(self.iu, self.iu + NU * H)
+        self._p_u = b.add(ui, ui)
+        xr, xc = [], []
+        for tau in range(1, H + 1):
+            x = self.x_index(tau)
+            for r, c in _UPPER_4:
+                xr.append(x + r)
+                xc.append(x + c)
+        self._p_x = b.add(xr, xc)
+        si = np.arange(self.isl, self.itail)
+        self._p_s = b.add(si, si)
+        self._p_tail: list[tuple[slice, slice, slice, list[tuple[int, int]]]] = []
+        for slot in range(len(self.structure.tails)):
+            vi = np.arange(self.v_index(slot, 0), self.v_index(slot, 0) + NU * L)
+            pv = b.add(vi, vi)
+            yr, yc = [], []
+            for q in range(1, L + 1):
+                y = self.y_index(slot, q)
+                for r, c in _UPPER_4:
+                    yr.append(y + r)
+                    yc.append(y + c)
+            py = b.add(yr, yc)
+            # x_tau - y_q couplings for every (tau, q) some age 1..L can produce
+            pairs = [
+                (tau, q)
+                for q in range(1, L + 1)
+                for tau in range(max(1, H - L + q), H + 1)
+                if tau - q >= H - L and tau - q <= H - 1
+            ]
+            cr, cc = [], []
+            for tau, q in pairs:
+                for d in range(NX):
+                    cr.append(self.x_index(tau) + d)
+                    cc.append(self.y_index(slot, q) + d)
+            pc = b.add(cr, cc)
+            self._p_tail.append((pv, py, pc, pairs))
+        self._P = b.pattern((self.nz, self.nz))
+        self._p_values = np.zeros(b.count)
+        self.c = np.zeros(self.nz)
+
+    @staticmethod
+    def _upper(M: FloatArray) -> FloatArray:
+        return np.array([M[r, c] for r, c in _UPPER_4])
+
+    def _cost_values(self, data: QpData) -> tuple[FloatArray, tuple[object, ...]]:
+        """P values for this step's ages and active neighbours (cached by that signature)."""
+        w = self.weights
+        H = self.H
+        active = tuple(n.active for n in data.neighbours)
+        ages = tuple(
+            data.neighbours[f].tail_age if data.neighbours[f].active else 0
+            for f in self.structure.tails
+        )
+        signature = (active, ages)
+        if signature == self._p_signature:
+            return self._p_values, signature
+        v = np.zeros_like(self._p_values)
+        v[self._p_u] = np.tile(2.0 * np.diag(w.R), H)
+        n_active = sum(active)
+        run = self._upper(2.0 * (w.Q + n_active * w.S))
+        term = self._upper(2.0 * (w.P + n_active * w.S))
+        v[self._p_x] = np.concatenate([np.tile(run, H - 1), term])
+        v[self._p_s] = 2.0 * w.slack_quadratic
+        S2 = 2.0 * np.diag(w.S)
+        for slot, f in enumerate(self.structure.tails):
+            pv, py, pc, pairs = self._p_tail[slot]
+            v[pv] = np.tile(2.0 * np.diag(w.R), self.L)
+            a = ages[slot] if 1 <= ages[slot] <= self.L else 0
+            blocks = []
+            for q in range(1, self.L + 1):
+                M = np.zeros((NX, NX))
+                if q < a:
+                    M += 2.0 * w.Q
+                elif q == a:
+                    M += 2.0 * w.P
+                if q <= a:
+                    M += 2.0 * w.S
+                blocks.append(self._upper(M))
+            v[py] = np.concatenate(blocks)
+            cv = np.zeros((len(pairs), NX))
+            for i, (tau, q) in enumerate(pairs):
+                if a and q <= a and tau == H - a + q:
+                    cv[i] = -S2
+            v[pc] = cv.ravel()
+        self._p_values = v
+        return v, signature
+
+    # ------------------------------------------------------------------ collision rows
+    def _build_collision_pattern(self) -> None:
+        H, N, L = self.H, self.N, self.L
+        b = _Builder()
+        self._g_p: list[slice] = []  # per neighbour: n^T on p_tau, (H, 2) values
+        self._g_s: list[slice] = []  # per neighbour: +1 on slack, tau = 2..H
+        self._g_y: dict[int, tuple[slice, IntArray]] = {}
+        for j in range(N):
+            rows = np.repeat(np.arange(j * H, (j + 1) * H), 2)
+            cols = np.array([self.x_index(t) + d for t in range(1, H + 1) for d in range(2)])
+            self._g_p.append(b.add(rows, cols))
+            srows = np.arange(j * H + 1, (j + 1) * H)
+            scols = np.array([self.slack_index(j, t) for t in range(2, H + 1)])
+            self._g_s.append(b.add(srows, scols))
+            if j in self._tail_slot:
+                slot = self._tail_slot[j]
+                pairs = [
+                    (tau, q)
+                    for tau in range(1, H + 1)
+                    for q in range(max(1, tau - H + 1), min(L, tau - H + L) + 1)
+                ]
+                yr, yc = [], []
+                for tau, q in pairs:
+                    for d in range(2):
+                        yr.append(j * H + tau - 1)
+                        yc.append(self.y_index(slot, q) + d)
+                self._g_y[j] = (b.add(yr, yc), np.array(pairs, dtype=np.int64).reshape(-1, 2))
+        self.n_ineq = N * H
+        self._G = b.pattern((max(self.n_ineq, 1) if N else 0, self.nz))
+        self._g_values = np.zeros(b.count)
+        for j in range(N):
+            self._g_values[self._g_s[j]] = 1.0
+        self.h_l = np.full(self.n_ineq, -INF)
+        self.h_u = np.full(self.n_ineq, INF)
+
+    # ------------------------------------------------------------------ bounds
+    def _build_bounds(self) -> None:
+        m = self.model
+        self.x_l = np.full(self.nz, -INF)
+        self.x_u = np.full(self.nz, INF)
+        vel = np.array([False, False, True, True])
+        xs = slice(self.ix, self.isl)
+        xl = np.where(np.tile(vel, self.H), -m.v_max, -INF)
+        self.x_l[xs], self.x_u[xs] = xl, -xl
+        self.x_l[self.isl : self.itail] = 0.0
+        for slot in range(len(self.structure.tails)):
+            v0 = self.v_index(slot, 0)
+            self.x_l[v0 : v0 + NU * self.L] = -m.u_max
+            self.x_u[v0 : v0 + NU * self.L] = m.u_max
+            y0 = self.y_index(slot, 1)
+            yl = np.where(np.tile(vel, self.L), -m.v_max, -INF)
+            self.x_l[y0 : y0 + NX * self.L], self.x_u[y0 : y0 + NX * self.L] = yl, -yl
+
+    # ------------------------------------------------------------------ per step
+    def update(self, data: QpData) -> None:
+        """Write this step's values into the problem (no pattern change, no rebuild)."""
+        H, w = self.H, self.weights
+        if len(data.neighbours) != self.N:
+            raise ValueError(f"expected {self.N} neighbours, got {len(data.neighbours)}")
+        A = self.model.A
+        self.b_eq[:NX] = A @ data.x0
+        self.x_l[self.iu : self.ix] = data.u_lower.ravel()
+        self.x_u[self.iu : self.ix] = data.u_upper.ravel()
+
+        # linear cost: tracking
+        c = self.c
+        c[:] = 0.0
+        Qt = -2.0 * (data.target[:-1] @ w.Q)
+        cx = np.vstack([Qt, -2.0 * (w.P @ data.target[-1])])
+        Sd = np.diag(w.S)
+        g = self._g_values
+        for j, nb in enumerate(data.neighbours):
+            rows = slice(j * H, (j + 1) * H)
+            if not nb.active:
+                g[self._g_p[j]] = nb.normals.ravel() * 0.0 + 1.0
+                self.h_l[rows] = -_OFF
+                if j in self._g_y:
+                    g[self._g_y[j][0]] = 0.0
+                continue
+            pos = nb.predicted[:, :2]
+            rhs = data.d_min + nb.margins + np.einsum("ij,ij->i", nb.normals, pos)
+            cx -= 2.0 * Sd * (nb.predicted + nb.offset)
+            g[self._g_p[j]] = nb.normals.ravel()
+            if j in self._g_y:
+                gy_slice, pairs = self._g_y[j]
+                slot = self._tail_slot[j]
+                a = nb.tail_age if 1 <= nb.tail_age <= self.L else 0
+                gy = np.zeros((len(pairs), 2))
+                if a:
+                    assert nb.tail_start is not None and nb.tail_target is not None
+                    self.b_eq[self._tail_rows[slot] : self._tail_rows[slot] + NX] = (
+                        A @ nb.tail_start
+                    )
+                    first = H - a + 1  # our first step on the tail
+                    taus, qs = pairs[:, 0], pairs[:, 1]
+                    hit = (taus >= first) & (qs == taus - H + a)
+                    gy[hit] = -nb.normals[taus[hit] - 1]
+                    tail_taus = np.arange(first, H + 1)
+                    rhs[tail_taus - 1] = data.d_min + nb.margins[tail_taus - 1]
+                    # formation against the tail: undo the constant part, add the coupling
+                    cx[tail_taus - 1] += 2.0 * Sd * nb.predicted[tail_taus - 1]
+                    y0 = self.y_index(slot, 1)
+                    cy = np.zeros((self.L, NX))
+                    tt = nb.tail_target
+                    cy[: a - 1] = -2.0 * (tt[: a - 1] @ w.Q)
+                    cy[a - 1] = -2.0 * (w.P @ tt[a - 1])
+                    cy[:a] += 2.0 * Sd * nb.offset
+                    c[y0 : y0 + NX * self.L] = cy.ravel()
+                else:
+                    self.b_eq[self._tail_rows[slot] : self._tail_rows[slot] + NX] = 0.0
+                g[gy_slice] = gy.ravel()
+            self.h_l[rows] = rhs
+        c[self.ix : self.isl] = cx.ravel()
+        c[self.isl : self.itail] = w.slack_linear
+
+        p_values, signature = self._cost_values(data)
+        G = self._G.with_values(g) if self.N else None
+        if not self._is_setup:
+            P = self._P.with_values(p_values)
+            self.solver.setup(
+                P,
+                c,
+                self.A_eq,
+                self.b_eq,
+                G,
+                self.h_l if self.N else None,
+                self.h_u if self.N else None,
+                self.x_l,
+                self.x_u,
+            )
+            self._is_setup = True
+        else:
+            P = self._P.with_values(p_values) if signature != self._p_signature else None
+            self.solver.update(
+                P=P,
+                c=c,
+                b=self.b_eq,
+                G=G,
+                h_l=self.h_l if self.N else None,
+                h_u=self.h_u if self.N else None,
+                x_l=self.x_l,
+                x_u=self.x_u,
+            )
+        self._p_signature = signature
+
+    def solve(self, x0: FloatArray) -> QpResult:
+        """Solve the problem as last updated. ``ok`` only for a solved, finite solution that
+        respects the hard constraints (executed-step collision rows, input box)."""
+        status = self.solver.solve()
+        res = self.solver.result
+        info = res.info
+        z = np.asarray(res.x)
+        H = self.H
+        inputs = z[self.iu : self.ix].reshape(H, NU).copy()
+        states = np.vstack([x0, z[self.ix : self.isl].reshape(H, NX)])
+        slack = z[self.isl : self.itail]
+        ok = status == piqp.PIQP_SOLVED and bool(np.all(np.isfinite(z)))
+        name = "solved" if status == piqp.PIQP_SOLVED else str(status).rsplit(".", 1)[-1].lower()
+        if ok:
+            tol = 1e-4
+            box_ok = np.all(inputs >= self.x_l[self.iu : self.ix].reshape(H, NU) - tol) and np.all(
+                inputs <= self.x_u[self.iu : self.ix].reshape(H, NU) + tol
+            )
+            if not box_ok:
+                ok, name = False, "input_box_violated"
+            elif self.N:
+                rows = np.arange(self.N) * H  # tau = 1 of every neighbour
+                lhs = self._G.matrix[rows] @ z
+                if np.any(lhs < self.h_l[rows] - tol):
+                    ok, name = False, "collision_row_violated"
+        return QpResult(
+            ok=ok,
+            status=name,
+            inputs=inputs,
+            states=states,
+            objective=float(info.primal_obj),
+            iterations=int(info.iter),
+            solve_time=float(info.solve_time + info.update_time),
+            max_slack=float(np.max(slack)) if slack.size and np.all(np.isfinite(slack)) else 0.0,
+        )
+
+    def matrices(self) -> dict[str, object]:
+        """The current problem as plain matrices (for a reference solver), with P symmetric."""
+        P = self._P.with_values(self._p_values).copy()
+        Pfull = P + sp.triu(P, k=1).T
+        return {
+            "P": sp.csc_matrix(Pfull),
+            "c": self.c.copy(),
+            "A": self.A_eq.copy(),
+            "b": self.b_eq.copy(),
+            "G": self._G.with_values(self._g_values).copy() if self.N else None,
+            "h_l": self.h_l.copy(),
+            "h_u": self.h_u.copy(),
+            "x_l": self.x_l.copy(),
+            "x_u": self.x_u.copy(),
+        }
+
+    def time_solve(self, data: QpData) -> tuple[QpResult, float]:
+        """Update and solve; returns the result and the wall time (s) of both."""
+        t0 = time.perf_counter()
+        self.update(data)
+        result = self.solve(data.x0)
+        return result, time.perf_counter() - t0

@@ -1,0 +1,178 @@
+"""One vehicle's logic, independent of transport and clock.
+
+The runtime (the simulated runner or the live process) feeds it received payloads and calls
+:meth:`VehicleNode.control` once per step with the measured state and the time; the node answers
+with the plan to publish and the telemetry to report. Every payload is untrusted: a message that
+fails decoding or the receiver's own checks is counted by reason and dropped.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.controller import Controller, Decision, HeldPlan, Problem, Situation
+from agents.fault_detector import DetectorState, FaultDetector
+from agents.mission import Mission
+from bus.codec import DecodeError, RejectReason, decode
+from bus.messages import Channel, PlanMsg, TelemetryMsg, VehicleMode
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class StepOutput:
+    plan: PlanMsg
+    telemetry: TelemetryMsg
+    decision: Decision
+    detector: DetectorState
+
+
+@dataclass
+class VehicleNode:
+    mission: Mission
+    boot: int
+    start: float = 0.0  # s, shared time axis: when the detector's grace period begins
+    controller: Controller = field(init=False)
+    detector: FaultDetector = field(init=False)
+    rejected: Counter[str] = field(default_factory=Counter, init=False)
+    received: int = field(default=0, init=False)
+    sent: int = field(default=0, init=False)
+    deadline_misses: int = field(default=0, init=False)
+    _plans: dict[tuple[int, Channel], PlanMsg] = field(default_factory=dict, init=False)
+    _boots: dict[int, int] = field(default_factory=dict, init=False)
+    _retired: dict[int, set[int]] = field(default_factory=dict, init=False)
+    _seq: int = field(default=0, init=False)
+    _k: int = field(default=0, init=False)
+
+    def __post_init__(self) -> None:
+        self.controller = Controller(self.mission.controller)
+        self.detector = FaultDetector(
+            self.mission.vid, self.mission.neighbours, self.mission.detector, self.start
+        )
+
+    @property
+    def vid(self) -> int:
+        return self.mission.vid
+
+    def reject(self, reason: RejectReason) -> None:
+        self.rejected[reason.value] += 1
+
+    def on_payload(self, channel: Channel, sender: int, payload: bytes, now: float) -> bool:
+        """Take one received payload from ``sender``'s ``channel`` key. True when accepted."""
+        try:
+            msg = decode(payload)
+        except DecodeError as err:
+            self.reject(err.reason)
+            return False
+        if not isinstance(msg, PlanMsg):
+            self.reject(RejectReason.SCHEMA)
+            return False
+        return self.on_plan(channel, sender, msg, now)
+
+    def on_plan(self, channel: Channel, sender: int, msg: PlanMsg, now: float) -> bool:
+        if msg.sender != sender or sender not in self.mission.neighbours:
+            self.reject(RejectReason.SENDER_MISMATCH)
+            return False
+        if msg.horizon != self.mission.controller.horizon:
+            self.reject(RejectReason.SHAPE)
+            return False
+        if msg.boot in self._retired.get(sender, ()):
+            self.reject(RejectReason.OLD_BOOT)
+            return False
+        if msg.step > self._k + 1:
+            self.reject(RejectReason.FUTURE)
+            return False
+        if self._k - msg.step > self.mission.scenario.reconfiguration.max_age:
+            self.reject(RejectReason.STALE)
+            return False
+        heard = self.detector.heard(sender, channel, msg.boot, msg.seq, now)
+        if heard.duplicate:
+            self.reject(RejectReason.DUPLICATE)
+            return False
+        known = self._boots.get(sender)
+        if known is not None and known != msg.boot:
+            self._retired.setdefault(sender, set()).add(known)
+            for ch in Channel:
+                self._plans.pop((sender, ch), None)
+        self._boots[sender] = msg.boot
+        self.received += 1
+        held = self._plans.get((sender, channel))
+        if held is None or msg.step > held.step:
+            self._plans[(sender, channel)] = msg
+        return True
+
+    def _freshest(self, j: int, k: int) -> HeldPlan | None:
+        best: PlanMsg | None = None
+        for ch in Channel:
+            p = self._plans.get((j, ch))
+            if p is not None and p.step < k and (best is None or p.step > best.step):
+                best = p
+        return None if best is None else HeldPlan(best.step, best.states)
+
+    def control(self, k: int, now: float, x: FloatArray, step_late_ms: float = 0.0) -> StepOutput:
+        """Run step ``k`` at time ``now`` (s) from the measured state ``x`` (4,)."""
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"vehicle {self.vid}: non-finite state {x}")
+        self._k = k
+        m = self.mission
+        det = self.detector.update(now)
+        H, L = m.controller.horizon, m.controller.tail_length
+        situation = Situation(
+            k=k,
+            plans={j: self._freshest(j, k) for j in m.neighbours},
+            faulty=det.faulty,
+            lost=det.lost,
+            own_fault=det.own_fast_failed,
+            target=m.targets(m.vid, k, H),
+            offsets=m.offsets(k),
+            neighbour_targets={j: m.targets(j, k, H + L) for j in m.neighbours},
+        )
+        decision = self.controller.step(x, situation)
+        if self.controller.failsafe_latched and det.mode == VehicleMode.NORMAL:
+            self.controller.release_failsafe()
+        mode = VehicleMode.FAILSAFE if decision.problem == Problem.FAILSAFE else det.mode
+        self._seq += 1
+        plan = PlanMsg(
+            sender=m.vid,
+            boot=self.boot,
+            seq=self._seq,
+            step=k,
+            sent_at=now,
+            states=decision.states,
+            inputs=decision.inputs,
+            mode=mode,
+            rate_limited=decision.rate_limited,
+        )
+        self.sent += 1
+        telemetry = TelemetryMsg(
+            sender=m.vid,
+            boot=self.boot,
+            step=k,
+            t=now,
+            state=np.asarray(x, dtype=np.float64).copy(),
+            applied=decision.applied,
+            mode=mode,
+            faulty_neighbours=tuple(sorted(det.faulty)),
+            lost_neighbours=tuple(sorted(det.lost)),
+            info_age=dict(decision.ages),
+            solve_ms=decision.solve_ms,
+            qp_status=decision.status
+            if decision.problem != Problem.FALLBACK
+            else f"fallback:{decision.status}",
+            fast_ok=not det.own_fast_failed,
+            slow_ok=True,
+            deadline_misses=self.deadline_misses,
+            qp_failures=self.controller.qp_failures,
+            step_late_ms=step_late_ms,
+            counters={
+                "sent": self.sent,
+                "received": self.received,
+                "rejected": sum(self.rejected.values()),
+                "lost_packets": sum(det.lost_packets.values()),
+            },
+        )
+        return StepOutput(plan, telemetry, decision, det)

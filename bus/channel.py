@@ -1,0 +1,297 @@
+"""A vehicle's endpoint for its two plan channels (fast and slow) on top of any Transport.
+
+The transport delivers at once (or as fast as the network does); the channel characteristics
+are modelled here, at the receiver: each incoming plan goes through that channel's
+:class:`~bus.delay_line.DelayLine` (latency, jitter, loss) and becomes visible to the controller
+through :meth:`DualChannel.poll` once its release time (on the injected ``clock``) has passed.
+The slow channel's large latency is therefore just data; nothing sleeps.
+
+A failed channel behaves like broken hardware: nothing is sent on it, anything arriving on it is
+dropped, and whatever was still in flight in its delay line is lost when it fails. Every drop is
+counted in :meth:`DualChannel.stats`.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bus.delay_line import DelayLine
+from bus.keys import KeyBuilder
+from bus.messages import Channel
+from bus.transport import Subscription, Transport
+
+__all__ = ["ChannelParams", "ChannelStats", "DualChannel", "LinkCounters", "Received"]
+
+_CHANNELS = (Channel.FAST, Channel.SLOW)
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelParams:
+    """How one channel behaves at the receiver: ``latency`` s (fixed delay), ``jitter`` s
+    (extra uniform delay in ``[0, jitter]``), ``loss`` probability in ``[0, 1]`` per message."""
+
+    latency: float
+    jitter: float = 0.0
+    loss: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("latency", "jitter"):
+            value = getattr(self, name)
+            if not (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value >= 0.0
+            ):
+                raise ValueError(f"{name} must be finite and >= 0 (seconds), got {value!r}")
+        loss = self.loss
+        if isinstance(loss, bool) or not isinstance(loss, int | float) or not 0.0 <= loss <= 1.0:
+            raise ValueError(f"loss must be a probability in [0, 1], got {loss!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """A plan payload released by a channel: ``sender`` is the vehicle id parsed from the key,
+    ``released_at`` the release time (s, on the DualChannel's clock) the delay line assigned."""
+
+    channel: Channel
+    sender: int
+    payload: bytes
+    released_at: float
+
+
+@dataclass(frozen=True, slots=True)
+class LinkCounters:
+    """Message counts of one channel of one vehicle (cumulative since construction).
+
+    ``sent``: published; ``tx_dropped_fault``: not published because the channel was failed;
+    ``rx_arrived``: delivered by the transport; ``rx_dropped_fault``: dropped on arrival or lost
+    in flight because the channel was failed; ``rx_dropped_loss``: dropped by the loss model;
+    ``released``: returned by poll. ``rx_arrived - rx_dropped_fault - rx_dropped_loss -
+    released`` are still in flight.
+    """
+
+    sent: int = 0
+    tx_dropped_fault: int = 0
+    rx_arrived: int = 0
+    rx_dropped_fault: int = 0
+    rx_dropped_loss: int = 0
+    released: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelStats:
+    """Snapshot of both channels' counters. ``rx_ignored`` counts deliveries whose key was not a
+    neighbour's plan key (only a misbehaving transport produces them)."""
+
+    fast: LinkCounters = field(default_factory=LinkCounters)
+    slow: LinkCounters = field(default_factory=LinkCounters)
+    rx_ignored: int = 0
+
+    def __getitem__(self, channel: Channel) -> LinkCounters:
+        return self.fast if Channel(channel) is Channel.FAST else self.slow
+
+
+@dataclass(slots=True)
+class _Counters:
+    sent: int = 0
+    tx_dropped_fault: int = 0
+    rx_arrived: int = 0
+    rx_dropped_fault: int = 0
+    rx_dropped_loss: int = 0
+    released: int = 0
+
+    def snapshot(self) -> LinkCounters:
+        return LinkCounters(
+            sent=self.sent,
+            tx_dropped_fault=self.tx_dropped_fault,
+            rx_arrived=self.rx_arrived,
+            rx_dropped_fault=self.rx_dropped_fault,
+            rx_dropped_loss=self.rx_dropped_loss,
+            released=self.released,
+        )
+
+
+class DualChannel:
+    """Vehicle ``me``'s fast and slow plan channels.
+
+    Publishes on ``keys.plan(me, FAST)`` and ``keys.plan(me, SLOW)``; subscribes to both plan
+    keys of every vehicle in ``neighbours`` (and nothing else). ``clock()`` returns the current
+    time in seconds (the time axis of every ``released_at``); ``rng`` seeds the two channels'
+    independent loss/jitter streams.
+
+    Thread safety: the transport handler may run on a transport thread; it only takes a lock,
+    reads ``clock()`` and pushes into a delay line (it never blocks and never calls the
+    transport). :meth:`send` does not hold the lock while publishing.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        keys: KeyBuilder,
+        me: int,
+        neighbours: Sequence[int],
+        fast: ChannelParams,
+        slow: ChannelParams,
+        clock: Callable[[], float],
+        rng: np.random.Generator,
+    ) -> None:
+        neighbour_ids = tuple(dict.fromkeys(neighbours))
+        if len(neighbour_ids) != len(neighbours):
+            raise ValueError(f"neighbours contains duplicates: {list(neighbours)}")
+        if me in neighbour_ids:
+            raise ValueError(f"vehicle {me} cannot be its own neighbour")
+        self._transport = transport
+        self._keys = keys
+        self._me = me
+        self._neighbours = neighbour_ids
+        self._clock = clock
+        self._own_keys = {ch: keys.plan(me, ch) for ch in _CHANNELS}  # validates `me`
+        fast_rng, slow_rng = rng.spawn(2)
+        self._lock = threading.Lock()
+        self._lines: dict[Channel, DelayLine[tuple[int, bytes]]] = {
+            Channel.FAST: DelayLine(fast.latency, fast.jitter, fast.loss, fast_rng),
+            Channel.SLOW: DelayLine(slow.latency, slow.jitter, slow.loss, slow_rng),
+        }
+        self._failed = {ch: False for ch in _CHANNELS}
+        self._counters = {ch: _Counters() for ch in _CHANNELS}
+        self._rx_ignored = 0
+        self._closed = False
+        self._subs: list[Subscription] = []
+        try:
+            for n in neighbour_ids:
+                for ch in _CHANNELS:
+                    self._subs.append(transport.subscribe(keys.plan(n, ch), self._on_sample))
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def me(self) -> int:
+        return self._me
+
+    @property
+    def neighbours(self) -> tuple[int, ...]:
+        return self._neighbours
+
+    # -- transmit ------------------------------------------------------------------------------
+
+    def send(self, payload: bytes) -> None:
+        """Publish ``payload`` on both own channels; a failed channel drops it (counted in
+        ``tx_dropped_fault``). Raises RuntimeError after :meth:`close`."""
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("DualChannel is closed")
+            up = [ch for ch in _CHANNELS if not self._failed[ch]]
+            for ch in _CHANNELS:
+                if self._failed[ch]:
+                    self._counters[ch].tx_dropped_fault += 1
+        for ch in up:  # publish outside the lock: a synchronous transport may call handlers
+            self._transport.publish(self._own_keys[ch], payload)
+            with self._lock:
+                self._counters[ch].sent += 1
+
+    # -- receive -------------------------------------------------------------------------------
+
+    def _on_sample(self, key: str, payload: bytes) -> None:
+        parsed = self._keys.parse_plan_key(key)
+        now = self._clock()
+        with self._lock:
+            if self._closed:
+                return
+            if parsed is None or parsed[0] not in self._neighbours:
+                self._rx_ignored += 1
+                return
+            sender, ch = parsed
+            counters = self._counters[ch]
+            counters.rx_arrived += 1
+            if self._failed[ch]:
+                counters.rx_dropped_fault += 1
+            elif not self._lines[ch].push((sender, bytes(payload)), now):
+                counters.rx_dropped_loss += 1
+
+    def poll(self) -> list[Received]:
+        """Everything released by both channels up to ``clock()``, ordered by release time
+        (fast first on ties, FIFO within a channel)."""
+        now = self._clock()
+        with self._lock:
+            batches = []
+            for ch in _CHANNELS:
+                due = self._lines[ch].pop_due_timed(now)
+                self._counters[ch].released += len(due)
+                batches.append(
+                    [Received(ch, sender, payload, t) for t, (sender, payload) in due],
+                )
+        return list(heapq.merge(*batches, key=lambda r: r.released_at))
+
+    def next_release(self) -> float | None:
+        """Earliest release time (s) of anything in flight on either channel, or None."""
+        with self._lock:
+            times = [
+                t for t in (line.next_release() for line in self._lines.values()) if t is not None
+            ]
+        return min(times) if times else None
+
+    def pending(self, channel: Channel) -> int:
+        """Number of messages in flight on ``channel``."""
+        with self._lock:
+            return len(self._lines[Channel(channel)])
+
+    # -- faults --------------------------------------------------------------------------------
+
+    def set_failed(self, channel: Channel, failed: bool) -> None:
+        """Fail or restore ``channel``. Failing it also loses whatever was in flight on it
+        (counted in ``rx_dropped_fault``)."""
+        ch = Channel(channel)
+        with self._lock:
+            self._failed[ch] = bool(failed)
+            if failed:
+                self._counters[ch].rx_dropped_fault += len(self._lines[ch].clear())
+
+    def is_failed(self, channel: Channel) -> bool:
+        with self._lock:
+            return self._failed[Channel(channel)]
+
+    def degrade(
+        self,
+        channel: Channel,
+        latency: float | None = None,
+        loss: float | None = None,
+        jitter: float | None = None,
+    ) -> None:
+        """Change ``channel``'s latency (s), loss probability and/or jitter (s) for messages
+        arriving from now on (None keeps a value). Raises ValueError naming a bad parameter."""
+        with self._lock:
+            self._lines[Channel(channel)].set_params(latency=latency, jitter=jitter, loss=loss)
+
+    def params(self, channel: Channel) -> ChannelParams:
+        """Current parameters of ``channel``."""
+        with self._lock:
+            line = self._lines[Channel(channel)]
+            return ChannelParams(line.latency, line.jitter, line.loss)
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+
+    def stats(self) -> ChannelStats:
+        """A consistent snapshot of both channels' counters."""
+        with self._lock:
+            return ChannelStats(
+                fast=self._counters[Channel.FAST].snapshot(),
+                slow=self._counters[Channel.SLOW].snapshot(),
+                rx_ignored=self._rx_ignored,
+            )
+
+    def close(self) -> None:
+        """Close the subscriptions (idempotent). Afterwards nothing more arrives, :meth:`send`
+        raises RuntimeError, and :meth:`poll` still returns what was already in flight."""
+        with self._lock:
+            self._closed = True
+            subs, self._subs = self._subs, []
+        for sub in subs:
+            sub.close()

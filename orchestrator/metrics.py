@@ -1,0 +1,127 @@
+"""Run metrics, measured on the true states: pure functions of recorded arrays.
+
+Positions are metres in the world frame; times are seconds on the shared time axis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from orchestrator.scenario import Scenario
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def pair_key(i: int, j: int) -> str:
+    return f"{min(i, j)}-{max(i, j)}"
+
+
+def pair_distances(positions: FloatArray) -> FloatArray:
+    """``(T, N, 2)`` positions -> ``(T, N, N)`` distances (m)."""
+    d = positions[:, :, None, :] - positions[:, None, :, :]
+    return np.asarray(np.linalg.norm(d, axis=-1))
+
+
+@dataclass(frozen=True, slots=True)
+class DistanceStats:
+    min_distance: float  # m, over all pairs and recorded steps
+    min_distance_pairs: dict[str, float]  # "i-j" -> m
+    steps_below_d_min: int  # steps at which some pair is closer than d_min
+
+
+def distance_stats(ids: Sequence[int], positions: FloatArray, d_min: float) -> DistanceStats:
+    dist = pair_distances(positions)
+    n = len(ids)
+    pairs: dict[str, float] = {}
+    below = np.zeros(dist.shape[0], dtype=bool)
+    for a in range(n):
+        for b in range(a + 1, n):
+            series = dist[:, a, b]
+            pairs[pair_key(ids[a], ids[b])] = float(series.min())
+            below |= series < d_min
+    return DistanceStats(
+        min_distance=min(pairs.values()) if pairs else float("inf"),
+        min_distance_pairs=pairs,
+        steps_below_d_min=int(below.sum()),
+    )
+
+
+def formation_errors(
+    scenario: Scenario, ids: Sequence[int], positions: FloatArray, times: FloatArray
+) -> FloatArray:
+    """``(T, E)`` formation errors (m): ``|p_i - p_j - r_ij(t)|`` per link per recorded step."""
+    index = {v: n for n, v in enumerate(ids)}
+    edges = scenario.edges
+    out = np.empty((times.shape[0], len(edges)))
+    for t_i, t in enumerate(times):
+        for e, (i, j) in enumerate(edges):
+            r = scenario.desired_offset(i, j, float(t))
+            rel = positions[t_i, index[i]] - positions[t_i, index[j]]
+            out[t_i, e] = float(np.hypot(rel[0] - r[0], rel[1] - r[1]))
+    return out
+
+
+def rms(values: FloatArray) -> float:
+    return float(np.sqrt(np.mean(np.square(values)))) if values.size else 0.0
+
+
+def percentiles_ms(samples: Iterable[float]) -> dict[str, float]:
+    arr = np.asarray(list(samples), dtype=np.float64)
+    if arr.size == 0:
+        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+    return {
+        "p50": round(float(np.percentile(arr, 50)), 4),
+        "p99": round(float(np.percentile(arr, 99)), 4),
+        "max": round(float(arr.max()), 4),
+    }
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    vehicle: int
+    suspect: int  # the vehicle whose channel failed (== vehicle for its own fault)
+    injected_at: float  # s
+    detected_at: float | None  # s; None = never detected
+    latency_s: float | None
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "vehicle": self.vehicle,
+            "suspect": self.suspect,
+            "injected_at": round(self.injected_at, 9),
+            "detected_at": None if self.detected_at is None else round(self.detected_at, 9),
+            "latency_s": None if self.latency_s is None else round(self.latency_s, 9),
+        }
+
+
+def detections(
+    scenario: Scenario,
+    vf_series: Mapping[int, Sequence[tuple[float, frozenset[int], bool]]],
+) -> list[Detection]:
+    """For every scripted fast-channel failure of vehicle ``f`` at ``t_f``: when the vehicles
+    involved noticed it. ``vf_series[v]`` lists ``(t, V_F, own_fault)`` per step of vehicle
+    ``v``. ``f`` detects when it declares its own fault; a neighbour ``j`` when ``f`` enters
+    its ``V_F``; both the first step at or after ``t_f``."""
+    out: list[Detection] = []
+    for ev in scenario.faults:
+        if ev.channel.value != "fast" or ev.action.value != "fail":
+            continue
+        f = ev.vehicle
+        involved = [(f, f), *((j, f) for j in scenario.neighbours(f))]
+        for vehicle, suspect in involved:
+            found = None
+            for t, vf, own in vf_series.get(vehicle, ()):
+                if t + 1e-9 < ev.at:
+                    continue
+                hit = own if vehicle == suspect else (suspect in vf and not own)
+                if hit:
+                    found = t
+                    break
+            out.append(
+                Detection(vehicle, suspect, ev.at, found, None if found is None else found - ev.at)
+            )
+    return out

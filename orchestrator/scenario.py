@@ -1,0 +1,870 @@
+"""The scenario schema and its loader: the one description of a run that every part of the fleet
+(simulator, live orchestrator, vehicles, result files) reads.
+
+A scenario is a TOML file; ``scenarios/README.md`` (section "Scenario file reference") documents
+every key. :func:`load_scenario` reads a file, :func:`parse_scenario` validates an already parsed
+mapping (TOML or JSON), and both return a :class:`Scenario` or raise :class:`ScenarioError`
+naming the dotted key path of the first problem found.
+
+Units: times in seconds, steps are integers ``k`` with ``t_k = k * dt``, positions in metres,
+velocities in m/s, inputs (accelerations) in m/s^2, all in the common world frame (x east,
+y north). Vectors are ``(x, y)`` tuples of floats.
+
+The dataclasses are plain, immutable data: only the loader validates, so a :class:`Scenario` built
+by hand is not checked. The ``with_*`` / ``without_faults`` helpers keep a valid scenario valid.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from enum import StrEnum
+from pathlib import Path
+from typing import Any, NoReturn, TypeVar
+
+from bus.messages import Channel, FaultAction, FaultCmd
+
+__all__ = [
+    "TIME_EPS",
+    "Algorithm",
+    "Channel",
+    "Channels",
+    "FaultAction",
+    "FaultEvent",
+    "Formation",
+    "Link",
+    "Reconfiguration",
+    "Safety",
+    "Scenario",
+    "ScenarioError",
+    "Target",
+    "Timing",
+    "Vec2",
+    "VehicleInit",
+    "VehicleParams",
+    "Weights",
+    "load_scenario",
+    "parse_scenario",
+]
+
+Vec2 = tuple[float, float]
+
+TIME_EPS = 1e-9
+"""s (or steps): tolerance for comparing times computed as ``k * dt`` in floating point."""
+
+MIN_NEIGHBOURS = 2
+"""Every vehicle needs at least this many neighbours so a fault can be isolated (paper III.A)."""
+
+
+class Algorithm(StrEnum):
+    """Which controller the vehicles run."""
+
+    NAIVE = "naive"  # paper Algorithm 1: plain distributed MPC, no fault handling
+    RECONFIGURABLE = "reconfigurable"  # paper Algorithm 2: fault detection + tube reconfiguration
+
+
+class ScenarioError(Exception):
+    """A scenario that cannot be read or is invalid.
+
+    ``source`` is the file (or ``"<scenario>"``), ``path`` the dotted key path of the offending
+    value (``timing.dt``, ``vehicles[2].id``, ``formations[1].slots.3``; ``<file>`` when the file
+    cannot be read, ``<toml>`` when it is not valid TOML) and ``reason`` what is wrong.
+    """
+
+    def __init__(self, source: str, path: str, reason: str) -> None:
+        super().__init__(f"{source}: {path}: {reason}")
+        self.source = source
+        self.path = path
+        self.reason = reason
+
+    def __reduce__(self) -> tuple[type[ScenarioError], tuple[str, str, str]]:
+        return (type(self), (self.source, self.path, self.reason))
+
+
+# --------------------------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Timing:
+    """Discretisation and length of the run."""
+
+    dt: float  # s, > 0: sampling period (one control step)
+    horizon: int  # steps, 2..200: MPC prediction horizon H
+    duration: float  # s, >= dt: length of the run
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleParams:
+    """Homogeneous fleet model: per axis ``p' = v``, ``v' = -damping * v + u``."""
+
+    damping: float  # 1/s, >= 0: velocity damping
+    u_max: float  # m/s^2, > 0: input bound per axis, |u_x|, |u_y| <= u_max
+    v_max: float  # m/s, > 0: velocity bound per axis
+
+
+@dataclass(frozen=True, slots=True)
+class Weights:
+    """MPC cost weights (dimensionless multipliers on squared errors in SI units)."""
+
+    q_position: float  # >= 0: tracking weight on position error to own target
+    q_velocity: float  # >= 0: tracking weight on velocity error to target velocity
+    r: float  # > 0: input weight
+    s_position: float  # >= 0: formation weight on relative position error (matrix S)
+    s_velocity: float  # >= 0: formation weight on relative velocity error
+    slack_linear: float  # >= 0: linear penalty on collision-constraint slack (far steps)
+    slack_quadratic: float  # >= 0: quadratic penalty on collision-constraint slack
+
+
+@dataclass(frozen=True, slots=True)
+class Safety:
+    d_min: float  # m, > 0: minimum allowed distance between any two vehicles
+
+
+@dataclass(frozen=True, slots=True)
+class Reconfiguration:
+    """Parameters of the fault handling of Algorithm 2."""
+
+    mu: float  # m/s^2 per replan per axis, > 0: input-rate bound (paper eq. 19f)
+    recovery_hold: float  # s, >= 0: fast messages heard this long without gap -> recovered
+    lost_after: float  # s, > channels.t_c: silent on both channels this long -> lost
+    max_age: int  # steps, >= 1: plans older than this are never used
+
+
+@dataclass(frozen=True, slots=True)
+class Channels:
+    """Nominal behaviour of the two channels (faults change it at run time)."""
+
+    t_c: float  # s, > 0: fault detection timeout on the fast channel
+    fast_latency: float  # s, 0 <= fast_latency < dt
+    fast_jitter: float  # s, >= 0
+    fast_loss: float  # probability in [0, 1)
+    slow_latency: float  # s, >= 0
+    slow_jitter: float  # s, >= 0
+    slow_loss: float  # probability in [0, 1)
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """Fleet reference point: ``position + velocity * t`` (m, m/s)."""
+
+    position: Vec2  # m, at t = 0
+    velocity: Vec2 = (0.0, 0.0)  # m/s
+
+    def at(self, t: float) -> Vec2:
+        """Reference point (m) at time ``t`` (s)."""
+        return (self.position[0] + self.velocity[0] * t, self.position[1] + self.velocity[1] * t)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleInit:
+    """One vehicle and its initial state."""
+
+    id: int  # >= 1, unique
+    position: Vec2  # m, at t = 0
+    velocity: Vec2 = (0.0, 0.0)  # m/s, at t = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Link:
+    """An undirected edge of the interaction graph, normalised so that ``i < j``."""
+
+    i: int
+    j: int
+
+    @property
+    def between(self) -> tuple[int, int]:
+        return (self.i, self.j)
+
+
+@dataclass(frozen=True, slots=True)
+class Formation:
+    """Desired slot offsets (m) relative to the fleet reference point, in force from ``at`` (s)
+    until the next formation. ``slots`` holds ``(vehicle id, offset)`` pairs sorted by id,
+    exactly one per vehicle."""
+
+    at: float
+    slots: tuple[tuple[int, Vec2], ...]
+
+    def offset(self, vid: int) -> Vec2:
+        """Slot offset (m) of vehicle ``vid``; KeyError when it has none."""
+        for slot_id, offset in self.slots:
+            if slot_id == vid:
+                return offset
+        raise KeyError(f"vehicle {vid} has no slot in the formation at t = {self.at:g} s")
+
+    def as_dict(self) -> dict[int, Vec2]:
+        return dict(self.slots)
+
+
+@dataclass(frozen=True, slots=True)
+class FaultEvent:
+    """One entry of the fault script: at time ``at`` (s) change ``vehicle``'s ``channel``."""
+
+    at: float  # s, in [0, duration]
+    vehicle: int
+    channel: Channel
+    action: FaultAction
+    latency: float | None = None  # s, >= 0, only for DEGRADE
+    loss: float | None = None  # probability in [0, 1), only for DEGRADE
+
+    def to_command(self) -> FaultCmd:
+        """The bus message that carries this event to its vehicle."""
+        return FaultCmd(
+            vehicle=self.vehicle,
+            channel=self.channel,
+            action=self.action,
+            latency=self.latency,
+            loss=self.loss,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A complete, validated run description (see the module docstring for units).
+
+    ``vehicles`` is sorted by id; ``links`` keeps the file order (each normalised ``i < j``);
+    ``formations`` is strictly increasing in ``at`` with the first at 0; ``faults`` is sorted by
+    ``at`` (stable, so events at the same time keep their file order).
+    """
+
+    name: str
+    description: str
+    seed: int
+    algorithm: Algorithm
+    timing: Timing
+    vehicle: VehicleParams
+    weights: Weights
+    safety: Safety
+    reconfiguration: Reconfiguration
+    channels: Channels
+    target: Target
+    vehicles: tuple[VehicleInit, ...]
+    links: tuple[Link, ...]
+    formations: tuple[Formation, ...]
+    faults: tuple[FaultEvent, ...] = ()
+
+    # ---- graph ------------------------------------------------------------------------------
+
+    @property
+    def vehicle_ids(self) -> tuple[int, ...]:
+        """All vehicle ids, sorted."""
+        return tuple(sorted(v.id for v in self.vehicles))
+
+    def vehicle_init(self, vid: int) -> VehicleInit:
+        """Initial state of vehicle ``vid``; KeyError when it is not defined."""
+        for v in self.vehicles:
+            if v.id == vid:
+                return v
+        raise KeyError(f"vehicle {vid} is not defined")
+
+    def neighbours(self, vid: int) -> tuple[int, ...]:
+        """Ids of ``vid``'s neighbours in the interaction graph, sorted; KeyError for an
+        undefined vehicle."""
+        if vid not in self.vehicle_ids:
+            raise KeyError(f"vehicle {vid} is not defined")
+        found = {link.j if link.i == vid else link.i for link in self.links if vid in link.between}
+        return tuple(sorted(found))
+
+    @property
+    def edges(self) -> tuple[tuple[int, int], ...]:
+        """All links as ``(i, j)`` with ``i < j``, sorted."""
+        return tuple(sorted(link.between for link in self.links))
+
+    # ---- formation and targets ----------------------------------------------------------------
+
+    def formation_at(self, t: float) -> Formation:
+        """The formation in force at time ``t`` (s): the last one with ``at <= t`` (within
+        :data:`TIME_EPS`, so step times ``k * dt`` switch on the intended step). Times before 0
+        get the first formation."""
+        current = self.formations[0]
+        for formation in self.formations[1:]:
+            if formation.at > t + TIME_EPS:
+                break
+            current = formation
+        return current
+
+    def slot(self, vid: int, t: float) -> Vec2:
+        """Vehicle ``vid``'s slot offset (m) relative to the reference point at time ``t`` (s)."""
+        return self.formation_at(t).offset(vid)
+
+    def desired_offset(self, i: int, j: int, t: float) -> Vec2:
+        """Desired relative position ``r_ij = slot_i - slot_j`` (m) at time ``t`` (s)."""
+        formation = self.formation_at(t)
+        a = formation.offset(i)
+        b = formation.offset(j)
+        return (a[0] - b[0], a[1] - b[1])
+
+    def target_position(self, vid: int, t: float) -> Vec2:
+        """Vehicle ``vid``'s target (m) at time ``t`` (s):
+        ``target.position + target.velocity * t + slot_vid(t)``."""
+        ref = self.target.at(t)
+        s = self.slot(vid, t)
+        return (ref[0] + s[0], ref[1] + s[1])
+
+    # ---- timing -------------------------------------------------------------------------------
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps in the run, ``round(duration / dt)``."""
+        return round(self.timing.duration / self.timing.dt)
+
+    @property
+    def slow_delay_steps(self) -> int:
+        """Nominal slow-channel delay ``d`` in steps: ``(d-1) dt < slow_latency <= d dt``."""
+        return max(0, math.ceil(self.channels.slow_latency / self.timing.dt - TIME_EPS))
+
+    def first_step_at(self, t: float) -> int:
+        """The first step ``k`` with ``k * dt >= t`` (within :data:`TIME_EPS`), e.g. the step on
+        which a fault scripted at ``t`` (s) takes effect."""
+        return max(0, math.ceil(t / self.timing.dt - TIME_EPS))
+
+    # ---- variants -----------------------------------------------------------------------------
+
+    def with_algorithm(self, algorithm: Algorithm | str) -> Scenario:
+        """The same scenario flown with another algorithm (ValueError for an unknown name)."""
+        return replace(self, algorithm=Algorithm(algorithm))
+
+    def without_faults(self) -> Scenario:
+        """The same scenario with an empty fault script."""
+        return replace(self, faults=())
+
+    def with_seed(self, seed: int) -> Scenario:
+        """The same scenario with another random seed (an int >= 0)."""
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0 (got {seed!r})")
+        return replace(self, seed=seed)
+
+    # ---- serialisation ------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable plain dict in the scenario file's own layout, so that
+        ``parse_scenario(scenario.to_dict()) == scenario``."""
+        faults: list[dict[str, Any]] = []
+        for event in self.faults:
+            entry: dict[str, Any] = {
+                "at": event.at,
+                "vehicle": event.vehicle,
+                "channel": event.channel.value,
+                "action": event.action.value,
+            }
+            if event.latency is not None:
+                entry["latency"] = event.latency
+            if event.loss is not None:
+                entry["loss"] = event.loss
+            faults.append(entry)
+        return {
+            "name": self.name,
+            "description": self.description,
+            "seed": self.seed,
+            "algorithm": self.algorithm.value,
+            "timing": asdict(self.timing),
+            "vehicle": asdict(self.vehicle),
+            "weights": asdict(self.weights),
+            "safety": asdict(self.safety),
+            "reconfiguration": asdict(self.reconfiguration),
+            "channels": asdict(self.channels),
+            "target": {
+                "position": list(self.target.position),
+                "velocity": list(self.target.velocity),
+            },
+            "vehicles": [
+                {"id": v.id, "position": list(v.position), "velocity": list(v.velocity)}
+                for v in self.vehicles
+            ],
+            "links": [{"between": [link.i, link.j]} for link in self.links],
+            "formations": [
+                {"at": f.at, "slots": {str(vid): list(offset) for vid, offset in f.slots}}
+                for f in self.formations
+            ],
+            "faults": faults,
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# Loader
+# --------------------------------------------------------------------------------------------
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file (see ``scenarios/README.md``)."""
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ScenarioError(source, "<file>", f"cannot read file: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "<toml>", f"not valid UTF-8: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<toml>", str(exc)) from None
+    return parse_scenario(data, source)
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate an already parsed scenario (TOML tables or the JSON of :meth:`Scenario.to_dict`)
+    and build the :class:`Scenario`. Raises :class:`ScenarioError` for the first problem."""
+    try:
+        return _parse(data)
+    except _Invalid as exc:
+        raise ScenarioError(source, exc.path, exc.reason) from None
+
+
+class _Invalid(Exception):
+    def __init__(self, path: str, reason: str) -> None:
+        super().__init__(path, reason)
+        self.path = path
+        self.reason = reason
+
+
+def _fail(path: str, reason: str) -> NoReturn:
+    raise _Invalid(path, reason)
+
+
+def _join(path: str, key: str) -> str:
+    return key if not path else f"{path}.{key}"
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+def _as_table(value: Any, path: str) -> Mapping[Any, Any]:
+    if not isinstance(value, Mapping):
+        _fail(path or "<root>", f"must be a table (got {_describe(value)})")
+    return value
+
+
+class _Table:
+    """A table whose keys were checked against the schema."""
+
+    def __init__(
+        self, value: Any, path: str, required: Sequence[str], optional: Sequence[str] = ()
+    ) -> None:
+        self.path = path
+        self.data = _as_table(value, path)
+        allowed = set(required) | set(optional)
+        for key in self.data:
+            if key not in allowed:
+                expected = ", ".join(sorted(allowed))
+                _fail(_join(path, str(key)), f"unknown key (expected one of: {expected})")
+        for key in required:
+            if key not in self.data:
+                _fail(_join(path, key), "missing required key")
+
+    def p(self, key: str) -> str:
+        return _join(self.path, key)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def __getitem__(self, key: str) -> Any:
+        return self.data[key]
+
+
+def _check_range(
+    value: float,
+    raw: Any,
+    path: str,
+    gt: float | None,
+    ge: float | None,
+    lt: float | None,
+    le: float | None,
+) -> None:
+    lower = (gt, "(") if gt is not None else (ge, "[") if ge is not None else None
+    upper = (lt, ")") if lt is not None else (le, "]") if le is not None else None
+    ok = (
+        (gt is None or value > gt)
+        and (ge is None or value >= ge)
+        and (lt is None or value < lt)
+        and (le is None or value <= le)
+    )
+    if ok:
+        return
+    if lower is not None and upper is not None:
+        assert lower[0] is not None and upper[0] is not None
+        rule = f"in {lower[1]}{_fmt(lower[0])}, {_fmt(upper[0])}{upper[1]}"
+    elif lower is not None:
+        assert lower[0] is not None
+        rule = f"{'>' if lower[1] == '(' else '>='} {_fmt(lower[0])}"
+    else:
+        assert upper is not None and upper[0] is not None
+        rule = f"{'<' if upper[1] == ')' else '<='} {_fmt(upper[0])}"
+    _fail(path, f"must be {rule} (got {raw!r})")
+
+
+def _float(
+    raw: Any,
+    path: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+        _fail(path, f"must be a number (got {_describe(raw)})")
+    value = float(raw)
+    if not math.isfinite(value):
+        _fail(path, f"must be finite (got {raw!r})")
+    _check_range(value, raw, path, gt, ge, lt, le)
+    return value
+
+
+def _int(raw: Any, path: str, *, ge: int | None = None, le: int | None = None) -> int:
+    if isinstance(raw, bool) or not isinstance(raw, int):
+        _fail(path, f"must be an integer (got {_describe(raw)})")
+    _check_range(raw, raw, path, None, ge, None, le)
+    return raw
+
+
+def _str(raw: Any, path: str) -> str:
+    if not isinstance(raw, str):
+        _fail(path, f"must be a string (got {_describe(raw)})")
+    return raw
+
+
+_E = TypeVar("_E", bound=StrEnum)
+
+
+def _enum(raw: Any, path: str, cls: type[_E]) -> _E:
+    choices = ", ".join(f'"{member.value}"' for member in cls)
+    if not isinstance(raw, str):
+        _fail(path, f"must be one of: {choices} (got {_describe(raw)})")
+    try:
+        return cls(raw)
+    except ValueError:
+        _fail(path, f"must be one of: {choices} (got {raw!r})")
+
+
+def _vec2(raw: Any, path: str) -> Vec2:
+    if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
+        _fail(path, f"must be a pair of numbers [x, y] (got {_describe(raw)})")
+    return (_float(raw[0], f"{path}[0]"), _float(raw[1], f"{path}[1]"))
+
+
+def _array_of_tables(raw: Any, path: str) -> list[Mapping[Any, Any]]:
+    if isinstance(raw, str) or not isinstance(raw, Sequence):
+        _fail(path, f"must be an array of tables [[{path}]] (got {_describe(raw)})")
+    return [_as_table(item, f"{path}[{index}]") for index, item in enumerate(raw)]
+
+
+_SLOT_KEY = re.compile(r"[0-9]+")
+
+
+def _slot_key(key: Any, path: str) -> int:
+    if isinstance(key, int) and not isinstance(key, bool):
+        return key
+    if isinstance(key, str) and _SLOT_KEY.fullmatch(key):
+        return int(key)
+    _fail(path, f"slot keys must be vehicle ids (got {key!r})")
+
+
+def _parse(data: Mapping[str, Any]) -> Scenario:
+    top = _Table(
+        data,
+        "",
+        required=(
+            "name",
+            "timing",
+            "vehicle",
+            "weights",
+            "safety",
+            "reconfiguration",
+            "channels",
+            "target",
+            "vehicles",
+            "links",
+            "formations",
+        ),
+        optional=("description", "seed", "algorithm", "faults"),
+    )
+
+    name = _str(top["name"], "name")
+    if not name.strip():
+        _fail("name", f"must be a non-empty string (got {name!r})")
+    description = _str(top["description"], "description") if top.has("description") else ""
+    seed = _int(top["seed"], "seed", ge=0) if top.has("seed") else 0
+    algorithm = (
+        _enum(top["algorithm"], "algorithm", Algorithm)
+        if top.has("algorithm")
+        else Algorithm.RECONFIGURABLE
+    )
+
+    timing = _parse_timing(top["timing"])
+    vehicle = _parse_vehicle_params(top["vehicle"])
+    weights = _parse_weights(top["weights"])
+    safety = _parse_safety(top["safety"])
+    channels = _parse_channels(top["channels"], timing)
+    reconfiguration = _parse_reconfiguration(top["reconfiguration"], channels)
+    target = _parse_target(top["target"])
+    vehicles = _parse_vehicles(top["vehicles"], safety)
+    ids = {v.id for v in vehicles}
+    links = _parse_links(top["links"], ids)
+    formations = _parse_formations(top["formations"], ids)
+    faults = _parse_faults(top["faults"], ids, timing) if top.has("faults") else ()
+
+    return Scenario(
+        name=name,
+        description=description,
+        seed=seed,
+        algorithm=algorithm,
+        timing=timing,
+        vehicle=vehicle,
+        weights=weights,
+        safety=safety,
+        reconfiguration=reconfiguration,
+        channels=channels,
+        target=target,
+        vehicles=vehicles,
+        links=links,
+        formations=formations,
+        faults=faults,
+    )
+
+
+def _parse_timing(raw: Any) -> Timing:
+    t = _Table(raw, "timing", ("dt", "horizon", "duration"))
+    dt = _float(t["dt"], t.p("dt"), gt=0)
+    horizon = _int(t["horizon"], t.p("horizon"), ge=2, le=200)
+    duration = _float(t["duration"], t.p("duration"))
+    if duration < dt:
+        _fail(t.p("duration"), f"must be >= timing.dt = {_fmt(dt)} (got {t['duration']!r})")
+    return Timing(dt=dt, horizon=horizon, duration=duration)
+
+
+def _parse_vehicle_params(raw: Any) -> VehicleParams:
+    t = _Table(raw, "vehicle", ("damping", "u_max", "v_max"))
+    return VehicleParams(
+        damping=_float(t["damping"], t.p("damping"), ge=0),
+        u_max=_float(t["u_max"], t.p("u_max"), gt=0),
+        v_max=_float(t["v_max"], t.p("v_max"), gt=0),
+    )
+
+
+def _parse_weights(raw: Any) -> Weights:
+    keys = (
+        "q_position",
+        "q_velocity",
+        "r",
+        "s_position",
+        "s_velocity",
+        "slack_linear",
+        "slack_quadratic",
+    )
+    t = _Table(raw, "weights", keys)
+    values = {
+        key: _float(t[key], t.p(key), gt=0) if key == "r" else _float(t[key], t.p(key), ge=0)
+        for key in keys
+    }
+    return Weights(**values)
+
+
+def _parse_safety(raw: Any) -> Safety:
+    t = _Table(raw, "safety", ("d_min",))
+    return Safety(d_min=_float(t["d_min"], t.p("d_min"), gt=0))
+
+
+def _parse_channels(raw: Any, timing: Timing) -> Channels:
+    t = _Table(
+        raw,
+        "channels",
+        ("t_c", "fast_latency", "slow_latency"),
+        ("fast_jitter", "fast_loss", "slow_jitter", "slow_loss"),
+    )
+
+    def zero_default(key: str, lt: float | None = None) -> float:
+        return _float(t[key], t.p(key), ge=0, lt=lt) if t.has(key) else 0.0
+
+    t_c = _float(t["t_c"], t.p("t_c"), gt=0)
+    fast_latency = _float(t["fast_latency"], t.p("fast_latency"), ge=0)
+    if fast_latency >= timing.dt:
+        _fail(
+            t.p("fast_latency"),
+            f"must be < timing.dt = {_fmt(timing.dt)}: the fast channel's delay must be below"
+            f" one step (got {t['fast_latency']!r})",
+        )
+    return Channels(
+        t_c=t_c,
+        fast_latency=fast_latency,
+        fast_jitter=zero_default("fast_jitter"),
+        fast_loss=zero_default("fast_loss", lt=1),
+        slow_latency=_float(t["slow_latency"], t.p("slow_latency"), ge=0),
+        slow_jitter=zero_default("slow_jitter"),
+        slow_loss=zero_default("slow_loss", lt=1),
+    )
+
+
+def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
+    t = _Table(raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"))
+    mu = _float(t["mu"], t.p("mu"), gt=0)
+    recovery_hold = _float(t["recovery_hold"], t.p("recovery_hold"), ge=0)
+    lost_after = _float(t["lost_after"], t.p("lost_after"))
+    if lost_after <= channels.t_c:
+        _fail(
+            t.p("lost_after"),
+            f"must be > channels.t_c = {_fmt(channels.t_c)} (got {t['lost_after']!r})",
+        )
+    max_age = _int(t["max_age"], t.p("max_age"), ge=1)
+    return Reconfiguration(
+        mu=mu, recovery_hold=recovery_hold, lost_after=lost_after, max_age=max_age
+    )
+
+
+def _parse_target(raw: Any) -> Target:
+    t = _Table(raw, "target", ("position",), ("velocity",))
+    position = _vec2(t["position"], t.p("position"))
+    velocity = _vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
+    return Target(position=position, velocity=velocity)
+
+
+def _parse_vehicles(raw: Any, safety: Safety) -> tuple[VehicleInit, ...]:
+    entries = _array_of_tables(raw, "vehicles")
+    if not entries:
+        _fail("vehicles", "must define at least one vehicle (got an empty list)")
+    seen: dict[int, int] = {}
+    vehicles: list[VehicleInit] = []
+    for index, entry in enumerate(entries):
+        t = _Table(entry, f"vehicles[{index}]", ("id", "position"), ("velocity",))
+        vid = _int(t["id"], t.p("id"), ge=1)
+        if vid in seen:
+            _fail(t.p("id"), f"duplicate vehicle id {vid} (already used by vehicles[{seen[vid]}])")
+        seen[vid] = index
+        position = _vec2(t["position"], t.p("position"))
+        velocity = _vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
+        vehicles.append(VehicleInit(id=vid, position=position, velocity=velocity))
+    vehicles.sort(key=lambda v: v.id)
+    for a_index, a in enumerate(vehicles):
+        for b in vehicles[a_index + 1 :]:
+            distance = math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1])
+            if distance < safety.d_min:
+                _fail(
+                    "vehicles",
+                    f"vehicles {a.id} and {b.id} start {distance:.6g} m apart, closer than"
+                    f" safety.d_min = {_fmt(safety.d_min)} m",
+                )
+    return tuple(vehicles)
+
+
+def _parse_links(raw: Any, ids: set[int]) -> tuple[Link, ...]:
+    entries = _array_of_tables(raw, "links")
+    seen: dict[tuple[int, int], int] = {}
+    links: list[Link] = []
+    degree = dict.fromkeys(ids, 0)
+    for index, entry in enumerate(entries):
+        t = _Table(entry, f"links[{index}]", ("between",))
+        path = t.p("between")
+        between = t["between"]
+        if isinstance(between, str) or not isinstance(between, Sequence) or len(between) != 2:
+            _fail(path, f"must be a pair of vehicle ids [i, j] (got {_describe(between)})")
+        a = _int(between[0], f"{path}[0]")
+        b = _int(between[1], f"{path}[1]")
+        for vid in (a, b):
+            if vid not in ids:
+                _fail(path, f"vehicle {vid} is not defined")
+        if a == b:
+            _fail(path, f"a vehicle cannot be linked to itself (got [{a}, {b}])")
+        key = (min(a, b), max(a, b))
+        if key in seen:
+            _fail(
+                path,
+                f"duplicate link: vehicles {key[0]} and {key[1]} are already linked by"
+                f" links[{seen[key]}]",
+            )
+        seen[key] = index
+        links.append(Link(i=key[0], j=key[1]))
+        degree[a] += 1
+        degree[b] += 1
+    for vid in sorted(ids):
+        if degree[vid] < MIN_NEIGHBOURS:
+            noun = "neighbour" if degree[vid] == 1 else "neighbours"
+            _fail(
+                "links",
+                f"vehicle {vid} has {degree[vid]} {noun}; fault isolation needs at least"
+                f" {MIN_NEIGHBOURS} (paper III.A)",
+            )
+    return tuple(links)
+
+
+def _parse_formations(raw: Any, ids: set[int]) -> tuple[Formation, ...]:
+    entries = _array_of_tables(raw, "formations")
+    if not entries:
+        _fail("formations", "must define at least one formation (got an empty list)")
+    formations: list[Formation] = []
+    for index, entry in enumerate(entries):
+        t = _Table(entry, f"formations[{index}]", ("at", "slots"))
+        at = _float(t["at"], t.p("at"))
+        if index == 0 and at != 0.0:
+            _fail(t.p("at"), f"the first formation must be at 0 (got {t['at']!r})")
+        if formations and at <= formations[-1].at:
+            _fail(
+                t.p("at"),
+                f"must be > formations[{index - 1}].at = {_fmt(formations[-1].at)}: formations"
+                f" must be strictly increasing in time (got {t['at']!r})",
+            )
+        slots_path = t.p("slots")
+        slots: dict[int, Vec2] = {}
+        for key, value in _as_table(t["slots"], slots_path).items():
+            key_path = f"{slots_path}.{key}"
+            vid = _slot_key(key, key_path)
+            if vid not in ids:
+                _fail(key_path, f"vehicle {vid} is not defined")
+            if vid in slots:
+                _fail(key_path, f"duplicate slot for vehicle {vid}")
+            slots[vid] = _vec2(value, key_path)
+        missing = sorted(ids - slots.keys())
+        if missing:
+            noun = "vehicle" if len(missing) == 1 else "vehicles"
+            _fail(
+                slots_path,
+                f"missing {noun} {', '.join(map(str, missing))} (every vehicle needs exactly"
+                " one slot)",
+            )
+        formations.append(Formation(at=at, slots=tuple(sorted(slots.items()))))
+    return tuple(formations)
+
+
+def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, ...]:
+    events: list[FaultEvent] = []
+    for index, entry in enumerate(_array_of_tables(raw, "faults")):
+        t = _Table(
+            entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), ("latency", "loss")
+        )
+        at = _float(t["at"], t.p("at"))
+        if not 0.0 <= at <= timing.duration:
+            _fail(
+                t.p("at"),
+                f"must be in [0, timing.duration = {_fmt(timing.duration)}] (got {t['at']!r})",
+            )
+        vid = _int(t["vehicle"], t.p("vehicle"))
+        if vid not in ids:
+            _fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+        channel = _enum(t["channel"], t.p("channel"), Channel)
+        action = _enum(t["action"], t.p("action"), FaultAction)
+        if action is not FaultAction.DEGRADE:
+            for key in ("latency", "loss"):
+                if t.has(key):
+                    _fail(t.p(key), f'only allowed with action = "degrade" (got action "{action}")')
+        elif not t.has("latency") and not t.has("loss"):
+            _fail(t.path, 'action "degrade" needs latency and/or loss (got neither)')
+        latency = _float(t["latency"], t.p("latency"), ge=0) if t.has("latency") else None
+        loss = _float(t["loss"], t.p("loss"), ge=0, lt=1) if t.has("loss") else None
+        events.append(
+            FaultEvent(
+                at=at, vehicle=vid, channel=channel, action=action, latency=latency, loss=loss
+            )
+        )
+    events.sort(key=lambda e: e.at)
+    return tuple(events)

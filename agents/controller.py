@@ -43,6 +43,7 @@ class ControllerConfig:
     mu: float  # m/s^2 per replan per axis (19f)
     tail_length: int  # L, steps of faulty-neighbour tail prediction (<= H)
     algorithm: Algorithm
+    use_tube: bool = True  # ablation: False keeps rate limit and tails but drops the margins
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,7 +150,7 @@ class Controller:
             fallback_dir = x[:2] - pred[0, :2]
             fb = fallback_dir / max(float(np.linalg.norm(fallback_dir)), 1e-9)
             normals = np.where(dist > 1e-6, diff / np.maximum(dist, 1e-9), fb)
-            if j in tube_set:
+            if j in tube_set and c.use_tube:
                 h = self._tube.over_horizon(age, lost=j in s.lost)
                 margins = support(h, normals)
             else:

@@ -8,7 +8,6 @@ vehicle and the predictions of its neighbours' controllers agree to rounding.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,12 +54,11 @@ def zoh_axis(damping: float, dt: float) -> tuple[float, float, float, float]:
         raise ValueError(f"dt must be > 0 (got {dt})")
     if damping < 0:
         raise ValueError(f"damping must be >= 0 (got {damping})")
-    c = damping
-    if c * dt < 1e-8:
-        return dt, 1.0, dt * dt / 2.0, dt
-    e = math.exp(-c * dt)
-    a_pv = (1.0 - e) / c
-    return a_pv, e, dt / c - a_pv / c, a_pv
+    # exp([[Ac, Bc], [0, 0]] dt) of the axis (p, v | u): robust for every damping, where the
+    # closed form (dt/c - (1 - e^{-c dt})/c^2) cancels catastrophically for small c dt
+    M = np.array([[0.0, 1.0, 0.0], [0.0, -damping, 1.0], [0.0, 0.0, 0.0]]) * dt
+    E = scipy.linalg.expm(M)
+    return float(E[0, 1]), float(E[1, 1]), float(E[0, 2]), float(E[1, 2])
 
 
 def discretize(damping: float, dt: float, u_max: float, v_max: float) -> DiscreteModel:

@@ -89,6 +89,10 @@ class InMemoryBus:
         """Number of open subscriptions on the hub."""
         return len(self._subs)
 
+    def key_exprs(self) -> list[str]:
+        """Key expressions of the open subscriptions, in subscription order."""
+        return [sub.key_expr for sub in self._subs]
+
     def transport(self) -> InMemoryTransport:
         """A new endpoint on this hub."""
         return InMemoryTransport(self)

@@ -133,6 +133,7 @@ class Reconfiguration:
     recovery_hold: float  # s, >= 0: fast messages heard this long without gap -> recovered
     lost_after: float  # s, > channels.t_c: silent on both channels this long -> lost
     max_age: int  # steps, >= 1: plans older than this are never used
+    tube: bool = True  # ablation switch: False drops the tube margin (rate limit and tails stay)
 
 
 @dataclass(frozen=True, slots=True)
@@ -708,7 +709,9 @@ def _parse_channels(raw: Any, timing: Timing) -> Channels:
 
 
 def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
-    t = _Table(raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"))
+    t = _Table(
+        raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"), ("tube",)
+    )
     mu = _float(t["mu"], t.p("mu"), gt=0)
     recovery_hold = _float(t["recovery_hold"], t.p("recovery_hold"), ge=0)
     lost_after = _float(t["lost_after"], t.p("lost_after"))
@@ -718,8 +721,13 @@ def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
             f"must be > channels.t_c = {_fmt(channels.t_c)} (got {t['lost_after']!r})",
         )
     max_age = _int(t["max_age"], t.p("max_age"), ge=1)
+    tube = True
+    if t.has("tube"):
+        if not isinstance(t["tube"], bool):
+            _fail(t.p("tube"), f"must be true or false (got {_describe(t['tube'])})")
+        tube = t["tube"]
     return Reconfiguration(
-        mu=mu, recovery_hold=recovery_hold, lost_after=lost_after, max_age=max_age
+        mu=mu, recovery_hold=recovery_hold, lost_after=lost_after, max_age=max_age, tube=tube
     )
 
 

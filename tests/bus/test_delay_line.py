@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -30,7 +31,7 @@ delays = st.floats(min_value=0.0, max_value=3.0, allow_nan=False)
         ({"latency": 0.1, "loss": math.nan}, "loss"),
     ],
 )
-def test_bad_parameters_raise_naming_them(kwargs: dict[str, float], name: str) -> None:
+def test_bad_parameters_raise_naming_them(kwargs: dict[str, Any], name: str) -> None:
     with pytest.raises(ValueError, match=name):
         DelayLine(**kwargs)
 

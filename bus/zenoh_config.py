@@ -1,0 +1,244 @@
+"""The one place that builds Zenoh configurations for the fleet.
+
+Topology: one **router** (in the orchestrator process) listens on an explicit endpoint; every
+vehicle process opens a **client** session connected to it. Clients are the robust choice for
+~32 processes on one machine:
+
+* a client opens exactly one TCP connection (to the router) and listens on nothing, so the
+  number of sockets grows linearly with the fleet (a peer mesh would open ``n (n - 1) / 2``
+  connections and need a listen endpoint, i.e. a port, per vehicle);
+* discovery needs no scouting at all: the router's address is given explicitly, so multicast
+  scouting (UDP ``224.0.0.224``) and gossip are disabled in every config built here;
+* the price is one extra hop (client -> router -> client); on loopback that costs tens of
+  microseconds, far below the plan period.
+
+Configs are layered like zenoh-python's examples: start from ``zenoh.Config()`` (Zenoh's
+defaults) and ``insert_json5`` each setting of :func:`config_dict` on top. :func:`config_dict` is
+pure, so tests can assert on exactly what was inserted; :func:`effective_settings` reads the
+security-relevant settings back from a built config.
+
+Endpoints are validated: by default only ``tcp/127.0.0.1:<port>`` and ``tcp/localhost:<port>``
+(normalised to ``127.0.0.1``, so nothing ever binds to ``::1`` or a wildcard address) are
+accepted. ``allow_remote=True`` permits other hosts (``tcp``/``tls``/``quic``, including a
+wildcard listen address) for a multi-machine fleet; multicast addresses are always rejected and
+multicast scouting stays off regardless. Shared memory is disabled (separate processes exchange
+small plans; SHM adds a pool per process and a ``/dev/shm`` footprint for no gain here).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import random
+import re
+import socket
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import zenoh
+
+__all__ = [
+    "DEFAULT_CONNECT_TIMEOUT",
+    "PORT_RANGE",
+    "build_config",
+    "client_config",
+    "config_dict",
+    "effective_settings",
+    "free_port",
+    "loopback_endpoint",
+    "router_config",
+    "validate_endpoint",
+]
+
+PORT_RANGE = (20000, 32000)
+"""Ports :func:`free_port` picks from: below the kernel's ephemeral range (32768-60999), so a
+port chosen here cannot collide with the source port of some outgoing connection."""
+
+DEFAULT_CONNECT_TIMEOUT = 10.0
+"""Seconds a client keeps retrying to reach the router before ``zenoh.open`` fails."""
+
+_LOOPBACK_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1"}
+_LOOPBACK_RE = re.compile(r"tcp/(127\.0\.0\.1|localhost):([0-9]{1,5})")
+_REMOTE_RE = re.compile(r"(tcp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})")
+
+_MODES = ("router", "client")
+
+# The settings every config gets, whatever the mode (insert_json5 paths -> values).
+_BASE_SETTINGS: dict[str, Any] = {
+    "scouting/multicast/enabled": False,
+    "scouting/multicast/listen": False,
+    "scouting/gossip/enabled": False,
+    "transport/shared_memory/enabled": False,
+    "adminspace/enabled": False,
+}
+
+
+def _check_port(endpoint: str, text: str) -> int:
+    port = int(text)
+    if not 1 <= port <= 65535:
+        raise ValueError(f"endpoint {endpoint!r}: port must be in [1, 65535], got {port}")
+    return port
+
+
+def validate_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
+    """Return ``endpoint`` in canonical form, or raise ValueError.
+
+    Without ``allow_remote`` only ``tcp/127.0.0.1:<port>`` and ``tcp/localhost:<port>`` are
+    accepted, and ``localhost`` is rewritten to ``127.0.0.1``. With ``allow_remote``,
+    ``<tcp|tls|quic>/<host>:<port>`` with any host name, IPv4 or ``[IPv6]`` address is accepted,
+    except multicast addresses. Endpoint metadata (``?...``/``#...``) is never accepted.
+    """
+    if not isinstance(endpoint, str):
+        raise ValueError(f"endpoint must be a string, got {endpoint!r}")
+    m = _LOOPBACK_RE.fullmatch(endpoint)
+    if m is not None:
+        port = _check_port(endpoint, m.group(2))
+        return f"tcp/{_LOOPBACK_HOSTS[m.group(1)]}:{port}"
+    if not allow_remote:
+        raise ValueError(
+            f"endpoint {endpoint!r} is not tcp/127.0.0.1:<port> (pass allow_remote=True for a "
+            "multi-machine fleet)"
+        )
+    m = _REMOTE_RE.fullmatch(endpoint)
+    if m is None:
+        raise ValueError(f"endpoint {endpoint!r} is not <tcp|tls|quic>/<host>:<port>")
+    proto, host, port_text = m.groups()
+    port = _check_port(endpoint, port_text)
+    try:
+        addr = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        addr = None  # a host name
+    if addr is not None and addr.is_multicast:
+        raise ValueError(f"endpoint {endpoint!r}: multicast addresses are not allowed")
+    return f"{proto}/{host}:{port}"
+
+
+def _endpoints(what: str, endpoints: Sequence[str], allow_remote: bool) -> list[str]:
+    if isinstance(endpoints, str):
+        raise ValueError(f"{what} endpoints must be a sequence of strings, not one string")
+    return [validate_endpoint(e, allow_remote=allow_remote) for e in endpoints]
+
+
+def config_dict(
+    mode: str,
+    *,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    allow_remote: bool = False,
+    connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+) -> dict[str, Any]:
+    """The settings (``insert_json5`` path -> JSON value) a config of ``mode`` gets.
+
+    ``mode`` is ``"router"`` (needs at least one ``listen`` endpoint; ``connect`` may name other
+    routers of a multi-machine fleet) or ``"client"`` (needs at least one ``connect`` endpoint
+    and listens on nothing). Pure: no Zenoh object is created. Raises ValueError for an invalid
+    mode or endpoint (see :func:`validate_endpoint`).
+    """
+    if mode not in _MODES:
+        raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
+    listen_eps = _endpoints("listen", listen, allow_remote)
+    connect_eps = _endpoints("connect", connect, allow_remote)
+    if not (isinstance(connect_timeout, int | float) and 0 < connect_timeout < 1e6):
+        raise ValueError(f"connect_timeout must be > 0 seconds, got {connect_timeout!r}")
+    settings: dict[str, Any] = {"mode": mode, **_BASE_SETTINGS}
+    if mode == "router":
+        if not listen_eps:
+            raise ValueError("a router needs at least one listen endpoint")
+        settings["listen/endpoints"] = listen_eps
+        settings["listen/exit_on_failure"] = True  # a port already taken fails zenoh.open
+        settings["connect/endpoints"] = connect_eps
+    else:
+        if listen_eps:
+            raise ValueError("a client does not listen")
+        if not connect_eps:
+            raise ValueError("a client needs at least one connect endpoint")
+        settings["listen/endpoints"] = []
+        settings["connect/endpoints"] = connect_eps
+        # Retry quickly until the router is up (vehicles may start before it accepts), then
+        # fail zenoh.open instead of running disconnected.
+        settings["connect/timeout_ms"] = round(connect_timeout * 1000)
+        settings["connect/exit_on_failure"] = True
+        settings["connect/retry"] = {
+            "period_init_ms": 50,
+            "period_max_ms": 500,
+            "period_increase_factor": 2,
+        }
+    return settings
+
+
+def build_config(settings: Mapping[str, Any]) -> zenoh.Config:
+    """A ``zenoh.Config``: Zenoh's defaults with each of ``settings`` inserted on top."""
+    config = zenoh.Config()
+    for path, value in settings.items():
+        config.insert_json5(path, json.dumps(value))
+    return config
+
+
+def router_config(
+    listen: Sequence[str],
+    *,
+    connect: Sequence[str] = (),
+    allow_remote: bool = False,
+) -> zenoh.Config:
+    """Config of the fleet's router: listens on ``listen`` (``connect``: other routers, for a
+    multi-machine fleet), no scouting, no shared memory."""
+    return build_config(
+        config_dict("router", listen=listen, connect=connect, allow_remote=allow_remote)
+    )
+
+
+def client_config(
+    connect: Sequence[str],
+    *,
+    allow_remote: bool = False,
+    connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+) -> zenoh.Config:
+    """Config of a vehicle (or any other participant): a client connected to the router at
+    ``connect``, listening on nothing, no scouting, no shared memory. ``zenoh.open`` retries for
+    up to ``connect_timeout`` seconds, then fails."""
+    return build_config(
+        config_dict(
+            "client", connect=connect, allow_remote=allow_remote, connect_timeout=connect_timeout
+        )
+    )
+
+
+def effective_settings(config: zenoh.Config) -> dict[str, Any]:
+    """The security-relevant settings of a built config, read back from it: ``mode``,
+    ``listen/endpoints``, ``connect/endpoints``, ``scouting/multicast/enabled``,
+    ``scouting/gossip/enabled``, ``transport/shared_memory/enabled``."""
+    keys = (
+        "mode",
+        "listen/endpoints",
+        "connect/endpoints",
+        "scouting/multicast/enabled",
+        "scouting/gossip/enabled",
+        "transport/shared_memory/enabled",
+    )
+    return {key: json.loads(config.get_json(key)) for key in keys}
+
+
+def free_port(host: str = "127.0.0.1", *, attempts: int = 200) -> int:
+    """A TCP port in :data:`PORT_RANGE` that nothing is bound to on ``host`` right now.
+
+    Only a hint (someone may take it before it is used): callers should retry with another port
+    if binding fails. Raises RuntimeError if no free port is found in ``attempts`` tries.
+    """
+    low, high = PORT_RANGE
+    rng = random.Random()
+    for _ in range(attempts):
+        port = rng.randint(low, high)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((host, port))
+            except OSError:
+                continue
+        return port
+    raise RuntimeError(f"no free TCP port found on {host} in {PORT_RANGE}")
+
+
+def loopback_endpoint(port: int) -> str:
+    """``tcp/127.0.0.1:<port>``."""
+    if isinstance(port, bool) or not isinstance(port, int):
+        raise ValueError(f"port must be an int, got {port!r}")
+    return validate_endpoint(f"tcp/127.0.0.1:{port}")

@@ -1,0 +1,224 @@
+"""The ``fleet`` command line.
+
+::
+
+    fleet sim SCENARIO [--algorithm naive|reconfigurable] [--no-faults] [--seed N] [--out DIR]
+    fleet compare SCENARIO [--out DIR]
+    fleet check SCENARIO...
+
+Each subcommand is one :class:`Command` (a function adding its arguments and a function running
+it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
+
+Exit codes: 0 when the run completed, whatever its safety verdict; 2 for an invalid scenario
+(one line on stderr, ``error: <file>: <dotted.path>: <reason>``) and for usage errors; 1 when a
+result file cannot be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.text import Text
+
+from orchestrator.scenario import Algorithm, Scenario, ScenarioError, load_scenario
+
+__all__ = ["COMMANDS", "Command", "build_parser", "main"]
+
+EXIT_OK = 0
+EXIT_IO = 1
+EXIT_INVALID = 2
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """One subcommand: ``configure`` adds its arguments, ``run`` executes it and returns the
+    exit code (it may raise :class:`ScenarioError`, reported by :func:`main`)."""
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace, Console], int]
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})")
+    return value
+
+
+def _fmt(value: float | None, unit: str = "m") -> str:
+    return "–" if value is None else f"{value:.3f} {unit}"
+
+
+# ---- sim --------------------------------------------------------------------------------------
+
+
+def _configure_sim(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario TOML file")
+    p.add_argument(
+        "--algorithm",
+        choices=[a.value for a in Algorithm],
+        help="override the scenario's algorithm (naive = paper Alg. 1, reconfigurable = Alg. 2)",
+    )
+    p.add_argument("--no-faults", action="store_true", help="drop the fault script")
+    p.add_argument("--seed", type=_seed, help="override the scenario's seed")
+    p.add_argument("--out", type=Path, help="run folder (default: runs/sim/<scenario name>)")
+
+
+def _sim_variant(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    if args.algorithm is not None:
+        scenario = scenario.with_algorithm(args.algorithm)
+    if args.no_faults:
+        scenario = scenario.without_faults()
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    return scenario
+
+
+def _print_summary(console: Console, summary: dict[str, Any], out: Path) -> None:
+    d_min = summary["d_min"]
+    min_distance = summary["min_distance"]
+    safe = min_distance is not None and min_distance >= d_min
+    faults = "with faults" if summary["faults"] else "no faults"
+    console.print(
+        Text.assemble(
+            (summary["scenario"], "bold"),
+            f"  {summary['algorithm']}, {faults}, seed {summary['seed']},"
+            f" {summary['steps']} steps of {summary['dt']:g} s",
+        )
+    )
+    console.print(
+        Text.assemble(
+            "min distance ",
+            (_fmt(min_distance), "bold green" if safe else "bold red"),
+            f" (d_min {d_min:g} m, {'safe' if safe else 'VIOLATED'}), ",
+            f"steps below d_min: {summary['steps_below_d_min']}",
+        )
+    )
+    console.print(
+        f"formation error: RMS {_fmt(summary['formation_error_rms'])},"
+        f" final {_fmt(summary['formation_error_final'])}"
+    )
+    detections = summary["detections"]
+    if detections:
+        parts = []
+        for d in detections:
+            who = f"{d['vehicle']}" if d["vehicle"] != d["suspect"] else f"{d['vehicle']} (own)"
+            seen = "missed" if d["latency_s"] is None else f"{d['latency_s']:.2f} s"
+            parts.append(f"{who} of {d['suspect']} at {d['injected_at']:g} s: {seen}")
+        console.print("detections: " + "; ".join(parts))
+    console.print(
+        f"QP failures {summary['qp_failures']}, fallback steps {summary['fallback_steps']}"
+    )
+    console.print(f"results: {out}")
+
+
+def _run_sim(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.plot import plot_run
+    from orchestrator.results import write_run
+    from orchestrator.sim import run_sim
+
+    scenario = _sim_variant(load_scenario(args.scenario), args)
+    out = args.out if args.out is not None else Path("runs") / "sim" / scenario.name
+    record = run_sim(scenario)
+    summary = write_run(record, out)
+    plot_run(record, out / "distances.png")
+    _print_summary(console, summary, out)
+    return EXIT_OK
+
+
+# ---- compare ----------------------------------------------------------------------------------
+
+
+def _configure_compare(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario TOML file (with a fault script)")
+    p.add_argument("--out", type=Path, help="output folder (default: runs/compare/<name>)")
+
+
+def _run_compare(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.compare import compare, render_compare_table
+
+    scenario = load_scenario(args.scenario)
+    out = args.out if args.out is not None else Path("runs") / "compare" / scenario.name
+    result = compare(scenario, out)
+    console.print(render_compare_table(result))
+    console.print(f"results: {out}")
+    return EXIT_OK
+
+
+# ---- check ------------------------------------------------------------------------------------
+
+
+def _configure_check(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenarios", type=Path, nargs="+", metavar="SCENARIO", help="TOML files")
+
+
+def _run_check(args: argparse.Namespace, console: Console) -> int:
+    status = EXIT_OK
+    for path in args.scenarios:
+        try:
+            scenario = load_scenario(path)
+        except ScenarioError as exc:
+            _error(str(exc))
+            status = EXIT_INVALID
+            continue
+        console.print(f"ok: {scenario.name}", highlight=False)
+    return status
+
+
+# ---- registry ---------------------------------------------------------------------------------
+
+COMMANDS: dict[str, Command] = {
+    c.name: c
+    for c in (
+        Command("sim", "run a scenario in simulated time", _configure_sim, _run_sim),
+        Command(
+            "compare",
+            "the paper's three cases (fault-free, Alg. 1, Alg. 2) on identical conditions",
+            _configure_compare,
+            _run_compare,
+        ),
+        Command("check", "validate scenario files", _configure_check, _run_check),
+        # "live" (real processes over Zenoh) is registered here by the lead.
+    )
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fleet",
+        description="DRHC vehicle fleet under communication failures: simulate, compare, check.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS.values():
+        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        command.configure(p)
+    return parser
+
+
+def _error(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``fleet`` and ``python -m orchestrator``; returns the exit code."""
+    args = build_parser().parse_args(None if argv is None else list(argv))
+    console = Console(highlight=False)
+    try:
+        return COMMANDS[args.command].run(args, console)
+    except ScenarioError as exc:
+        _error(str(exc))
+        return EXIT_INVALID
+    except OSError as exc:
+        _error(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "))
+        return EXIT_IO

@@ -140,7 +140,8 @@ class Controller:
         terms = []
         for i, j in enumerate(c.neighbours):
             plan = s.plans.get(j)
-            if plan is None:
+            if plan is None or not np.all(np.isfinite(plan.states)):
+                # the codec rejects non-finite payloads; this guards the solver regardless
                 terms.append(_inactive(H))
                 continue
             age = s.k - plan.step

@@ -46,7 +46,9 @@ from agents.dynamics import NU, NX, DiscreteModel
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 INF = np.inf
-_OFF = 1e9  # m: the bound of an unused collision row (PIQP warns on infinite ones)
+_OFF = 1e3  # m: how far below its row value an unused collision row's bound sits. Finite
+# because PIQP warns about rows infinite on both sides; moderate because a huge slack hurts its
+# interior-point scaling (1e9 made it hit max_iter).
 
 
 @dataclass(frozen=True, slots=True)
@@ -402,6 +404,7 @@ class DrhcQp:
         H, w = self.H, self.weights
         if len(data.neighbours) != self.N:
             raise ValueError(f"expected {self.N} neighbours, got {len(data.neighbours)}")
+        _require_finite(data)
         A = self.model.A
         self.b_eq[:NX] = A @ data.x0
         self.x_l[self.iu : self.ix] = data.u_lower.ravel()
@@ -417,8 +420,10 @@ class DrhcQp:
         for j, nb in enumerate(data.neighbours):
             rows = slice(j * H, (j + 1) * H)
             if not nb.active:
-                g[self._g_p[j]] = nb.normals.ravel() * 0.0 + 1.0
-                self.h_l[rows] = -_OFF
+                unit_x = np.zeros((H, 2))
+                unit_x[:, 0] = 1.0
+                g[self._g_p[j]] = unit_x.ravel()
+                self.h_l[rows] = data.x0[0] - _OFF
                 if j in self._g_y:
                     g[self._g_y[j][0]] = 0.0
                 continue
@@ -546,3 +551,17 @@ class DrhcQp:
         self.update(data)
         result = self.solve(data.x0)
         return result, time.perf_counter() - t0
+
+
+def _require_finite(data: QpData) -> None:
+    """No non-finite value may reach the solver: fail loudly instead."""
+    arrays = [data.x0, data.target, data.u_lower, data.u_upper]
+    for nb in data.neighbours:
+        if nb.active:
+            arrays += [nb.predicted, nb.offset, nb.normals, nb.margins]
+            if nb.tail_start is not None:
+                arrays.append(nb.tail_start)
+            if nb.tail_target is not None:
+                arrays.append(nb.tail_target)
+    if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(data.d_min):
+        raise ValueError("non-finite QP data: refusing to hand it to the solver")

@@ -42,10 +42,12 @@ SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_triangl
 TAIL_LENGTH = 10  # L, steps
 TAIL_AGE = 5  # a, steps: age of the faulty neighbour's plan
 RATE = 0.3  # m/s^2: the input box is the previous solution +- RATE (Problem 3)
-RING = 5.0  # m: neighbour slots around ours
+RING = 5.5  # m: neighbour slots around ours, once the formation has closed
+RING_START = 9.0  # m: the ring's radius at the start
+RING_CLOSE = 8.0  # s: the ring closes linearly from RING_START to RING over this time
 WOBBLE = 0.6  # m: amplitude of the neighbours' slow motion around their slots
 WOBBLE_PERIOD = 6.0  # s
-START = np.array([-14.0, 1.0, 0.0, 0.0])  # our initial state relative to our slot (m, m/s)
+START = np.array([0.0, -3.0, 1.0, 0.0])  # our initial state (m, m/s), the slot is at the origin
 REF_VELOCITY = np.array([1.0, 0.0])  # m/s
 
 
@@ -95,29 +97,44 @@ def default_cases(horizons: Sequence[int] = (20, 50), counts: Sequence[int] = (2
 
 
 class _Scene:
-    """Analytic trajectories: the reference point, our slot and the neighbours'."""
+    """Analytic trajectories relative to the reference point (our slot is at the point itself):
+    the neighbours' slots on a ring closing from ``RING_START`` to ``RING`` m, plus a wobble."""
 
     def __init__(self, n_neighbours: int, dt: float) -> None:
         self.dt = dt
-        angles = math.pi + 2.0 * math.pi * np.arange(n_neighbours) / n_neighbours
-        self.slots = RING * np.column_stack([np.cos(angles), np.sin(angles)])  # rel. to ours
+        self.angles = (
+            math.pi / 2
+            + math.pi / n_neighbours
+            + 2 * math.pi * np.arange(n_neighbours) / n_neighbours
+        )
         self.phases = 1.3 * np.arange(n_neighbours)
         self.omega = 2.0 * math.pi / WOBBLE_PERIOD
 
     def reference(self, steps: FloatArray) -> FloatArray:
-        """Our target states at absolute steps (n,): slot at the moving reference point."""
+        """Our target states at absolute steps (n,): our slot at the moving reference point."""
         t = steps[:, None] * self.dt
         out = np.empty((steps.size, NX))
         out[:, :2] = REF_VELOCITY * t
         out[:, 2:] = REF_VELOCITY
         return out
 
+    def _ring(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Ring radius (m) and its rate (m/s) at times ``t``."""
+        frac = np.clip(1.0 - t / RING_CLOSE, 0.0, 1.0)
+        rate = np.where(t < RING_CLOSE, -(RING_START - RING) / RING_CLOSE, 0.0)
+        return RING + (RING_START - RING) * frac, rate
+
+    def slot(self, j: int, steps: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Neighbour ``j``'s slot offset from ours (n, 2) and its rate (n, 2)."""
+        radius, rate = self._ring(steps * self.dt)
+        u = np.array([math.cos(self.angles[j]), math.sin(self.angles[j])])
+        return radius[:, None] * u, rate[:, None] * u
+
     def neighbour(self, j: int, steps: FloatArray) -> FloatArray:
         """Neighbour ``j``'s true states at absolute steps (n,)."""
         t = steps * self.dt
         w, ph = self.omega, self.phases[j]
-        out = self.reference(steps)
-        out[:, :2] += self.slots[j]
+        out = self.neighbour_target(j, steps)
         out[:, 0] += WOBBLE * np.sin(w * t + ph)
         out[:, 1] += WOBBLE * np.cos(w * t + ph)
         out[:, 2] += WOBBLE * w * np.cos(w * t + ph)
@@ -125,8 +142,11 @@ class _Scene:
         return out
 
     def neighbour_target(self, j: int, steps: FloatArray) -> FloatArray:
+        """Neighbour ``j``'s target states (its slot) at absolute steps (n,)."""
         out = self.reference(steps)
-        out[:, :2] += self.slots[j]
+        pos, vel = self.slot(j, steps)
+        out[:, :2] += pos
+        out[:, 2:] += vel
         return out
 
 
@@ -157,7 +177,6 @@ def run_case(
     qp = DrhcQp(model, weights, structure)
     tube = Tube(model, H, np.full(2, RATE))
     scene = _Scene(N, model.dt)
-    offsets = [np.array([-s[0], -s[1], 0.0, 0.0]) for s in scene.slots]  # x_me - x_j
     x = START.copy()
     prev_states: FloatArray | None = None
     prev_inputs: FloatArray | None = None
@@ -179,7 +198,9 @@ def run_case(
             pred = align(model, plan, age, H)
             normals = _normals(own_prev, pred, x)
             margins = support(tube.over_horizon(age), normals) if faulty else np.zeros(H)
-            term = NeighbourTerm(pred, offsets[j], normals, margins)
+            slot, _ = scene.slot(j, np.array([float(k)]))
+            offset = np.array([-slot[0, 0], -slot[0, 1], 0.0, 0.0])  # desired x_me - x_j
+            term = NeighbourTerm(pred, offset, normals, margins)
             if faulty:
                 term.tail_age = age
                 term.tail_start = plan[H]
@@ -252,7 +273,9 @@ def table_rows(results: Sequence[CaseResult]) -> list[list[str]]:
         gap = r.max_gap
         rows.append(
             [
-                "Problem 1" if r.case.problem == "P1" else f"Problem 3 (L={TAIL_LENGTH}, a={TAIL_AGE})",
+                "Problem 1"
+                if r.case.problem == "P1"
+                else f"Problem 3 (L={TAIL_LENGTH}, a={TAIL_AGE})",
                 str(r.case.horizon),
                 str(r.case.n_neighbours),
                 ms(median(r.step_s)),

@@ -68,6 +68,9 @@ _BASE_SETTINGS: dict[str, Any] = {
     "scouting/multicast/enabled": False,
     "scouting/multicast/listen": False,
     "scouting/gossip/enabled": False,
+    # Nothing is scouted, so do not wait for scouting: zenoh.open of a router otherwise sleeps
+    # for the default delay (500 ms).
+    "scouting/delay": 0,
     "transport/shared_memory/enabled": False,
     "adminspace/enabled": False,
 }

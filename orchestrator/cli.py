@@ -109,14 +109,13 @@ def _print_summary(console: Console, summary: dict[str, Any], out: Path) -> None
         f"formation error: RMS {_fmt(summary['formation_error_rms'])},"
         f" final {_fmt(summary['formation_error_final'])}"
     )
-    detections = summary["detections"]
-    if detections:
-        parts = []
-        for d in detections:
-            who = f"{d['vehicle']}" if d["vehicle"] != d["suspect"] else f"{d['vehicle']} (own)"
-            seen = "missed" if d["latency_s"] is None else f"{d['latency_s']:.2f} s"
-            parts.append(f"{who} of {d['suspect']} at {d['injected_at']:g} s: {seen}")
-        console.print("detections: " + "; ".join(parts))
+    groups: dict[tuple[int, float], list[str]] = {}
+    for d in summary["detections"]:
+        who = f"{d['vehicle']} (own)" if d["vehicle"] == d["suspect"] else f"{d['vehicle']}"
+        seen = "missed" if d["latency_s"] is None else f"in {d['latency_s']:.2f} s"
+        groups.setdefault((d["suspect"], d["injected_at"]), []).append(f"{who} {seen}")
+    for (suspect, at), parts in groups.items():
+        console.print(f"fault of {suspect} at {at:g} s detected by: " + ", ".join(parts))
     console.print(
         f"QP failures {summary['qp_failures']}, fallback steps {summary['fallback_steps']}"
     )

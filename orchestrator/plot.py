@@ -89,9 +89,7 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
     links = set(scenario.edges)
     panels = _panels(cases, scenario)
     total_pairs = len(pair_order(scenario))
-    fault_times = sorted(
-        {ev.at for record in cases.values() for ev in record.scenario.faults}
-    )
+    fault_times = sorted({ev.at for record in cases.values() for ev in record.scenario.faults})
     command_times = [f.at for f in scenario.formations[1:]]
 
     rows, cols = _grid(len(panels))
@@ -145,7 +143,9 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
     )
     shown = "" if len(panels) == total_pairs else f" ({len(panels)} of {total_pairs} pairs)"
     fig.suptitle(
-        f"{scenario.name}: inter-vehicle distances{shown}, d_min = {d_min:g} m", fontsize=13, fontweight="bold"
+        f"{scenario.name}: inter-vehicle distances{shown}, d_min = {d_min:g} m",
+        fontsize=13,
+        fontweight="bold",
     )
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.93))
     path = Path(path)

@@ -1,0 +1,463 @@
+"""A :class:`bus.transport.Transport` over Eclipse Zenoh (one ``zenoh.Session`` per transport).
+
+Configs come from :mod:`bus.zenoh_config` (the only other module importing zenoh): the
+orchestrator opens :meth:`ZenohTransport.router`, every vehicle :meth:`ZenohTransport.client`.
+
+Publishing
+    One Zenoh publisher per key, declared on first use and cached (declaring per message costs
+    a round of declarations). Publishers are *express* (sent at once, not batched: lowest
+    latency) and reliable. Congestion control is DROP by default: if the TX queue towards the
+    router stays full, a sample is dropped rather than blocking the caller, which is right for
+    plans (the next plan supersedes a lost one, and the channel layer already models loss).
+    Keys matching one of ``blocking_keys`` (e.g. the orchestrator's control keys) use BLOCK
+    instead, so they are never dropped under congestion (the publisher waits for the queue).
+    Zenoh delivers to subscriptions of the publishing session too, like :mod:`bus.memory`.
+
+Subscribing
+    The Zenoh callback converts the sample to ``(str(key), bytes(payload))`` and calls the
+    handler on the subscriber's callback thread (zenoh-python runs Python callbacks on a
+    dedicated thread per subscriber, so samples of one subscription arrive in order). Handlers
+    must not block and must not call into the transport. An exception raised by a handler is
+    caught, counted (:meth:`ZenohTransport.stats`) and logged once per subscription; it never
+    reaches Zenoh's thread. After :meth:`ZenohSubscription.close` returns, its handler is not
+    running and is not called again (unless close is called from inside the handler itself).
+
+Delivery is asynchronous: a subscription becomes effective once its declaration has reached the
+router and the publishing session, which takes a moment. :meth:`ZenohTransport.wait_for_subscribers`
+waits (with a deadline) until a publisher on a key has a matching subscriber.
+
+Liveliness
+    :meth:`ZenohTransport.declare_liveliness` announces a key while the token (or the session)
+    lives; :meth:`ZenohTransport.subscribe_liveliness` reports ``(key, alive)`` changes,
+    including tokens that already exist when it subscribes. A token disappears at once when it
+    is undeclared or its session closes, and after the session lease (10 s by default) when the
+    process dies without closing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import zenoh
+
+from bus.keys import is_valid_key, is_valid_key_expr, key_expr_matches
+from bus.transport import Handler, Transport
+from bus.zenoh_config import (
+    DEFAULT_CONNECT_TIMEOUT,
+    client_config,
+    free_port,
+    loopback_endpoint,
+    router_config,
+)
+
+__all__ = [
+    "LivelinessHandler",
+    "ZenohLivelinessToken",
+    "ZenohStats",
+    "ZenohSubscription",
+    "ZenohTransport",
+]
+
+_log = logging.getLogger(__name__)
+
+LivelinessHandler = Callable[[str, bool], None]
+"""Called with (key, alive) when a matching liveliness token appears (True) or goes (False)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohStats:
+    """Counters of one :class:`ZenohTransport` (cumulative since it was opened).
+
+    ``published``: samples handed to Zenoh by :meth:`ZenohTransport.publish`; ``delivered``:
+    handler calls (data and liveliness subscriptions; including calls that raised);
+    ``handler_errors``: handler calls that raised; ``publishers``: publishers declared (one per
+    distinct key published to).
+    """
+
+    published: int = 0
+    delivered: int = 0
+    handler_errors: int = 0
+    publishers: int = 0
+
+
+class ZenohSubscription:
+    """A data or liveliness subscription of a :class:`ZenohTransport`."""
+
+    __slots__ = (
+        "_convert",
+        "_deliver",
+        "_error_logged",
+        "_lock",
+        "_open",
+        "_subscriber",
+        "_transport",
+        "key_expr",
+    )
+
+    def __init__(
+        self,
+        transport: ZenohTransport,
+        key_expr: str,
+        deliver: Callable[[zenoh.Sample], None],
+    ) -> None:
+        self._transport = transport
+        self.key_expr = key_expr
+        self._deliver = deliver
+        self._lock = threading.RLock()
+        self._open = True
+        self._error_logged = False
+        self._subscriber: Any = None  # zenoh.Subscriber, set once declared
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on zenoh-python's callback thread: never raises, never calls into Zenoh.
+        try:
+            with self._lock:
+                if not self._open:
+                    return
+                try:
+                    self._deliver(sample)
+                except Exception:
+                    self._transport._count(delivered=1, errors=1)
+                    if not self._error_logged:
+                        self._error_logged = True
+                        _log.exception(
+                            "handler of subscription %r raised (further errors only counted)",
+                            self.key_expr,
+                        )
+                else:
+                    self._transport._count(delivered=1)
+        except BaseException:  # pragma: no cover - last resort, keep Zenoh's thread alive
+            _log.exception("unexpected error in Zenoh callback of %r", self.key_expr)
+
+    def close(self) -> None:
+        """Stop delivery (idempotent). When it returns, the handler is not running and is not
+        called again (unless close is called from inside the handler)."""
+        with self._lock:
+            if not self._open:
+                return
+            self._open = False
+        self._transport._forget(self)
+        _undeclare(self._subscriber)
+
+    def __repr__(self) -> str:
+        state = "open" if self._open else "closed"
+        return f"<ZenohSubscription {self.key_expr!r} {state}>"
+
+
+class ZenohLivelinessToken:
+    """A liveliness token: the key is announced as alive until :meth:`undeclare` (alias
+    :meth:`close`) or until the transport closes."""
+
+    __slots__ = ("_lock", "_token", "_transport", "key")
+
+    def __init__(self, transport: ZenohTransport, key: str, token: Any) -> None:
+        self._transport = transport
+        self.key = key
+        self._token: Any = token
+        self._lock = threading.Lock()
+
+    @property
+    def is_alive(self) -> bool:
+        return self._token is not None
+
+    def undeclare(self) -> None:
+        """Withdraw the token (idempotent)."""
+        with self._lock:
+            token, self._token = self._token, None
+        if token is not None:
+            self._transport._forget(self)
+            _undeclare(token)
+
+    close = undeclare
+
+    def __repr__(self) -> str:
+        state = "alive" if self.is_alive else "undeclared"
+        return f"<ZenohLivelinessToken {self.key!r} {state}>"
+
+
+def _undeclare(entity: Any) -> None:
+    if entity is None:
+        return
+    try:
+        entity.undeclare()
+    except zenoh.ZError:  # already gone with its session
+        _log.debug("undeclare of %r failed", entity, exc_info=True)
+
+
+def _canonical_expr(key_expr: str) -> str:
+    return str(zenoh.KeyExpr.autocanonize(key_expr))
+
+
+class ZenohTransport:
+    """A Transport over one Zenoh session; see the module docstring for the semantics.
+
+    ``config`` comes from :mod:`bus.zenoh_config`. ``blocking_keys``: key expressions whose
+    publishers use congestion control BLOCK instead of DROP. Thread-safe.
+    """
+
+    def __init__(self, config: zenoh.Config, *, blocking_keys: Sequence[str] = ()) -> None:
+        if isinstance(blocking_keys, str):
+            raise ValueError("blocking_keys must be a sequence of key expressions")
+        for expr in blocking_keys:
+            if not is_valid_key_expr(expr):
+                raise ValueError(f"invalid key expression {expr!r} in blocking_keys")
+        self._blocking_keys = tuple(blocking_keys)
+        self._listen = tuple(json.loads(config.get_json("listen/endpoints")) or ())
+        self._lock = threading.Lock()
+        self._publishers: dict[str, Any] = {}  # key -> zenoh.Publisher
+        self._subs: set[ZenohSubscription] = set()
+        self._tokens: set[ZenohLivelinessToken] = set()
+        self._published = 0
+        self._delivered = 0
+        self._errors = 0
+        self._closed = False
+        self._session = zenoh.open(config)
+
+    # -- opening -------------------------------------------------------------------------------
+
+    @classmethod
+    def open(cls, config: zenoh.Config, *, blocking_keys: Sequence[str] = ()) -> ZenohTransport:
+        """Same as the constructor."""
+        return cls(config, blocking_keys=blocking_keys)
+
+    @classmethod
+    def router(
+        cls,
+        listen: Sequence[str] | None = None,
+        *,
+        connect: Sequence[str] = (),
+        allow_remote: bool = False,
+        blocking_keys: Sequence[str] = (),
+        attempts: int = 5,
+    ) -> ZenohTransport:
+        """A router session listening on ``listen``; if None, on ``tcp/127.0.0.1:<port>`` with a
+        free port from :func:`bus.zenoh_config.free_port` (retried up to ``attempts`` times if
+        the port is taken in the meantime). Its endpoints are :attr:`listen_endpoints`."""
+        if listen is not None:
+            config = router_config(listen, connect=connect, allow_remote=allow_remote)
+            return cls(config, blocking_keys=blocking_keys)
+        for attempt in range(attempts):
+            config = router_config(
+                [loopback_endpoint(free_port())], connect=connect, allow_remote=allow_remote
+            )
+            try:
+                return cls(config, blocking_keys=blocking_keys)
+            except zenoh.ZError:
+                if attempt == attempts - 1:
+                    raise
+                _log.debug("router could not listen, trying another port", exc_info=True)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    @classmethod
+    def client(
+        cls,
+        connect: Sequence[str],
+        *,
+        allow_remote: bool = False,
+        blocking_keys: Sequence[str] = (),
+        connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+    ) -> ZenohTransport:
+        """A client session connected to the router at ``connect`` (waits up to
+        ``connect_timeout`` s for it; raises ``zenoh.ZError`` if it cannot connect)."""
+        config = client_config(connect, allow_remote=allow_remote, connect_timeout=connect_timeout)
+        return cls(config, blocking_keys=blocking_keys)
+
+    @property
+    def listen_endpoints(self) -> tuple[str, ...]:
+        """The endpoints this session listens on (empty for a client)."""
+        return self._listen
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    # -- Transport -----------------------------------------------------------------------------
+
+    def publish(self, key: str, payload: bytes) -> None:
+        """Send ``payload`` to every subscription matching ``key`` (asynchronously). Raises
+        RuntimeError after :meth:`close`, ValueError for an invalid key."""
+        if self._closed:
+            raise RuntimeError("transport is closed")
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self._publisher(key)
+        try:
+            publisher.put(payload if type(payload) is bytes else bytes(payload))
+        except zenoh.ZError as exc:
+            if self._closed:
+                raise RuntimeError("transport is closed") from exc
+            raise
+        with self._lock:
+            self._published += 1
+
+    def _publisher(self, key: str) -> Any:
+        if not is_valid_key(key):
+            raise ValueError(f"invalid key {key!r}")
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("transport is closed")
+            publisher = self._publishers.get(key)
+            if publisher is None:
+                blocking = any(key_expr_matches(e, key) for e in self._blocking_keys)
+                publisher = self._session.declare_publisher(
+                    key,
+                    congestion_control=(
+                        zenoh.CongestionControl.BLOCK if blocking else zenoh.CongestionControl.DROP
+                    ),
+                    express=True,
+                )
+                self._publishers[key] = publisher
+            return publisher
+
+    def subscribe(self, key_expr: str, handler: Handler) -> ZenohSubscription:
+        """Call ``handler(key, payload)`` for every sample matching ``key_expr`` published after
+        the subscription has propagated. Raises RuntimeError after :meth:`close`, ValueError
+        for an invalid key expression."""
+
+        def deliver(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                handler(str(sample.key_expr), sample.payload.to_bytes())
+
+        return self._subscribe(key_expr, deliver, liveliness=False)
+
+    def _subscribe(
+        self,
+        key_expr: str,
+        deliver: Callable[[zenoh.Sample], None],
+        *,
+        liveliness: bool,
+    ) -> ZenohSubscription:
+        if not is_valid_key_expr(key_expr):
+            raise ValueError(f"invalid key expression {key_expr!r}")
+        canonical = _canonical_expr(key_expr)
+        sub = ZenohSubscription(self, key_expr, deliver)
+        if self._closed:
+            raise RuntimeError("transport is closed")
+        # Declared without holding the lock: the callback (which counts under the lock) may
+        # run before the declaration returns, e.g. for liveliness history.
+        try:
+            if liveliness:
+                sub._subscriber = self._session.liveliness().declare_subscriber(
+                    canonical, sub._on_sample, history=True
+                )
+            else:
+                sub._subscriber = self._session.declare_subscriber(canonical, sub._on_sample)
+        except zenoh.ZError as exc:
+            if self._closed:
+                raise RuntimeError("transport is closed") from exc
+            raise
+        with self._lock:
+            if not self._closed:
+                self._subs.add(sub)
+                return sub
+        sub.close()  # the transport closed while declaring
+        raise RuntimeError("transport is closed")
+
+    def close(self) -> None:
+        """Undeclare every subscription, token and publisher and close the session; later
+        publish/subscribe raise RuntimeError. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            subs, self._subs = list(self._subs), set()
+            tokens, self._tokens = list(self._tokens), set()
+            publishers = list(self._publishers.values())
+        for sub in subs:
+            sub.close()
+        for token in tokens:
+            token.undeclare()
+        for publisher in publishers:
+            _undeclare(publisher)
+        self._session.close()  # type: ignore[no-untyped-call]
+
+    def __enter__(self) -> ZenohTransport:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    # -- liveliness ----------------------------------------------------------------------------
+
+    def declare_liveliness(self, key: str) -> ZenohLivelinessToken:
+        """Announce ``key`` as alive until the returned token is undeclared or the transport
+        closes. Raises RuntimeError after :meth:`close`, ValueError for an invalid key."""
+        if not is_valid_key(key):
+            raise ValueError(f"invalid key {key!r}")
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("transport is closed")
+            token = ZenohLivelinessToken(self, key, self._session.liveliness().declare_token(key))
+            self._tokens.add(token)
+        return token
+
+    def subscribe_liveliness(
+        self, key_expr: str, on_change: LivelinessHandler
+    ) -> ZenohSubscription:
+        """Call ``on_change(key, alive)`` whenever a liveliness token matching ``key_expr``
+        appears (``alive=True``, also for tokens that exist already) or disappears
+        (``alive=False``). Same threading and error rules as :meth:`subscribe`."""
+
+        def deliver(sample: zenoh.Sample) -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        return self._subscribe(key_expr, deliver, liveliness=True)
+
+    # -- introspection -------------------------------------------------------------------------
+
+    def wait_for_subscribers(self, key: str, timeout: float = 10.0) -> bool:
+        """Wait up to ``timeout`` s until some subscription (of any session, this one included)
+        matches ``key``; True if one does. Declares (and caches) the publisher of ``key``."""
+        publisher = self._publisher(key)
+        matched = threading.Event()
+
+        def on_status(status: zenoh.MatchingStatus) -> None:
+            if status.matching:
+                matched.set()
+
+        listener = publisher.declare_matching_listener(on_status)
+        try:
+            return bool(publisher.matching_status) or matched.wait(timeout)
+        finally:
+            _undeclare(listener)
+
+    def stats(self) -> ZenohStats:
+        """A snapshot of the counters."""
+        with self._lock:
+            return ZenohStats(
+                published=self._published,
+                delivered=self._delivered,
+                handler_errors=self._errors,
+                publishers=len(self._publishers),
+            )
+
+    def _count(self, *, delivered: int = 0, errors: int = 0) -> None:
+        with self._lock:
+            self._delivered += delivered
+            self._errors += errors
+
+    def _forget(self, entity: ZenohSubscription | ZenohLivelinessToken) -> None:
+        with self._lock:
+            if isinstance(entity, ZenohSubscription):
+                self._subs.discard(entity)
+            else:
+                self._tokens.discard(entity)
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else "open"
+        return f"<ZenohTransport {state} listen={list(self._listen)}>"
+
+
+if TYPE_CHECKING:  # static check that ZenohTransport implements the protocol
+
+    def _check(t: ZenohTransport) -> Transport:
+        return t

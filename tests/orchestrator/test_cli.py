@@ -1,0 +1,181 @@
+"""Tests for the ``fleet`` command line (orchestrator/cli.py)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from orchestrator.cli import COMMANDS, main
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "scenarios" / "paper_triangle.toml"
+
+
+def paper_text() -> str:
+    return PAPER.read_text(encoding="utf-8")
+
+
+def write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def edit(old: str, new: str) -> str:
+    text = paper_text()
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    """The paper triangle cut to 3 s."""
+    return write(tmp_path, edit("duration = 12.0", "duration = 3.0"), "tiny.toml")
+
+
+def test_registry_has_the_subcommands() -> None:
+    assert {"sim", "compare", "check"} <= set(COMMANDS)
+
+
+def test_sim(tmp_path: Path, tiny: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert main(["sim", str(tiny), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "min distance" in printed
+    assert "formation error" in printed
+    assert "detected by" in printed
+    assert str(out) in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 30 and summary["algorithm"] == "reconfigurable"
+    assert summary["faults"] is True
+    assert (out / "telemetry.jsonl").is_file() and (out / "timing.json").is_file()
+
+
+def test_sim_options_and_default_folder(
+    tmp_path: Path, tiny: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    argv = ["sim", str(tiny), "--algorithm", "naive", "--no-faults", "--seed", "5"]
+    assert main(argv) == 0
+    summary = json.loads((tmp_path / "runs/sim/paper_triangle/summary.json").read_text())
+    assert summary["algorithm"] == "naive"
+    assert summary["faults"] is False
+    assert summary["seed"] == 5
+    assert summary["detections"] == []
+
+
+def test_sim_exits_zero_whatever_the_verdict(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The paper's Algorithm 1 under the fault breaks d_min; the run still completes.
+    argv = ["sim", str(PAPER), "--algorithm", "naive", "--out", str(tmp_path / "run")]
+    assert main(argv) == 0
+    assert "VIOLATED" in capsys.readouterr().out
+
+
+def test_check(tmp_path: Path, tiny: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(PAPER), str(tiny)]) == 0
+    assert capsys.readouterr().out.splitlines() == ["ok: paper_triangle", "ok: paper_triangle"]
+
+
+def check_rejects(path: Path, key: str, capsys: pytest.CaptureFixture[str]) -> str:
+    assert main(["check", str(path)]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith(f"error: {path}: {key}: "), lines[0]
+    assert "Traceback" not in captured.err
+    # The runners report the same way.
+    assert main(["sim", str(path), "--out", str(path.parent / "never")]) == 2
+    assert capsys.readouterr().err.strip() == lines[0]
+    assert not (path.parent / "never").exists()
+    return lines[0]
+
+
+def test_unknown_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, edit("horizon = 20", "horizon = 20\ndtt = 0.1"))
+    line = check_rejects(path, "timing.dtt", capsys)
+    assert "unknown key" in line
+
+
+def test_vehicle_with_one_neighbour(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, edit("[[links]]\nbetween = [1, 3]\n", ""))
+    line = check_rejects(path, "links", capsys)
+    assert "1 neighbour" in line
+
+
+def test_negative_dt(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, edit("dt = 0.1", "dt = -0.1"))
+    line = check_rejects(path, "timing.dt", capsys)
+    assert "must be > 0" in line
+
+
+def test_link_to_missing_vehicle(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write(tmp_path, edit("between = [2, 3]", "between = [2, 7]"))
+    line = check_rejects(path, r"links[1].between", capsys)
+    assert "vehicle 7 is not defined" in line
+
+
+def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(tmp_path / "nope.toml")]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {tmp_path / 'nope.toml'}: <file>: ")
+
+
+def test_check_reports_every_file(
+    tmp_path: Path, tiny: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = write(tmp_path, edit("dt = 0.1", "dt = -0.1"), "bad.toml")
+    assert main(["check", str(bad), str(tiny)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.strip() == "ok: paper_triangle"
+    assert "timing.dt" in captured.err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        [],
+        ["fly"],
+        ["sim"],
+        ["sim", "x.toml", "--algorithm", "greedy"],
+        ["sim", "x", "--seed", "-1"],
+    ],
+)
+def test_usage_errors(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert "usage:" in capsys.readouterr().err
+
+
+def test_entry_point_subprocess() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "check", str(PAPER)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "ok: paper_triangle"
+
+
+def test_console_script() -> None:
+    script = Path(sys.executable).parent / "fleet"
+    if not script.exists():
+        pytest.skip("the fleet console script is not installed in this environment")
+    result = subprocess.run(
+        [str(script), "check", "scenarios/paper_triangle.toml"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "ok: paper_triangle"

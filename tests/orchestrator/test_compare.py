@@ -1,0 +1,146 @@
+"""The paper's three cases (orchestrator/compare.py): the verdicts of Figure 4."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import importlib.util
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rich.console import Console
+from rich.text import Text
+
+from orchestrator.compare import (
+    CASES,
+    case_scenarios,
+    compare,
+    compare_records,
+    render_compare_table,
+    run_cases,
+    slug,
+)
+from orchestrator.results import formation_error_series
+from orchestrator.scenario import Algorithm, load_scenario
+from orchestrator.sim import RunRecord
+
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
+HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
+
+
+@pytest.fixture(scope="module")
+def records() -> dict[str, RunRecord]:
+    return run_cases(load_scenario(PAPER))
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("compare")
+
+
+@pytest.fixture(scope="module")
+def result(records: dict[str, RunRecord], out: Path) -> dict[str, Any]:
+    return compare_records(records, out)
+
+
+def test_case_scenarios_differ_only_in_algorithm_and_faults() -> None:
+    scenario = load_scenario(PAPER)
+    cases = case_scenarios(scenario)
+    assert tuple(cases) == CASES
+    assert cases["fault-free"].faults == ()
+    assert cases["fault-free"].algorithm is Algorithm.RECONFIGURABLE
+    assert cases["algorithm 1"].algorithm is Algorithm.NAIVE
+    assert cases["algorithm 2"].algorithm is Algorithm.RECONFIGURABLE
+    for case in ("algorithm 1", "algorithm 2"):
+        assert cases[case].faults == scenario.faults != ()
+    for case in cases.values():
+        assert dataclasses.replace(case, algorithm=scenario.algorithm, faults=scenario.faults) == (
+            scenario
+        )
+
+
+def test_fault_free_is_safe_and_converges(result: dict[str, Any]) -> None:
+    case = result["cases"]["fault-free"]
+    assert case["min_distance"] >= 4.0
+    assert case["steps_below_d_min"] == 0
+    assert case["formation_error_final"] < 0.1
+    assert case["detections"] == []
+    assert result["verdicts"]["fault-free"] is True
+
+
+def test_algorithm_1_violates_d_min(result: dict[str, Any]) -> None:
+    case = result["cases"]["algorithm 1"]
+    assert case["min_distance"] < 4.0
+    assert case["steps_below_d_min"] > 0
+    assert result["verdicts"]["algorithm 1"] is False
+
+
+def test_algorithm_2_is_safe_loose_and_converging(
+    result: dict[str, Any], records: dict[str, RunRecord]
+) -> None:
+    case = result["cases"]["algorithm 2"]
+    free = result["cases"]["fault-free"]
+    assert case["min_distance"] >= 4.0
+    assert case["steps_below_d_min"] == 0
+    assert result["verdicts"]["algorithm 2"] is True
+    # Loose: a larger formation error than fault-free...
+    assert case["formation_error_rms"] > free["formation_error_rms"]
+    # ... but converging: smaller at the end than at mid-run.
+    errors = formation_error_series(records["algorithm 2"]).max(axis=1)
+    mid = errors[len(errors) // 2]
+    assert case["formation_error_final"] == pytest.approx(float(errors[-1]), abs=1e-6)
+    assert case["formation_error_final"] < mid
+    # Every involved vehicle noticed the fault.
+    assert {d["vehicle"] for d in case["detections"]} == {1, 2, 3}
+    assert all(d["latency_s"] is not None for d in case["detections"])
+
+
+def test_files_written(result: dict[str, Any], out: Path) -> None:
+    on_disk = json.loads((out / "compare.json").read_text())
+    assert on_disk == result
+    assert on_disk["case_order"] == list(CASES)
+    for label in CASES:
+        folder = out / slug(label)
+        for name in ("summary.json", "timing.json", "telemetry.jsonl"):
+            assert (folder / name).is_file(), folder / name
+        summary = json.loads((folder / "summary.json").read_text())
+        for key, value in result["cases"][label].items():
+            if key in summary:
+                assert summary[key] == value
+    assert set(result["verdicts"]) == set(CASES)
+
+
+@pytest.mark.skipif(not HAVE_MATPLOTLIB, reason="matplotlib not installed")
+def test_plot_written(result: dict[str, Any], out: Path) -> None:
+    png = out / "distances.png"
+    assert result["plot"] == "distances.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.stat().st_size > 20_000
+
+
+def test_render_compare_table(result: dict[str, Any]) -> None:
+    table = render_compare_table(result)
+    assert table.row_count == 3
+    assert list(table.columns[0].cells) == list(CASES)
+    styles = {}
+    for label, cell in zip(CASES, table.columns[1].cells, strict=True):
+        assert isinstance(cell, Text)
+        styles[label] = cell.style
+    assert styles == {"fault-free": "green", "algorithm 1": "red", "algorithm 2": "green"}
+    console = Console(width=80, record=True, file=io.StringIO())
+    console.print(table)
+    text = console.export_text()
+    assert "algorithm 1" in text
+    assert f"{result['cases']['algorithm 1']['min_distance']:.3f}" in text
+    assert max(len(line) for line in text.splitlines()) <= 80
+
+
+def test_compare_end_to_end(tmp_path: Path) -> None:
+    s = load_scenario(PAPER)
+    short = dataclasses.replace(s, timing=dataclasses.replace(s.timing, duration=2.0))
+    result = compare(short, tmp_path)
+    assert result["case_order"] == list(CASES)
+    assert (tmp_path / "compare.json").is_file()
+    assert all((tmp_path / slug(label) / "summary.json").is_file() for label in CASES)

@@ -171,7 +171,7 @@ class DrhcQp:
         H, N, L = structure.horizon, structure.n_neighbours, structure.tail_length
         if H < 2:
             raise ValueError(f"horizon must be >= 2 (got {H})")
-        if structure.tails and not 1 <= L:
+        if structure.tails and not L >= 1:
             raise ValueError("tail neighbours need tail_length >= 1")
         if any(not 0 <= f < N for f in structure.tails):
             raise ValueError(f"tail index out of range: {structure.tails}")
@@ -322,7 +322,7 @@ class DrhcQp:
         v[self._p_x] = np.concatenate([np.tile(run, H - 1), term])
         v[self._p_s] = 2.0 * w.slack_quadratic
         S2 = 2.0 * np.diag(w.S)
-        for slot, f in enumerate(self.structure.tails):
+        for slot, _f in enumerate(self.structure.tails):
             pv, py, pc, pairs = self._p_tail[slot]
             v[pv] = np.tile(2.0 * np.diag(w.R), self.L)
             a = ages[slot] if 1 <= ages[slot] <= self.L else 0

@@ -70,6 +70,7 @@ class CaseResult:
     step_s: list[float] = field(default_factory=list)  # update + solve wall time per step
     piqp_solve_s: list[float] = field(default_factory=list)  # PIQP's own update + solve time
     ref_s: list[float] = field(default_factory=list)  # Clarabel setup + solve wall time
+    step_solved: list[bool] = field(default_factory=list)  # PIQP solved, per timed step
     gaps: list[float] = field(default_factory=list)  # relative objective gap, both solved
     piqp_solved: int = 0
     ref_solved: int = 0
@@ -78,6 +79,13 @@ class CaseResult:
     @property
     def max_gap(self) -> float:
         return max(self.gaps) if self.gaps else float("nan")
+
+    def solved_only(self) -> tuple[list[float], list[float]]:
+        """PIQP step and reference times of the timed steps PIQP solved."""
+        keep = self.step_solved
+        steps = [t for t, ok in zip(self.step_s, keep, strict=True) if ok]
+        refs = [t for t, ok in zip(self.ref_s, keep, strict=False) if ok]
+        return steps, refs
 
     @property
     def ratio(self) -> float:
@@ -225,6 +233,7 @@ def run_case(
         if k >= warmup:
             result.step_s.append(wall)
             result.piqp_solve_s.append(res.solve_time)
+            result.step_solved.append(piqp_solved)
         if reference:
             ref = solve_reference(qp.matrices())
             result.ref_solved += ref.solved
@@ -256,14 +265,14 @@ COLUMNS = (
     "problem",
     "H",
     "N",
-    "PIQP step median (ms)",
-    "PIQP step p99 (ms)",
-    "PIQP solve median (ms)",
-    "reference median (ms)",
-    "reference p99 (ms)",
-    "ratio ref/PIQP",
-    "max objective gap",
-    "solved PIQP/ref",
+    "PIQP step\nmedian ms",
+    "PIQP step\np99 ms",
+    "PIQP solve\nmedian ms",
+    "ref\nmedian ms",
+    "ref\np99 ms",
+    "ratio\nref/PIQP",
+    "max obj.\ngap",
+    "solved\nPIQP/ref/steps",
 )
 
 
@@ -285,7 +294,7 @@ def table_rows(results: Sequence[CaseResult]) -> list[list[str]]:
                 ms(p99(r.ref_s)),
                 f"{r.ratio:.2f}" if r.ref_s else "n/a",
                 f"{gap:.1e}" if np.isfinite(gap) else "n/a",
-                f"{r.piqp_solved}/{r.ref_solved} of {r.steps}",
+                f"{r.piqp_solved}/{r.ref_solved}/{r.steps}",
             ]
         )
     return rows
@@ -295,8 +304,9 @@ def controller_table(results: Sequence[CaseResult]) -> Table:
     steps = results[0].steps if results else 0
     warmup = results[0].warmup if results else 0
     table = Table(
-        title=f"1. Per-step controller QP: PIQP vs Clarabel ({steps} closed-loop steps, "
-        f"first {warmup} excluded from timings)",
+        title=f"1. Per-step controller QP, PIQP vs reference (Clarabel): {steps} closed-loop "
+        f"steps, first {warmup} not timed; Problem 3: tail L={TAIL_LENGTH} at age {TAIL_AGE}, "
+        f"input box = previous +- {RATE}",
         title_justify="left",
     )
     for i, name in enumerate(COLUMNS):
@@ -304,3 +314,19 @@ def controller_table(results: Sequence[CaseResult]) -> Table:
     for row in table_rows(results):
         table.add_row(*row)
     return table
+
+
+def unsolved_notes(results: Sequence[CaseResult]) -> list[str]:
+    """One line per case with steps PIQP did not solve: the statuses, and the medians over the
+    solved steps only (the table's timings include the unsolved steps)."""
+    notes = []
+    for r in results:
+        if r.piqp_solved == r.steps:
+            continue
+        statuses = ", ".join(f"{k} {v}" for k, v in sorted(r.statuses.items()))
+        steps, refs = r.solved_only()
+        notes.append(
+            f"{r.case.label}: {statuses}; solved steps only: PIQP step median "
+            f"{ms(median(steps))} ms, reference median {ms(median(refs))} ms"
+        )
+    return notes

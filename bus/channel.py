@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import heapq
 import math
+import numbers
+import operator
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -41,18 +43,16 @@ class ChannelParams:
     loss: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("latency", "jitter"):
+        for name in ("latency", "jitter", "loss"):
             value = getattr(self, name)
-            if not (
-                isinstance(value, int | float)
-                and not isinstance(value, bool)
-                and math.isfinite(value)
-                and value >= 0.0
-            ):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+        for name in ("latency", "jitter"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0 (seconds), got {value!r}")
-        loss = self.loss
-        if isinstance(loss, bool) or not isinstance(loss, int | float) or not 0.0 <= loss <= 1.0:
-            raise ValueError(f"loss must be a probability in [0, 1], got {loss!r}")
+        if not 0.0 <= float(self.loss) <= 1.0:
+            raise ValueError(f"loss must be a probability in [0, 1], got {self.loss!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +142,8 @@ class DualChannel:
         clock: Callable[[], float],
         rng: np.random.Generator,
     ) -> None:
-        neighbour_ids = tuple(dict.fromkeys(neighbours))
+        me = operator.index(me)
+        neighbour_ids = tuple(dict.fromkeys(operator.index(n) for n in neighbours))
         if len(neighbour_ids) != len(neighbours):
             raise ValueError(f"neighbours contains duplicates: {list(neighbours)}")
         if me in neighbour_ids:

@@ -39,6 +39,7 @@ with the payload. Call ``.copy()`` to get a writeable array. Round trips are bit
 from __future__ import annotations
 
 import math
+import numbers
 import operator
 import re
 from collections.abc import Callable, Mapping
@@ -170,81 +171,115 @@ _E = TypeVar("_E")
 # encode
 
 
-def _array_bytes(arr: FloatArray) -> tuple[bytes, list[int]]:
-    a = np.ascontiguousarray(arr, dtype=_LE_F64)
+def _array(arr: FloatArray) -> tuple[bytes, list[int]]:
+    a = np.asarray(arr)
+    if a.dtype.kind not in "fiu":  # no bool, complex, object or string arrays
+        raise TypeError(f"expected a real array, got dtype {a.dtype}")
+    a = np.ascontiguousarray(a, dtype=_LE_F64)
     return a.tobytes(), [int(d) for d in a.shape]
 
 
-def _ints(values: Any) -> list[int]:
-    return [operator.index(v) for v in values]
+def _int(value: int) -> int:
+    if isinstance(value, bool | np.bool_):
+        raise TypeError(f"expected an int, got {value!r}")
+    return operator.index(value)  # TypeError for floats, strings, None...
+
+
+def _float(value: float) -> float:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"expected a real number, got {value!r}")
+    return float(value)
+
+
+def _opt_float(value: float | None) -> float | None:
+    return None if value is None else _float(value)
+
+
+def _bool(value: bool) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"expected a bool, got {value!r}")
+    return bool(value)
+
+
+def _str(value: str) -> str:
+    if not isinstance(value, str):
+        raise TypeError(f"expected a str, got {value!r}")
+    return str.__str__(value)  # a plain str, also for str subclasses
 
 
 def encode(msg: Message) -> bytes:
-    """Serialize ``msg``. Numpy scalars are accepted wherever a Python number is expected.
+    """Serialize ``msg``. Numpy scalars are accepted wherever a Python number or bool is
+    expected, and arrays of any float dtype, byte order or memory layout.
 
-    Encoding does not check value ranges or shapes: :func:`decode` is the single validator, so
-    ``decode(encode(msg))`` is how a sender can check a message. Raises TypeError for an object
-    that is not one of the message types (or has values msgpack cannot represent).
+    Encoding checks types, not value ranges or shapes: :func:`decode` is the single validator,
+    so ``decode(encode(msg))`` is how a sender can check a message. Raises TypeError for an
+    object that is not one of the message types or a field of the wrong type (or an int beyond
+    64 bits), ValueError for a bad enum value.
     """
     wire: dict[str, Any]
     if isinstance(msg, PlanMsg):
-        x, xs = _array_bytes(msg.states)
-        u, us = _array_bytes(msg.inputs)
+        x, xs = _array(msg.states)
+        u, us = _array(msg.inputs)
         wire = {
             "v": SCHEMA_VERSION,
             "k": _KIND_PLAN,
-            "s": operator.index(msg.sender),
-            "b": operator.index(msg.boot),
-            "q": operator.index(msg.seq),
-            "n": operator.index(msg.step),
-            "t": float(msg.sent_at),
+            "s": _int(msg.sender),
+            "b": _int(msg.boot),
+            "q": _int(msg.seq),
+            "n": _int(msg.step),
+            "t": _float(msg.sent_at),
             "x": x,
             "xs": xs,
             "u": u,
             "us": us,
             "m": VehicleMode(msg.mode).value,
-            "r": bool(msg.rate_limited),
+            "r": _bool(msg.rate_limited),
         }
     elif isinstance(msg, TelemetryMsg):
-        x, xs = _array_bytes(msg.state)
-        a, as_ = _array_bytes(msg.applied)
+        x, xs = _array(msg.state)
+        a, as_ = _array(msg.applied)
         wire = {
             "v": SCHEMA_VERSION,
             "k": _KIND_TELE,
-            "s": operator.index(msg.sender),
-            "b": operator.index(msg.boot),
-            "n": operator.index(msg.step),
-            "t": float(msg.t),
+            "s": _int(msg.sender),
+            "b": _int(msg.boot),
+            "n": _int(msg.step),
+            "t": _float(msg.t),
             "x": x,
             "xs": xs,
             "a": a,
             "as": as_,
             "m": VehicleMode(msg.mode).value,
-            "fn": _ints(msg.faulty_neighbours),
-            "ln": _ints(msg.lost_neighbours),
-            "ia": {str(operator.index(k)): operator.index(v) for k, v in msg.info_age.items()},
-            "ms": float(msg.solve_ms),
-            "qs": str(msg.qp_status),
-            "fo": bool(msg.fast_ok),
-            "so": bool(msg.slow_ok),
-            "dm": operator.index(msg.deadline_misses),
-            "qf": operator.index(msg.qp_failures),
-            "sl": float(msg.step_late_ms),
-            "c": {str(k): operator.index(v) for k, v in msg.counters.items()},
+            "fn": [_int(v) for v in msg.faulty_neighbours],
+            "ln": [_int(v) for v in msg.lost_neighbours],
+            "ia": {str(_int(k)): _int(v) for k, v in msg.info_age.items()},
+            "ms": _float(msg.solve_ms),
+            "qs": _str(msg.qp_status),
+            "fo": _bool(msg.fast_ok),
+            "so": _bool(msg.slow_ok),
+            "dm": _int(msg.deadline_misses),
+            "qf": _int(msg.qp_failures),
+            "sl": _float(msg.step_late_ms),
+            "c": {_str(k): _int(v) for k, v in msg.counters.items()},
         }
     elif isinstance(msg, StartMsg):
-        wire = {"v": SCHEMA_VERSION, "k": _KIND_START, "e": float(msg.epoch), "id": str(msg.run_id)}
+        wire = {
+            "v": SCHEMA_VERSION,
+            "k": _KIND_START,
+            "e": _float(msg.epoch),
+            "id": _str(msg.run_id),
+        }
     elif isinstance(msg, StopMsg):
-        wire = {"v": SCHEMA_VERSION, "k": _KIND_STOP, "r": str(msg.reason)}
+        wire = {"v": SCHEMA_VERSION, "k": _KIND_STOP, "r": _str(msg.reason)}
     elif isinstance(msg, FaultCmd):
         wire = {
             "v": SCHEMA_VERSION,
             "k": _KIND_FAULT,
-            "i": operator.index(msg.vehicle),
+            "i": _int(msg.vehicle),
             "ch": Channel(msg.channel).value,
             "a": FaultAction(msg.action).value,
-            "lat": None if msg.latency is None else float(msg.latency),
-            "loss": None if msg.loss is None else float(msg.loss),
+            "lat": _opt_float(msg.latency),
+            "loss": _opt_float(msg.loss),
         }
     else:
         raise TypeError(f"not a bus message: {type(msg).__name__}")
@@ -252,8 +287,8 @@ def encode(msg: Message) -> bytes:
         packed = msgpack.packb(wire, use_bin_type=True, use_single_float=False, strict_types=True)
     except (OverflowError, ValueError) as exc:  # e.g. an int beyond 64 bits
         raise TypeError(f"cannot encode {type(msg).__name__}: {exc}") from exc
-    assert isinstance(packed, bytes)
-    return packed
+    result: bytes = packed
+    return result
 
 
 # ---------------------------------------------------------------------------------------------

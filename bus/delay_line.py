@@ -8,6 +8,7 @@ owner (e.g. :class:`bus.channel.DualChannel`) guards it with a lock.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import deque
 from typing import Generic, TypeVar
 
@@ -19,7 +20,7 @@ T = TypeVar("T")
 
 
 def _check_non_negative(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a number, got {value!r}")
     if not (math.isfinite(value) and value >= 0.0):
         raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
@@ -27,7 +28,7 @@ def _check_non_negative(name: str, value: float) -> float:
 
 
 def _check_probability(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a number, got {value!r}")
     if not 0.0 <= value <= 1.0:  # also rejects NaN
         raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
@@ -97,11 +98,11 @@ class DelayLine(Generic[T]):
     def push(self, item: T, now: float) -> bool:
         """Offer ``item`` at time ``now`` (s). Returns False if the link lost it, True if it is
         queued for release."""
-        if isinstance(now, bool) or not isinstance(now, int | float) or not math.isfinite(now):
+        if isinstance(now, bool) or not isinstance(now, numbers.Real) or not math.isfinite(now):
             raise ValueError(f"now must be a finite number, got {now!r}")
         if self._loss > 0.0 and self._rng.random() < self._loss:
             return False
-        release = now + self._latency
+        release = float(now) + self._latency
         if self._jitter > 0.0:
             release += float(self._rng.uniform(0.0, self._jitter))
         release = max(release, self._last_release)

@@ -18,7 +18,9 @@ supported here.
 
 from __future__ import annotations
 
+import operator
 import re
+from collections.abc import Callable, Sequence
 
 from bus.messages import Channel
 
@@ -27,6 +29,7 @@ __all__ = [
     "KeyBuilder",
     "is_valid_key",
     "is_valid_key_expr",
+    "key_expr_matcher",
     "key_expr_matches",
 ]
 
@@ -44,11 +47,16 @@ def _check_name(what: str, value: str) -> None:
 
 
 def _check_vehicle(vehicle: int) -> int:
-    if isinstance(vehicle, bool) or not isinstance(vehicle, int):
+    """The id as a plain int (numpy integers are accepted); ValueError if it is not one."""
+    if isinstance(vehicle, bool):
         raise ValueError(f"vehicle id must be an int, got {vehicle!r}")
-    if not 0 <= vehicle <= MAX_VEHICLE_ID:
-        raise ValueError(f"vehicle id must be in [0, {MAX_VEHICLE_ID}], got {vehicle}")
-    return vehicle
+    try:
+        value = operator.index(vehicle)
+    except TypeError:
+        raise ValueError(f"vehicle id must be an int, got {vehicle!r}") from None
+    if not 0 <= value <= MAX_VEHICLE_ID:
+        raise ValueError(f"vehicle id must be in [0, {MAX_VEHICLE_ID}], got {value}")
+    return value
 
 
 def _parse_id(chunk: str) -> int | None:
@@ -164,6 +172,26 @@ def is_valid_key_expr(expr: str) -> bool:
     return all(c in ("*", "**") or not _FORBIDDEN_KEY_CHARS.intersection(c) for c in chunks)
 
 
+def _match_chunks(expr: Sequence[str], key: Sequence[str]) -> bool:
+    n = len(key)
+    # reach[j]: the expression chunks consumed so far can match exactly key[:j].
+    reach = [True] + [False] * n
+    for chunk in expr:
+        nxt = [False] * (n + 1)
+        if chunk == "**":
+            seen = False
+            for j in range(n + 1):
+                seen = seen or reach[j]
+                nxt[j] = seen
+        else:
+            for j in range(1, n + 1):
+                nxt[j] = reach[j - 1] and (chunk == "*" or chunk == key[j - 1])
+        reach = nxt
+        if not any(reach):
+            return False
+    return reach[n]
+
+
 def key_expr_matches(expr: str, key: str) -> bool:
     """Whether the concrete ``key`` is matched by the key expression ``expr`` (Zenoh semantics).
 
@@ -177,21 +205,26 @@ def key_expr_matches(expr: str, key: str) -> bool:
         raise ValueError(f"invalid key expression {expr!r}")
     if not is_valid_key(key):
         raise ValueError(f"invalid key {key!r}")
-    key_chunks = key.split("/")
-    n = len(key_chunks)
-    # reach[j]: the expression chunks consumed so far can match exactly key_chunks[:j].
-    reach = [True] + [False] * n
-    for chunk in expr.split("/"):
-        nxt = [False] * (n + 1)
-        if chunk == "**":
-            seen = False
-            for j in range(n + 1):
-                seen = seen or reach[j]
-                nxt[j] = seen
-        else:
-            for j in range(1, n + 1):
-                nxt[j] = reach[j - 1] and (chunk == "*" or chunk == key_chunks[j - 1])
-        reach = nxt
-        if not any(reach):
-            return False
-    return reach[n]
+    return _match_chunks(expr.split("/"), key.split("/"))
+
+
+def key_expr_matcher(expr: str) -> Callable[[str], bool]:
+    """A fast predicate equivalent to ``lambda key: key_expr_matches(expr, key)`` for keys that
+    are already known to be valid (the key is not validated again). Raises ValueError if
+    ``expr`` is not a valid key expression."""
+    if not is_valid_key_expr(expr):
+        raise ValueError(f"invalid key expression {expr!r}")
+    chunks = tuple(expr.split("/"))
+    if "*" not in expr:
+        return expr.__eq__
+    if "**" not in chunks:
+        width = len(chunks)
+
+        def one_per_chunk(key: str) -> bool:
+            parts = key.split("/")
+            return len(parts) == width and all(
+                c == "*" or c == p for c, p in zip(chunks, parts, strict=True)
+            )
+
+        return one_per_chunk
+    return lambda key: _match_chunks(chunks, key.split("/"))

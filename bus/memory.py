@@ -16,14 +16,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from bus.keys import is_valid_key, is_valid_key_expr, key_expr_matches
+from bus.keys import is_valid_key, key_expr_matcher
 from bus.transport import Handler, Transport
 
 __all__ = ["InMemoryBus", "InMemoryTransport"]
 
 
 class _MemorySubscription:
-    __slots__ = ("_bus", "_open", "_owner", "handler", "key_expr")
+    __slots__ = ("_bus", "_open", "_owner", "handler", "key_expr", "matches")
 
     def __init__(
         self,
@@ -35,6 +35,7 @@ class _MemorySubscription:
         self._bus = bus
         self._owner = owner
         self.key_expr = key_expr
+        self.matches = key_expr_matcher(key_expr)  # raises ValueError for an invalid expression
         self.handler = handler
         self._open = True
 
@@ -74,7 +75,7 @@ class InMemoryBus:
     def _deliver(self, key: str, payload: bytes) -> None:
         errors: list[Exception] = []
         for sub in list(self._subs):  # snapshot: subscriptions made while delivering miss this one
-            if sub.is_open and key_expr_matches(sub.key_expr, key):
+            if sub.is_open and sub.matches(key):
                 try:
                     sub.handler(key, payload)
                 except Exception as exc:
@@ -124,8 +125,6 @@ class InMemoryTransport:
         Raises RuntimeError after :meth:`close`, ValueError for an invalid key expression."""
         if self._closed:
             raise RuntimeError("transport is closed")
-        if not is_valid_key_expr(key_expr):
-            raise ValueError(f"invalid key expression {key_expr!r}")
         sub = self._bus._add(self, key_expr, handler)
         self._subs.append(sub)
         return sub

@@ -40,7 +40,6 @@ import zenoh
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT",
     "PORT_RANGE",
-    "build_config",
     "client_config",
     "config_dict",
     "effective_settings",
@@ -73,6 +72,11 @@ _BASE_SETTINGS: dict[str, Any] = {
     "scouting/delay": 0,
     "transport/shared_memory/enabled": False,
     "adminspace/enabled": False,
+    # A DROP-congestion sample (plans) is dropped only once the TX queue has stayed full for
+    # this long (microseconds; Zenoh's default is 1 ms, which a loaded machine's scheduling
+    # hiccups exceed, losing samples when nothing is congested). While a link stays congested,
+    # Zenoh drops further samples at once, so a stalled receiver costs one such wait.
+    "transport/link/tx/queue/congestion_control/drop/wait_before_drop": 50_000,
 }
 
 
@@ -169,7 +173,7 @@ def config_dict(
     return settings
 
 
-def build_config(settings: Mapping[str, Any]) -> zenoh.Config:
+def _build_config(settings: Mapping[str, Any]) -> zenoh.Config:
     """A ``zenoh.Config``: Zenoh's defaults with each of ``settings`` inserted on top."""
     config = zenoh.Config()
     for path, value in settings.items():
@@ -185,7 +189,7 @@ def router_config(
 ) -> zenoh.Config:
     """Config of the fleet's router: listens on ``listen`` (``connect``: other routers, for a
     multi-machine fleet), no scouting, no shared memory."""
-    return build_config(
+    return _build_config(
         config_dict("router", listen=listen, connect=connect, allow_remote=allow_remote)
     )
 
@@ -199,7 +203,7 @@ def client_config(
     """Config of a vehicle (or any other participant): a client connected to the router at
     ``connect``, listening on nothing, no scouting, no shared memory. ``zenoh.open`` retries for
     up to ``connect_timeout`` seconds, then fails."""
-    return build_config(
+    return _build_config(
         config_dict(
             "client", connect=connect, allow_remote=allow_remote, connect_timeout=connect_timeout
         )

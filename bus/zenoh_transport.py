@@ -41,7 +41,7 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import zenoh
 
@@ -307,16 +307,24 @@ class ZenohTransport:
                 raise RuntimeError("transport is closed")
             publisher = self._publishers.get(key)
             if publisher is None:
-                blocking = any(key_expr_matches(e, key) for e in self._blocking_keys)
                 publisher = self._session.declare_publisher(
                     key,
                     congestion_control=(
-                        zenoh.CongestionControl.BLOCK if blocking else zenoh.CongestionControl.DROP
+                        zenoh.CongestionControl.BLOCK
+                        if self.congestion(key) == "block"
+                        else zenoh.CongestionControl.DROP
                     ),
                     express=True,
                 )
                 self._publishers[key] = publisher
             return publisher
+
+    def congestion(self, key: str) -> Literal["drop", "block"]:
+        """The congestion control of ``key``'s publisher: ``"block"`` if ``key`` matches one of
+        ``blocking_keys``, else ``"drop"``. Raises ValueError for an invalid key."""
+        if not is_valid_key(key):
+            raise ValueError(f"invalid key {key!r}")
+        return "block" if any(key_expr_matches(e, key) for e in self._blocking_keys) else "drop"
 
     def subscribe(self, key_expr: str, handler: Handler) -> ZenohSubscription:
         """Call ``handler(key, payload)`` for every sample matching ``key_expr`` published after

@@ -26,8 +26,8 @@ from orchestrator.sim import RunRecord, run_sim
 
 __all__ = [
     "CASES",
-    "COMPARE_FILE",
     "COMPARED_KEYS",
+    "COMPARE_FILE",
     "PLOT_FILE",
     "case_scenarios",
     "compare",

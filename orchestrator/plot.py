@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from orchestrator.metrics import pair_distances
-from orchestrator.scenario import TIME_EPS, Scenario
+from orchestrator.scenario import Scenario
 from orchestrator.sim import RunRecord
 
 __all__ = ["MAX_PANELS", "pair_order", "plot_distances", "plot_run"]
@@ -95,13 +95,16 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
     rows, cols = _grid(len(panels))
     fig, axes = plt.subplots(rows, cols, figsize=(12, 8), dpi=100, sharex=True, squeeze=False)
     flat = list(axes.flat)
-    for ax, (i, j) in zip(flat, panels, strict=False):
+    series = {
+        label: ({v: k for k, v in enumerate(r.ids)}, pair_distances(r.positions))
+        for label, r in cases.items()
+    }
+    for n_panel, (ax, (i, j)) in enumerate(zip(flat, panels, strict=False)):
         for n, (label, record) in enumerate(cases.items()):
-            index = {v: k for k, v in enumerate(record.ids)}
-            dist = pair_distances(record.positions)[:, index[i], index[j]]
+            index, dist = series[label]
             ax.plot(
                 record.times,
-                dist,
+                dist[:, index[i], index[j]],
                 color=_COLOURS[n % len(_COLOURS)],
                 linestyle=_STYLES[n % len(_STYLES)],
                 linewidth=1.8,
@@ -115,18 +118,25 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
             ax.axvline(t, color="black", linestyle=":", linewidth=1.2, label="scripted fault")
         for t in command_times:
             ax.axvline(t, color="0.6", linestyle="-.", linewidth=1.0, label="formation command")
-        kind = "linked" if (i, j) in links else "not linked"
-        ax.set_title(f"vehicles {i}-{j} ({kind}): desired {desired:.2f} m", fontsize=11)
-        ax.set_ylabel("distance (m)")
+        if cols == 1:
+            kind = "linked" if (i, j) in links else "not linked"
+            ax.set_title(f"vehicles {i}-{j} ({kind}): desired {desired:.2f} m", fontsize=11)
+        else:
+            kind = " (linked)" if (i, j) in links else ""
+            ax.set_title(f"{i}-{j}{kind}: desired {desired:.1f} m", fontsize=10)
+        if n_panel % cols == 0:
+            ax.set_ylabel("distance (m)")
         ax.grid(True, alpha=0.3)
         lo, hi = ax.get_ylim()
         ax.set_ylim(min(lo, d_min - 0.5), max(hi, d_min + 0.5))
     for ax in flat[len(panels) :]:
         ax.set_visible(False)
-    for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
+    for col in range(cols):
+        bottom = flat[max(n for n in range(col, len(panels), cols))]
+        bottom.xaxis.set_tick_params(labelbottom=True)
+        bottom.set_xlabel("time (s)")
     end = max(float(record.times[-1]) for record in cases.values())
-    flat[0].set_xlim(0.0, end + TIME_EPS)
+    flat[0].set_xlim(0.0, end)
 
     handles, labels = flat[0].get_legend_handles_labels()
     unique: dict[str, Any] = {}

@@ -95,7 +95,7 @@ def run_sim(
 
     steps = scenario.steps
     positions = np.empty((steps + 1, len(ids), 2))
-    times = np.arange(steps + 1) * dt
+    times = np.arange(steps + 1, dtype=np.float64) * dt
     record = RunRecord(scenario, "sim", ids, times, positions)
     pending = list(scenario.faults)
     for k in range(steps):

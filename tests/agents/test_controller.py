@@ -20,13 +20,21 @@ def mission() -> Mission:
 
 
 def situation(
-    m: Mission, k: int, plans: dict[int, HeldPlan | None], faulty: frozenset[int] = frozenset(),
+    m: Mission,
+    k: int,
+    plans: dict[int, HeldPlan | None],
+    faulty: frozenset[int] = frozenset(),
     lost: frozenset[int] = frozenset(),
 ) -> Situation:
     H, L = m.controller.horizon, m.controller.tail_length
     return Situation(
-        k=k, plans=plans, faulty=faulty, lost=lost, own_fault=False,
-        target=m.targets(m.vid, k, H), offsets=m.offsets(k),
+        k=k,
+        plans=plans,
+        faulty=faulty,
+        lost=lost,
+        own_fault=False,
+        target=m.targets(m.vid, k, H),
+        offsets=m.offsets(k),
         neighbour_targets={j: m.targets(j, k, H + L) for j in m.neighbours},
     )
 
@@ -110,7 +118,8 @@ def test_the_qp_refuses_non_finite_data(mission: Mission) -> None:
     from agents.qp import DrhcQp, QpData, QpStructure
 
     qp = DrhcQp(mission.model, mission.controller.weights, QpStructure(5, 0))
-    bad = QpData(np.array([0.0, np.nan, 0, 0]), np.zeros((5, 4)), -np.ones((5, 2)),
-                 np.ones((5, 2)), [], 4.0)
+    bad = QpData(
+        np.array([0.0, np.nan, 0, 0]), np.zeros((5, 4)), -np.ones((5, 2)), np.ones((5, 2)), [], 4.0
+    )
     with pytest.raises(ValueError, match="non-finite"):
         qp.update(bad)

@@ -17,9 +17,7 @@ R = np.diag([0.1, 0.1])
 WEIGHTS = QpWeights(Q, R, terminal_weight(MODEL, Q, R), np.diag([50.0, 50, 2, 2]), 1e3, 1e2)
 
 
-def random_data(
-    rng: np.random.Generator, structure: QpStructure, mu_box: bool
-) -> QpData:
+def random_data(rng: np.random.Generator, structure: QpStructure, mu_box: bool) -> QpData:
     H, L = structure.horizon, structure.tail_length
     x0 = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-1.5, 1.5, 2)])
     target = np.tile(np.concatenate([rng.uniform(-5, 5, 2), [0.0, 0.0]]), (H, 1))
@@ -33,7 +31,9 @@ def random_data(
         diff = x0[:2] - pred[:, :2]
         normals = diff / np.linalg.norm(diff, axis=1, keepdims=True)
         term = NeighbourTerm(
-            pred, np.concatenate([rng.uniform(-6, 6, 2), [0.0, 0.0]]), normals,
+            pred,
+            np.concatenate([rng.uniform(-6, 6, 2), [0.0, 0.0]]),
+            normals,
             rng.uniform(0, 0.5, H),
         )
         if j in structure.tails:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -75,7 +77,7 @@ def test_tube_grows_with_age_and_the_executed_step_matches_the_paper_bound() -> 
     model = discretize(0.5, 0.1, 3.0, 6.0)
     tube = Tube(model, 20, np.full(2, 0.3))
     widths = [tube.over_horizon(a)[0, 0] for a in range(1, 8)]
-    assert all(b > a for a, b in zip(widths, widths[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(widths))
     # at the executed step the input deviation bound is age * mu (paper eq. 17, d mu)
     bounds = input_deviation_bounds(6, 20, np.full(2, 0.3), np.full(2, 6.0))
     assert bounds[5, 0] == 5 * 0.3

@@ -287,6 +287,23 @@ def test_degrade_jitter_and_partial_loss_are_seeded() -> None:
     assert stats.fast.released == 100  # the fast channel is untouched
 
 
+def test_channels_draw_from_independent_random_streams() -> None:
+    """Changing one channel's loss must not change the other channel's loss pattern."""
+
+    def slow_pattern(fast_loss: float) -> list[int]:
+        f = Fleet(ChannelParams(0.0, loss=fast_loss), ChannelParams(0.5, loss=0.5), seed=9)
+        for i in range(200):
+            f.v[1].send(i.to_bytes(2, "big"))
+        f.clock.t += 1.0
+        got = [int.from_bytes(r.payload, "big") for r in f.v[2].poll() if r.channel is SLOW]
+        f.close()
+        return got
+
+    baseline = slow_pattern(0.0)
+    assert 50 < len(baseline) < 150
+    assert slow_pattern(0.7) == baseline
+
+
 def test_degrade_validates(fleet: Fleet) -> None:
     with pytest.raises(ValueError, match="loss"):
         fleet.v[1].degrade(FAST, loss=2.0)

@@ -277,8 +277,24 @@ def test_encode_rejects_non_messages_and_unrepresentable_values() -> None:
         encode("hello")  # type: ignore[arg-type]
     with pytest.raises(TypeError):
         encode(dataclasses.replace(sample_plan(), seq=2**64))
-    with pytest.raises(TypeError):
-        encode(dataclasses.replace(sample_plan(), seq=1.5))  # type: ignore[arg-type]
+    bad_fields: list[tuple[Message, dict[str, Any]]] = [
+        (sample_plan(), {"seq": 1.5}),
+        (sample_plan(), {"sender": True}),
+        (sample_plan(), {"sent_at": "4.0"}),
+        (sample_plan(), {"rate_limited": 1}),
+        (sample_plan(), {"states": sample_plan().states.astype(complex)}),
+        (sample_plan(), {"inputs": np.array([["a", "b"]])}),
+        (sample_tele(), {"qp_status": None}),
+        (sample_tele(), {"counters": {1: 2}}),
+        (sample_tele(), {"faulty_neighbours": (1.0,)}),
+        (StartMsg(1.0, "r"), {"epoch": None}),
+        (SAMPLES[4], {"loss": "0.1"}),
+    ]
+    for msg, change in bad_fields:
+        with pytest.raises(TypeError):
+            encode(dataclasses.replace(msg, **change))  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        encode(dataclasses.replace(sample_plan(), mode="panic"))  # type: ignore[arg-type]
 
 
 # -- the wire format ---------------------------------------------------------------------------

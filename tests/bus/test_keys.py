@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -9,6 +10,7 @@ from bus.keys import (
     KeyBuilder,
     is_valid_key,
     is_valid_key_expr,
+    key_expr_matcher,
     key_expr_matches,
 )
 from bus.messages import Channel
@@ -61,6 +63,11 @@ def test_bad_vehicle_ids_raise(bad: object) -> None:
         KB.telemetry(bad)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="vehicle id"):
         KB.fault(bad)  # type: ignore[arg-type]
+
+
+def test_numpy_integer_ids_are_accepted() -> None:
+    assert KB.plan(np.int64(3), Channel.FAST) == "fleet/run-1_A/v/3/fast"  # type: ignore[arg-type]
+    assert KB.telemetry(np.uint8(4)) == "fleet/run-1_A/telemetry/4"  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("bad", ["", "a/b", "*", "**", "st art"])
@@ -247,6 +254,20 @@ chunk = st.sampled_from(["a", "b", "c"])
 )
 def test_key_expr_matches_agrees_with_reference(expr: list[str], key: list[str]) -> None:
     assert key_expr_matches("/".join(expr), "/".join(key)) is _reference_match(expr, key)
+
+
+@given(
+    st.lists(st.one_of(chunk, st.just("*"), st.just("**")), min_size=1, max_size=7),
+    st.lists(chunk, min_size=1, max_size=7),
+)
+def test_compiled_matcher_agrees(expr: list[str], key: list[str]) -> None:
+    text_expr, text_key = "/".join(expr), "/".join(key)
+    assert key_expr_matcher(text_expr)(text_key) is key_expr_matches(text_expr, text_key)
+
+
+def test_compiled_matcher_rejects_invalid_expressions() -> None:
+    with pytest.raises(ValueError, match="key expression"):
+        key_expr_matcher("a//b")
 
 
 @given(st.lists(chunk, min_size=1, max_size=8))

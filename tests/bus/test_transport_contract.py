@@ -18,24 +18,39 @@ import pytest
 
 from bus.memory import InMemoryBus, InMemoryTransport
 from bus.transport import Transport
+from bus.zenoh_transport import ZenohTransport
 from tests.helpers import wait_until
 
-TRANSPORTS = ["memory"]
+TRANSPORTS = ["memory", "zenoh"]
+
+SYNC_TIMEOUT = 10.0
+"""Deadline (s) for a subscription to become effective (generous: a loaded machine)."""
 
 
 @contextlib.contextmanager
 def make_transport_pair(name: str) -> Iterator[tuple[Transport, Transport]]:
-    """Two endpoints of implementation ``name`` that can reach each other."""
-    if name == "memory":
-        bus = InMemoryBus()
-        a, b = InMemoryTransport(bus), InMemoryTransport(bus)
-    else:  # pragma: no cover - a new entry in TRANSPORTS without a factory
-        raise ValueError(f"no factory for transport {name!r}")
-    try:
+    """Two endpoints of implementation ``name`` that can reach each other.
+
+    ``zenoh``: a router session of this process listening on a free loopback port and two
+    client sessions connected to it (the fleet's topology); all three closed afterwards.
+    """
+    with contextlib.ExitStack() as stack:
+        if name == "memory":
+            bus = InMemoryBus()
+            a, b = InMemoryTransport(bus), InMemoryTransport(bus)
+        elif name == "zenoh":
+            router = ZenohTransport.router()
+            stack.callback(router.close)
+            za = ZenohTransport.client(router.listen_endpoints)
+            stack.callback(za.close)
+            zb = ZenohTransport.client(router.listen_endpoints)
+            stack.callback(zb.close)
+            a, b = za, zb
+        else:  # pragma: no cover - a new entry in TRANSPORTS without a factory
+            raise ValueError(f"no factory for transport {name!r}")
+        stack.callback(b.close)
+        stack.callback(a.close)
         yield a, b
-    finally:
-        a.close()
-        b.close()
 
 
 @pytest.fixture(params=TRANSPORTS)
@@ -88,7 +103,7 @@ def sync(pub: Transport, sub: Transport, prefix: str) -> None:
             pub.publish(f"{prefix}/sync", b"ping")
             return bool(pings.items)
 
-        wait_until(pinged, message="subscription never became effective")
+        wait_until(pinged, timeout=SYNC_TIMEOUT, message="subscription never became effective")
     finally:
         s.close()
 

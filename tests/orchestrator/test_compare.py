@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
-import io
 import importlib.util
+import io
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ from orchestrator.compare import (
     run_cases,
     slug,
 )
+from orchestrator.plot import pair_order, plot_run
 from orchestrator.results import formation_error_series
 from orchestrator.scenario import Algorithm, load_scenario
 from orchestrator.sim import RunRecord
@@ -53,12 +55,11 @@ def test_case_scenarios_differ_only_in_algorithm_and_faults() -> None:
     assert cases["fault-free"].algorithm is Algorithm.RECONFIGURABLE
     assert cases["algorithm 1"].algorithm is Algorithm.NAIVE
     assert cases["algorithm 2"].algorithm is Algorithm.RECONFIGURABLE
-    for case in ("algorithm 1", "algorithm 2"):
-        assert cases[case].faults == scenario.faults != ()
+    for label in ("algorithm 1", "algorithm 2"):
+        assert cases[label].faults == scenario.faults != ()
     for case in cases.values():
-        assert dataclasses.replace(case, algorithm=scenario.algorithm, faults=scenario.faults) == (
-            scenario
-        )
+        same = dataclasses.replace(case, algorithm=scenario.algorithm, faults=scenario.faults)
+        assert same == scenario
 
 
 def test_fault_free_is_safe_and_converges(result: dict[str, Any]) -> None:
@@ -144,3 +145,32 @@ def test_compare_end_to_end(tmp_path: Path) -> None:
     assert result["case_order"] == list(CASES)
     assert (tmp_path / "compare.json").is_file()
     assert all((tmp_path / slug(label) / "summary.json").is_file() for label in CASES)
+
+
+def test_pair_order_puts_links_first() -> None:
+    scenario = load_scenario(PAPER)
+    four = dataclasses.replace(
+        scenario,
+        vehicles=(*scenario.vehicles, dataclasses.replace(scenario.vehicles[0], id=4)),
+        links=scenario.links[:2],
+    )
+    # paper links 1-2 and 2-3 first (sorted), then the others.
+    assert pair_order(four) == [(1, 2), (2, 3), (1, 3), (1, 4), (2, 4), (3, 4)]
+
+
+def test_plot_without_matplotlib(
+    records: dict[str, RunRecord],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    assert plot_run(records["algorithm 2"], tmp_path / "x.png") is False
+    assert not (tmp_path / "x.png").exists()
+    assert "matplotlib" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not HAVE_MATPLOTLIB, reason="matplotlib not installed")
+def test_plot_run(records: dict[str, RunRecord], tmp_path: Path) -> None:
+    assert plot_run(records["algorithm 1"], tmp_path / "run.png") is True
+    assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"

@@ -58,6 +58,7 @@ mu = 0.3
 recovery_hold = 0.5
 lost_after = 1.5
 max_age = 20
+tube = true
 
 [channels]
 t_c = 0.25
@@ -163,6 +164,7 @@ mu = 0.3
 recovery_hold = 0.5
 lost_after = 1.5
 max_age = 20
+tube = true
 
 [channels]
 t_c = 0.25

@@ -1,0 +1,64 @@
+"""``python -m bench [--quick]``: print the machine and the benchmark tables."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+from rich.console import Console
+from rich.table import Table
+
+from bench.controller import (
+    controller_table,
+    default_cases,
+    run_controller_bench,
+    unsolved_notes,
+)
+from bench.machine import machine_info
+from bench.sim_throughput import paper_cases, run_sim_bench, sim_table
+
+GAP_LIMIT = 1e-6  # the objective gap PIQP vs the reference that counts as agreement
+
+
+def machine_table() -> Table:
+    table = Table(title="Machine", title_justify="left", show_header=False)
+    table.add_column("what")
+    table.add_column("value")
+    for key, value in machine_info().items():
+        table.add_row(key, value)
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="reduced run (fewer steps), < 30 s")
+    parser.add_argument("--steps", type=int, default=None, help="closed-loop steps per QP case")
+    parser.add_argument("--runs", type=int, default=3, help="simulator runs per case")
+    args = parser.parse_args(argv)
+    steps = args.steps if args.steps is not None else (40 if args.quick else 200)
+
+    console = Console(width=None if sys.stdout.isatty() else 180)
+    t0 = time.perf_counter()
+    console.print(machine_table())
+    console.print(f"mode: {'quick' if args.quick else 'full'}; timings are wall clock on a shared")
+    console.print("machine: read medians and ratios measured in this run, not absolute numbers.\n")
+
+    results = run_controller_bench(default_cases(), steps)
+    console.print(controller_table(results))
+    for note in unsolved_notes(results):
+        console.print(f"  note: {note}")
+    gap = max((r.max_gap for r in results if r.gaps), default=float("nan"))
+    verdict = "agrees" if gap < GAP_LIMIT else "DISAGREES"
+    console.print(f"max objective gap over all cases: {gap:.1e} (PIQP {verdict} with the reference")
+    console.print(f"at {GAP_LIMIT:.0e}; compared on steps both solved)\n")
+
+    cases = run_sim_bench(paper_cases(), runs=args.runs)
+    console.print(sim_table(cases))
+    console.print(f"\ntotal benchmark wall time: {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

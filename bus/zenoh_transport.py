@@ -6,12 +6,16 @@ orchestrator opens :meth:`ZenohTransport.router`, every vehicle :meth:`ZenohTran
 Publishing
     One Zenoh publisher per key, declared on first use and cached (declaring per message costs
     a round of declarations). Publishers are *express* (sent at once, not batched: lowest
-    latency) and reliable. Congestion control is DROP by default: if the TX queue towards the
-    router stays full, a sample is dropped rather than blocking the caller, which is right for
-    plans (the next plan supersedes a lost one, and the channel layer already models loss).
-    Keys matching one of ``blocking_keys`` (e.g. the orchestrator's control keys) use BLOCK
-    instead, so they are never dropped under congestion (the publisher waits for the queue).
-    Zenoh delivers to subscriptions of the publishing session too, like :mod:`bus.memory`.
+    latency) and reliable. Congestion control is DROP by default: if a TX queue (towards the
+    router, or the router's towards a stalled receiver) stays full for longer than the
+    ``wait_before_drop`` set in :mod:`bus.zenoh_config` (50 ms), the sample is dropped rather
+    than blocking the publisher or, at the router, every other vehicle. That is right for plans:
+    the next plan supersedes a lost one, and a frozen vehicle must not stall the fleet. Such
+    drops are silent (Zenoh reports none), so they only happen under real congestion, never
+    from scheduling hiccups. Keys matching one of ``blocking_keys`` (e.g. the orchestrator's
+    control keys, ``KeyBuilder.ctl_all()``) use BLOCK instead and are never dropped; their
+    publisher waits for the queue. Zenoh also delivers to subscriptions of the publishing
+    session, like :mod:`bus.memory`.
 
 Subscribing
     The Zenoh callback converts the sample to ``(str(key), bytes(payload))`` and calls the
@@ -191,6 +195,12 @@ def _undeclare(entity: Any) -> None:
         entity.undeclare()
     except zenoh.ZError:  # already gone with its session
         _log.debug("undeclare of %r failed", entity, exc_info=True)
+
+
+def _is_matching(publisher: Any) -> bool:
+    # zenoh-python 1.x returns a MatchingStatus here (its stub says bool); accept both.
+    status = publisher.matching_status
+    return bool(getattr(status, "matching", status))
 
 
 def _canonical_expr(key_expr: str) -> str:
@@ -434,7 +444,7 @@ class ZenohTransport:
 
         listener = publisher.declare_matching_listener(on_status)
         try:
-            return bool(publisher.matching_status) or matched.wait(timeout)
+            return _is_matching(publisher) or matched.wait(timeout)
         finally:
             _undeclare(listener)
 

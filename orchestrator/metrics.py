@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from bus.messages import TelemetryMsg
 from orchestrator.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,6 +97,21 @@ class Detection:
             "detected_at": None if self.detected_at is None else round(self.detected_at, 9),
             "latency_s": None if self.latency_s is None else round(self.latency_s, 9),
         }
+
+
+DetectorSeries = dict[int, list[tuple[float, frozenset[int], bool]]]
+
+
+def detector_series(telemetry: Iterable[TelemetryMsg]) -> DetectorSeries:
+    """Per vehicle, in time order: ``(t, V_F, own fast-channel fault)`` from its telemetry."""
+    series: DetectorSeries = {}
+    for row in telemetry:
+        series.setdefault(row.sender, []).append(
+            (float(row.t), frozenset(row.faulty_neighbours), not row.fast_ok)
+        )
+    for rows in series.values():
+        rows.sort(key=lambda item: item[0])
+    return series
 
 
 def detections(

@@ -26,6 +26,7 @@ from bus.messages import TelemetryMsg
 from orchestrator.metrics import (
     FloatArray,
     detections,
+    detector_series,
     distance_stats,
     formation_errors,
     percentiles_ms,
@@ -66,19 +67,6 @@ def _num(x: float) -> float | None:
 def formation_error_series(record: RunRecord) -> FloatArray:
     """``(T, E)`` formation errors (m) of ``record``, per recorded step and link."""
     return formation_errors(record.scenario, record.ids, record.positions, record.times)
-
-
-def _vf_series(
-    record: RunRecord,
-) -> dict[int, list[tuple[float, frozenset[int], bool]]]:
-    series: dict[int, list[tuple[float, frozenset[int], bool]]] = {}
-    for row in record.telemetry:
-        series.setdefault(row.sender, []).append(
-            (float(row.t), frozenset(row.faulty_neighbours), not row.fast_ok)
-        )
-    for rows in series.values():
-        rows.sort(key=lambda item: item[0])
-    return series
 
 
 def _last_per_vehicle(record: RunRecord) -> dict[int, TelemetryMsg]:
@@ -135,7 +123,7 @@ def summarize(record: RunRecord) -> dict[str, Any]:
         "formation_error_final": _num(final_error),
         "detections": [
             {key: _num(v) if isinstance(v, float) else v for key, v in d.to_dict().items()}
-            for d in detections(scenario, _vf_series(record))
+            for d in detections(scenario, detector_series(record.telemetry))
         ],
         "solve_ms": solve_ms,
         "deadline_misses": deadline_misses,

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from bus.messages import VehicleMode
-from orchestrator.metrics import detections, distance_stats
+from orchestrator.metrics import detections, detector_series, distance_stats
 from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 
@@ -18,15 +18,6 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 def min_distance(record: RunRecord) -> float:
     return distance_stats(record.ids, record.positions, record.scenario.safety.d_min).min_distance
-
-
-def vf_series(record: RunRecord) -> dict[int, list[tuple[float, frozenset[int], bool]]]:
-    out: dict[int, list[tuple[float, frozenset[int], bool]]] = {}
-    for row in record.telemetry:
-        out.setdefault(row.sender, []).append(
-            (row.t, frozenset(row.faulty_neighbours), not row.fast_ok)
-        )
-    return out
 
 
 def rows_of(record: RunRecord, vid: int) -> Iterator[tuple[float, VehicleMode, str]]:
@@ -70,7 +61,7 @@ def test_hexagon_stays_safe_and_detects_within_t_c_plus_one_step(
 ) -> None:
     sc, record = hexagon
     assert min_distance(record) >= sc.safety.d_min
-    found = detections(sc, vf_series(record))
+    found = detections(sc, detector_series(record.telemetry))
     assert {d.vehicle for d in found} == {4, *sc.neighbours(4)}
     for d in found:
         assert d.latency_s is not None

@@ -709,9 +709,7 @@ def _parse_channels(raw: Any, timing: Timing) -> Channels:
 
 
 def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
-    t = _Table(
-        raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"), ("tube",)
-    )
+    t = _Table(raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"), ("tube",))
     mu = _float(t["mu"], t.p("mu"), gt=0)
     recovery_hold = _float(t["recovery_hold"], t.p("recovery_hold"), ge=0)
     lost_after = _float(t["lost_after"], t.p("lost_after"))

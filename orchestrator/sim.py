@@ -109,7 +109,7 @@ def run_sim(
         for n, vid in enumerate(ids):
             positions[k, n] = states[vid][:2]
             for rx in channels[vid].poll():
-                nodes[vid].on_payload(rx.channel, rx.sender, rx.payload, now)
+                nodes[vid].on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
         outputs = [nodes[vid].control(k, now, states[vid]) for vid in ids]
         for vid, out in zip(ids, outputs, strict=True):
             channels[vid].send(encode(out.plan))

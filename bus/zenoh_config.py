@@ -8,7 +8,7 @@ vehicle process opens a **client** session connected to it. Clients are the robu
   number of sockets grows linearly with the fleet (a peer mesh would open ``n (n - 1) / 2``
   connections and need a listen endpoint, i.e. a port, per vehicle);
 * discovery needs no scouting at all: the router's address is given explicitly, so multicast
-  scouting (UDP ``224.0.0.224``) and gossip are disabled in every config built here;
+  scouting (Zenoh's UDP multicast group) and gossip are disabled in every config built here;
 * the price is one extra hop (client -> router -> client); on loopback that costs tens of
   microseconds, far below the plan period.
 

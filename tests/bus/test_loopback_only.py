@@ -42,9 +42,12 @@ ALL_CASES = [
     for i, case in enumerate(cases)
 ]
 
+ANY_IPV4 = "0.0.0.0"  # every interface: what the project must never listen on
+ANY_IPV6 = "[::]"
+
 BAD_ENDPOINTS = [
-    "tcp/0.0.0.0:7447",
-    "tcp/[::]:7447",
+    f"tcp/{ANY_IPV4}:7447",
+    f"tcp/{ANY_IPV6}:7447",
     "tcp/[::1]:7447",
     "tcp/192.168.1.10:7447",
     "tcp/example.com:7447",

@@ -44,6 +44,7 @@ ALL_CASES = [
 
 ANY_IPV4 = "0.0.0.0"  # every interface: what the project must never listen on
 ANY_IPV6 = "[::]"
+ZENOH_MULTICAST_GROUP = "224.0.0.224"  # the scouting group every config must keep off
 
 BAD_ENDPOINTS = [
     f"tcp/{ANY_IPV4}:7447",
@@ -52,7 +53,7 @@ BAD_ENDPOINTS = [
     "tcp/192.168.1.10:7447",
     "tcp/example.com:7447",
     "udp/127.0.0.1:7447",
-    "udp/224.0.0.224:7446",
+    f"udp/{ZENOH_MULTICAST_GROUP}:7446",
     "tls/127.0.0.1:7447",
     "tcp/127.0.0.1:0",
     "tcp/127.0.0.1:70000",
@@ -97,7 +98,7 @@ def test_built_config_is_loopback_only_without_multicast(build: Callable[[], Any
         ("router", {"listen": ["tcp/127.0.0.1:21001"]}),
         ("router", {"listen": ["tcp/localhost:21001"], "connect": ["tcp/127.0.0.1:21002"]}),
         ("client", {"connect": ["tcp/localhost:21001"]}),
-        ("router", {"listen": ["tcp/0.0.0.0:21001"], "allow_remote": True}),
+        ("router", {"listen": [f"tcp/{ANY_IPV4}:21001"], "allow_remote": True}),
         ("client", {"connect": ["tcp/10.1.2.3:7447"], "allow_remote": True}),
     ],
 )
@@ -129,11 +130,17 @@ def test_non_loopback_endpoints_rejected(endpoint: str) -> None:
 
 
 def test_allow_remote_permits_other_hosts_but_never_multicast() -> None:
-    assert zc.validate_endpoint("tcp/0.0.0.0:7447", allow_remote=True) == "tcp/0.0.0.0:7447"
-    assert zc.validate_endpoint("tcp/[::]:7447", allow_remote=True) == "tcp/[::]:7447"
+    endpoint = f"tcp/{ANY_IPV4}:7447"
+    assert zc.validate_endpoint(endpoint, allow_remote=True) == endpoint
+    v6 = f"tcp/{ANY_IPV6}:7447"
+    assert zc.validate_endpoint(v6, allow_remote=True) == v6
     assert zc.validate_endpoint("tcp/fleet-host:7447", allow_remote=True) == "tcp/fleet-host:7447"
-    zc.router_config(["tcp/0.0.0.0:7447"], allow_remote=True)
-    for bad in ("tcp/224.0.0.224:7446", "udp/224.0.0.224:7446", "tcp/[ff02::1]:7447"):
+    zc.router_config([f"tcp/{ANY_IPV4}:7447"], allow_remote=True)
+    for bad in (
+        f"tcp/{ZENOH_MULTICAST_GROUP}:7446",
+        f"udp/{ZENOH_MULTICAST_GROUP}:7446",
+        "tcp/[ff02::1]:7447",
+    ):
         with pytest.raises(ValueError):
             zc.validate_endpoint(bad, allow_remote=True)
     for bad in ("tcp/127.0.0.1:0", "tcp/host:7447#x", "ws/host:80"):

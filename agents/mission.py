@@ -16,6 +16,7 @@ from agents.controller import ControllerConfig
 from agents.dynamics import NX, DiscreteModel, discretize, terminal_weight
 from agents.fault_detector import DetectorParams
 from agents.qp import QpWeights
+from bus.channel import ChannelParams
 from orchestrator.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -89,3 +90,12 @@ def mission_for(scenario: Scenario, vid: int) -> Mission:
         t_c=scenario.channels.t_c, recovery_hold=rc.recovery_hold, lost_after=rc.lost_after
     )
     return Mission(scenario, vid, model, controller, detector)
+
+
+def channel_params(scenario: Scenario) -> tuple[ChannelParams, ChannelParams]:
+    """The nominal (fast, slow) channel behaviour of the scenario."""
+    ch = scenario.channels
+    return (
+        ChannelParams(ch.fast_latency, ch.fast_jitter, ch.fast_loss),
+        ChannelParams(ch.slow_latency, ch.slow_jitter, ch.slow_loss),
+    )

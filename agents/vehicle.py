@@ -168,6 +168,7 @@ class VehicleNode:
             deadline_misses=self.deadline_misses,
             qp_failures=self.controller.qp_failures,
             step_late_ms=step_late_ms,
+            problem=decision.problem.value,
             counters={
                 "sent": self.sent,
                 "received": self.received,

@@ -25,7 +25,7 @@ import numpy as np
 
 from bus.delay_line import DelayLine
 from bus.keys import KeyBuilder
-from bus.messages import Channel
+from bus.messages import Channel, FaultAction, FaultCmd
 from bus.transport import Subscription, Transport
 
 __all__ = ["ChannelParams", "ChannelStats", "DualChannel", "LinkCounters", "Received"]
@@ -254,6 +254,16 @@ class DualChannel:
             self._failed[ch] = bool(failed)
             if failed:
                 self._counters[ch].rx_dropped_fault += len(self._lines[ch].clear())
+
+    def apply(self, cmd: FaultCmd) -> None:
+        """Carry out an orchestrator's channel command (fail, restore or degrade)."""
+        ch = Channel(cmd.channel)
+        if cmd.action == FaultAction.FAIL:
+            self.set_failed(ch, True)
+        elif cmd.action == FaultAction.RESTORE:
+            self.set_failed(ch, False)
+        else:
+            self.degrade(ch, latency=cmd.latency, loss=cmd.loss)
 
     def is_failed(self, channel: Channel) -> bool:
         with self._lock:

@@ -144,6 +144,29 @@ class KeyBuilder:
         """``fleet/<ns>/ctl/fault/<id>``: fault commands addressed to ``vehicle``."""
         return f"{self._prefix}/ctl/fault/{_check_vehicle(vehicle)}"
 
+    # -- liveliness ----------------------------------------------------------------------------
+
+    def alive(self, vehicle: int) -> str:
+        """``fleet/<ns>/alive/v/<id>``: liveliness token of a vehicle process that is ready."""
+        return f"{self._prefix}/alive/v/{_check_vehicle(vehicle)}"
+
+    def alive_vehicles(self) -> str:
+        """``fleet/<ns>/alive/v/*``."""
+        return f"{self._prefix}/alive/v/*"
+
+    def parse_alive_key(self, key: str) -> int | None:
+        """The vehicle id if ``key`` is exactly a vehicle liveliness key, else None."""
+        parts = key.split("/") if isinstance(key, str) else []
+        if len(parts) != 5 or parts[0] != "fleet" or parts[1] != self._namespace:
+            return None
+        if parts[2] != "alive" or parts[3] != "v":
+            return None
+        return _parse_id(parts[4])
+
+    def alive_orchestrator(self) -> str:
+        """``fleet/<ns>/alive/orchestrator``: held by the orchestrator while it runs."""
+        return f"{self._prefix}/alive/orchestrator"
+
     def ctl_all(self) -> str:
         """``fleet/<ns>/ctl/**``: every control key (start, stop and all fault keys)."""
         return f"{self._prefix}/ctl/**"

@@ -78,6 +78,7 @@ class TelemetryMsg:
     qp_failures: int  # cumulative
     step_late_ms: float = 0.0  # how late the step started against the epoch grid
     counters: dict[str, int] = field(default_factory=dict)  # messages sent/received/rejected...
+    problem: str = "P1"  # what the controller solved: P1, P3, fallback or failsafe
 
 
 @dataclass(frozen=True, slots=True)

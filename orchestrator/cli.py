@@ -175,6 +175,86 @@ def _run_check(args: argparse.Namespace, console: Console) -> int:
     return status
 
 
+# ---- live -------------------------------------------------------------------------------------
+
+
+def _endpoint_list(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def _configure_live(p: argparse.ArgumentParser) -> None:
+    _configure_sim(p)
+    p.add_argument("--headless", action="store_true", help="no dashboard: a progress line")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s (default 1)")
+    p.add_argument(
+        "--listen", type=_endpoint_list, default=[],
+        help="host the router on these endpoints (default: tcp/127.0.0.1:<free port>)",
+    )
+    p.add_argument(
+        "--connect", type=_endpoint_list, default=[],
+        help="join this router (e.g. one started by `fleet router`) instead of hosting one",
+    )
+    p.add_argument(
+        "--allow-remote", action="store_true",
+        help="allow non-loopback endpoints (a fleet across machines); multicast stays off",
+    )
+    p.add_argument("--namespace", help="key namespace (default: a fresh random one)")
+
+
+def _run_live(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.live import LiveError, LiveOptions
+    from orchestrator.live_ui import run_live
+
+    if args.seed is not None:
+        _error("--seed applies to simulated runs; the processes of a live run are not seeded")
+        return EXIT_INVALID
+    if not args.speed > 0:
+        _error(f"--speed must be > 0 (got {args.speed})")
+        return EXIT_INVALID
+    scenario = _sim_variant(load_scenario(args.scenario), args)
+    out = args.out if args.out is not None else Path("runs") / "live" / scenario.name
+    opts = LiveOptions(
+        scenario_path=args.scenario, headless=args.headless, speed=args.speed,
+        listen=tuple(args.listen), connect=tuple(args.connect),
+        allow_remote=args.allow_remote, namespace=args.namespace, log_dir=out / "logs",
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        run, summary = run_live(scenario, opts, out, faults=not args.no_faults, console=console)
+    except LiveError as exc:
+        _error(str(exc))
+        return EXIT_IO
+    from orchestrator.results import write_json
+
+    write_json(out / "summary.json", summary)
+    _print_summary(console, summary, out)
+    for ex in run.exits:
+        console.print(f"vehicle {ex['vehicle']} exited at t={ex['t']} s (code {ex['returncode']})")
+    return EXIT_OK
+
+
+def _configure_router(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--listen", type=_endpoint_list, required=True, help="endpoints to listen on")
+    p.add_argument("--allow-remote", action="store_true", help="allow non-loopback endpoints")
+
+
+def _run_router(args: argparse.Namespace, console: Console) -> int:
+    """A standalone Zenoh router for a fleet spread over machines (runs until SIGINT/SIGTERM)."""
+    import signal
+    import threading
+
+    from bus.zenoh_transport import ZenohTransport
+
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    with ZenohTransport.router(args.listen, allow_remote=args.allow_remote) as router:
+        console.print(f"router listening on {', '.join(router.listen_endpoints)}")
+        sys.stdout.flush()
+        stop.wait()
+    return EXIT_OK
+
+
 # ---- registry ---------------------------------------------------------------------------------
 
 COMMANDS: dict[str, Command] = {
@@ -188,7 +268,13 @@ COMMANDS: dict[str, Command] = {
             _run_compare,
         ),
         Command("check", "validate scenario files", _configure_check, _run_check),
-        # "live" (real processes over Zenoh) is registered here by the lead.
+        Command(
+            "live",
+            "fly the fleet in real time: one process per vehicle over Zenoh, live dashboard",
+            _configure_live,
+            _run_live,
+        ),
+        Command("router", "host a standalone Zenoh router", _configure_router, _run_router),
     )
 }
 

@@ -17,14 +17,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from agents.mission import mission_for
+from agents.mission import channel_params, mission_for
 from agents.vehicle import StepOutput, VehicleNode
-from bus.channel import ChannelParams, DualChannel
+from bus.channel import DualChannel
 from bus.codec import encode
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus
-from bus.messages import Channel, FaultAction, TelemetryMsg
-from orchestrator.scenario import FaultEvent, Scenario
+from bus.messages import Channel, TelemetryMsg
+from orchestrator.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -44,25 +44,6 @@ class RunRecord:
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     events: list[dict[str, object]] = field(default_factory=list)
-
-
-def channel_params(scenario: Scenario) -> tuple[ChannelParams, ChannelParams]:
-    ch = scenario.channels
-    return (
-        ChannelParams(ch.fast_latency, ch.fast_jitter, ch.fast_loss),
-        ChannelParams(ch.slow_latency, ch.slow_jitter, ch.slow_loss),
-    )
-
-
-def apply_fault(channel: DualChannel, ev: FaultEvent) -> None:
-    """Apply one scripted channel event to a vehicle's channel endpoint."""
-    ch = Channel(ev.channel)
-    if ev.action == FaultAction.FAIL:
-        channel.set_failed(ch, True)
-    elif ev.action == FaultAction.RESTORE:
-        channel.set_failed(ch, False)
-    else:
-        channel.degrade(ch, latency=ev.latency, loss=ev.loss)
 
 
 def run_sim(
@@ -102,7 +83,7 @@ def run_sim(
         now = k * dt
         while pending and scenario.first_step_at(pending[0].at) <= k:
             ev = pending.pop(0)
-            apply_fault(channels[ev.vehicle], ev)
+            channels[ev.vehicle].apply(ev.to_command())
             record.events.append(
                 {"t": now, "kind": f"{ev.action.value}_{ev.channel.value}", "vehicle": ev.vehicle}
             )

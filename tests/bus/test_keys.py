@@ -277,3 +277,13 @@ def test_a_key_matches_itself_and_double_star(key: list[str]) -> None:
     assert key_expr_matches("**", text)
     assert key_expr_matches("/".join(["*"] * len(key)), text)
     assert not key_expr_matches("/".join(["*"] * (len(key) + 1)), text)
+
+
+def test_liveliness_keys_round_trip() -> None:
+    kb = KeyBuilder("ns1")
+    assert kb.alive(7) == "fleet/ns1/alive/v/7"
+    assert kb.parse_alive_key(kb.alive(7)) == 7
+    assert kb.parse_alive_key("fleet/other/alive/v/7") is None
+    assert kb.parse_alive_key(kb.alive_orchestrator()) is None
+    assert key_expr_matches(kb.alive_vehicles(), kb.alive(3))
+    assert not key_expr_matches(kb.alive_vehicles(), kb.alive_orchestrator())

@@ -1,0 +1,52 @@
+"""``python -m agents``: run one vehicle process (normally spawned by ``fleet live``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from agents.runtime import VehicleOptions, run_vehicle
+from orchestrator.scenario import ScenarioError
+
+
+def parse_args(argv: list[str] | None = None) -> VehicleOptions:
+    p = argparse.ArgumentParser(prog="python -m agents", description=__doc__)
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--vehicle", type=int, required=True)
+    p.add_argument("--connect", action="append", required=True, help="router endpoint")
+    p.add_argument("--namespace", required=True)
+    p.add_argument("--algorithm", choices=["naive", "reconfigurable"])
+    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--parent-pid", type=int)
+    p.add_argument("--allow-remote", action="store_true")
+    p.add_argument("--initial-state", type=float, nargs=4, metavar=("PX", "PY", "VX", "VY"))
+    p.add_argument("--start-timeout", type=float, default=60.0)
+    a = p.parse_args(argv)
+    if not a.speed > 0:
+        p.error(f"--speed must be > 0 (got {a.speed})")
+    return VehicleOptions(
+        scenario=a.scenario,
+        vehicle=a.vehicle,
+        connect=tuple(a.connect),
+        namespace=a.namespace,
+        algorithm=a.algorithm,
+        speed=a.speed,
+        parent_pid=a.parent_pid,
+        allow_remote=a.allow_remote,
+        initial_state=tuple(a.initial_state) if a.initial_state else None,
+        start_timeout=a.start_timeout,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    opts = parse_args(argv)
+    try:
+        return run_vehicle(opts)
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

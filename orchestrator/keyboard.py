@@ -1,0 +1,214 @@
+"""Keyboard control of the live run: a pure key mapper and a thin terminal reader.
+
+:class:`KeyMapper` turns characters into :class:`Action` values (no I/O, no clock):
+
+- a digit ``1``-``9`` (``0`` = vehicle 10) toggles that vehicle's fast channel;
+- ``s`` then a digit toggles that vehicle's slow channel;
+- ``k`` then a digit kills that vehicle's process, or restarts it when it is not running;
+- ``q`` quits (also with a prefix pending);
+- Esc cancels a pending ``s`` / ``k`` prefix;
+- anything else, and digits naming a vehicle the scenario does not define, is ignored (a
+  non-digit after a prefix cancels the prefix, unless it is itself a prefix or ``q``).
+
+Letters are case-insensitive. Whether ``kill_restart`` kills or restarts is the caller's
+decision (it knows the process state).
+
+:class:`KeyReader` puts a real terminal in cbreak mode and reads characters in a daemon thread;
+it is a no-op when stdin is not a tty, and always restores the terminal settings on exit.
+"""
+
+from __future__ import annotations
+
+import codecs
+import os
+import queue
+import select
+import sys
+import threading
+from dataclasses import dataclass
+from types import TracebackType
+from typing import IO, Any, Literal
+
+__all__ = ["ESC", "Action", "ActionKind", "KeyMapper", "KeyReader"]
+
+ActionKind = Literal["toggle_fast", "toggle_slow", "kill_restart", "quit"]
+
+ESC = "\x1b"
+
+_PREFIXES: dict[str, ActionKind] = {"s": "toggle_slow", "k": "kill_restart"}
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    """What a key sequence asks for; ``vehicle`` is None only for ``quit``."""
+
+    kind: ActionKind
+    vehicle: int | None = None
+
+
+def _digit_vehicle(ch: str) -> int | None:
+    if len(ch) == 1 and "0" <= ch <= "9":
+        return 10 if ch == "0" else int(ch)
+    return None
+
+
+class KeyMapper:
+    """Pure key-sequence state machine for the vehicles ``vehicle_ids``."""
+
+    __slots__ = ("_ids", "_pending")
+
+    def __init__(self, vehicle_ids: tuple[int, ...] | list[int]) -> None:
+        self._ids = frozenset(vehicle_ids)
+        self._pending: str | None = None
+
+    @property
+    def pending(self) -> str | None:
+        """The pending prefix (``"s"`` or ``"k"``), if any."""
+        return self._pending
+
+    def feed(self, ch: str) -> Action | None:
+        """Feed one character; the completed action, or None."""
+        if len(ch) != 1:
+            return None
+        if ch == ESC:
+            self._pending = None
+            return None
+        low = ch.lower()
+        if low == "q":
+            self._pending = None
+            return Action("quit")
+        vid = _digit_vehicle(ch)
+        if vid is not None:
+            prefix, self._pending = self._pending, None
+            if vid not in self._ids:
+                return None
+            kind: ActionKind = "toggle_fast" if prefix is None else _PREFIXES[prefix]
+            return Action(kind, vid)
+        self._pending = low if low in _PREFIXES else None
+        return None
+
+    def feed_all(self, chars: str | list[str]) -> list[Action]:
+        """Feed every character of ``chars``; the actions completed, in order."""
+        actions: list[Action] = []
+        for chunk in chars:
+            for ch in chunk:
+                action = self.feed(ch)
+                if action is not None:
+                    actions.append(action)
+        return actions
+
+    def footer_text(self) -> str:
+        """One line describing the keys (and the pending prefix, if any)."""
+        ids = sorted(self._ids)
+        keys = "".join("0" if v == 10 else str(v) for v in ids if 1 <= v <= 10)
+        digit = f"[{keys}]" if keys else "digit"
+        text = (
+            f"keys: {digit} toggle fast channel | s{digit} toggle slow channel"
+            f" | k{digit} kill/restart vehicle | Esc cancel | q quit"
+        )
+        if self._pending is not None:
+            what = "slow channel" if self._pending == "s" else "kill/restart"
+            text += f"   [{self._pending}: {what} of vehicle ... ?]"
+        return text
+
+
+class KeyReader:
+    """Read keys from a real terminal without blocking the caller.
+
+    ``with KeyReader() as keys: ... keys.get_nowait()`` -> characters typed since the last call.
+    Only active when ``stream`` (default ``sys.stdin``) is a tty: the terminal is put in cbreak
+    mode (no line buffering, no echo; Ctrl-C still interrupts), a daemon thread reads it with
+    ``select()`` and a stop flag, and the original settings are restored on exit, also when the
+    body raises. Otherwise it does nothing and ``get_nowait()`` returns ``[]``.
+    """
+
+    POLL_S = 0.05  # s, select() timeout: how quickly the thread notices the stop flag
+
+    def __init__(self, stream: IO[str] | None = None) -> None:
+        self._stream = stream
+        self._fd: int | None = None
+        self._saved: list[Any] | None = None
+        self._queue: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def active(self) -> bool:
+        return self._thread is not None
+
+    def __enter__(self) -> KeyReader:
+        stream = self._stream if self._stream is not None else sys.stdin
+        try:
+            if stream is None or not stream.isatty():
+                return self
+            fd = stream.fileno()
+        except (AttributeError, OSError, ValueError):
+            return self
+        import termios
+        import tty
+
+        self._saved = termios.tcgetattr(fd)
+        self._fd = fd
+        try:
+            tty.setcbreak(fd, termios.TCSANOW)
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="key-reader", daemon=True)
+            self._thread.start()
+        except BaseException:
+            self._restore()
+            raise
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the thread and restore the terminal (idempotent)."""
+        try:
+            self._stop.set()
+            thread, self._thread = self._thread, None
+            if thread is not None and thread is not threading.current_thread():
+                thread.join(timeout=1.0)
+        finally:
+            self._restore()
+
+    def get_nowait(self) -> list[str]:
+        """Characters read since the last call (possibly none)."""
+        out: list[str] = []
+        while True:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                return out
+
+    def _restore(self) -> None:
+        if self._fd is not None and self._saved is not None:
+            import termios
+
+            fd, saved = self._fd, self._saved
+            self._fd = None
+            self._saved = None
+            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+    def _run(self) -> None:
+        fd = self._fd
+        if fd is None:
+            return
+        decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([fd], [], [], self.POLL_S)
+                if not ready:
+                    continue
+                data = os.read(fd, 64)
+            except (OSError, ValueError):
+                return
+            if not data:  # EOF: nothing more will come
+                return
+            for ch in decoder.decode(data):
+                self._queue.put(ch)

@@ -1,0 +1,370 @@
+"""``fleet live``: the fleet in real time, one OS process per vehicle, over Zenoh.
+
+The orchestrator validates the scenario, hosts a Zenoh router on 127.0.0.1 (or joins a given
+one), spawns the vehicles (exec, never fork after the session exists), waits until every
+vehicle announces itself, broadcasts the start epoch, plays the fault script, gathers telemetry,
+draws the dashboard, and stops everyone: a stop command first, then SIGTERM, then SIGKILL.
+It writes the same result files as ``fleet sim``, with ``mode`` "live".
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+
+import numpy as np
+
+from bus.codec import DecodeError, decode, encode
+from bus.keys import KeyBuilder
+from bus.messages import Channel, FaultAction, FaultCmd, StartMsg, StopMsg, TelemetryMsg
+from bus.zenoh_transport import ZenohTransport
+from orchestrator.fleet_state import FleetState, ProcessState
+from orchestrator.scenario import FaultEvent, Scenario
+from orchestrator.sim import RunRecord
+from orchestrator.supervisor import ProcessSpec, Supervisor
+
+START_LEAD_S = 1.0  # wall s between the start broadcast and step 0
+READY_TIMEOUT_S = 60.0
+
+
+@dataclass(frozen=True, slots=True)
+class LiveOptions:
+    scenario_path: Path
+    headless: bool = False
+    speed: float = 1.0
+    listen: tuple[str, ...] = ()  # router endpoints to host (default: a free loopback port)
+    connect: tuple[str, ...] = ()  # join this router instead of hosting one
+    allow_remote: bool = False
+    namespace: str | None = None
+    grace: float = 3.0  # s for vehicles to stop by themselves before SIGTERM
+    log_dir: Path | None = None
+
+
+class LiveError(RuntimeError):
+    """The live run could not start (router, spawn or readiness failure)."""
+
+
+@dataclass
+class _Inbox:
+    """What Zenoh callbacks hand to the main loop (they never block, never call Zenoh)."""
+
+    telemetry: queue.SimpleQueue[bytes] = field(default_factory=queue.SimpleQueue)
+    alive: queue.SimpleQueue[tuple[int, bool]] = field(default_factory=queue.SimpleQueue)
+
+
+class LiveRun:
+    """One live run. ``run()`` returns the record; the UI hooks are injected."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        opts: LiveOptions,
+        *,
+        fault_script: bool = True,
+        on_tick: Callable[[LiveRun], None] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.opts = opts
+        self.faults: list[FaultEvent] = list(scenario.faults) if fault_script else []
+        self.on_tick = on_tick
+        self.keys = KeyBuilder(opts.namespace or f"f{uuid.uuid4().hex[:10]}")
+        self.state = FleetState.from_scenario(scenario)
+        self.stop_requested = threading.Event()
+        self.stop_reason = ""
+        self.telemetry: list[TelemetryMsg] = []
+        self.exits: list[dict[str, object]] = []
+        self.events: list[dict[str, object]] = []
+        self.epoch: float | None = None
+        self.rejected_telemetry = 0
+        self._inbox = _Inbox()
+        self._boots: dict[int, int] = {}
+        self._supervisor = Supervisor(log_dir=opts.log_dir)
+        self._transport: ZenohTransport | None = None
+        self._endpoints: tuple[str, ...] = ()
+        self._channel_down: dict[tuple[int, Channel], bool] = {}
+        self._last_state: dict[int, tuple[float, ...]] = {}
+
+    # ------------------------------------------------------------------ time
+    def now(self) -> float:
+        """s on the shared time axis (negative before step 0)."""
+        if self.epoch is None:
+            return -1.0
+        return (time.time() - self.epoch) * self.opts.speed
+
+    # ------------------------------------------------------------------ commands
+    def request_stop(self, reason: str) -> None:
+        if not self.stop_requested.is_set():
+            self.stop_reason = reason
+            self.stop_requested.set()
+
+    def set_channel(self, vid: int, channel: Channel, failed: bool, source: str) -> None:
+        assert self._transport is not None
+        action = FaultAction.FAIL if failed else FaultAction.RESTORE
+        self._transport.publish(self.keys.fault(vid), encode(FaultCmd(vid, channel, action)))
+        self._channel_down[(vid, channel)] = failed
+        t = self.now()
+        self.state.set_channel(vid, channel, failed, t)
+        verb = "fails" if failed else "restored"
+        self.state.log(t, "inject", f"{source}: vehicle {vid} {channel.value} channel {verb}")
+        self.events.append({"t": round(t, 6), "kind": f"{action.value}_{channel.value}",
+                            "vehicle": vid, "source": source})
+
+    def toggle_channel(self, vid: int, channel: Channel) -> None:
+        self.set_channel(vid, channel, not self._channel_down.get((vid, channel), False), "key")
+
+    def kill_or_restart(self, vid: int) -> None:
+        t = self.now()
+        if vid in self._supervisor.running():
+            self._supervisor.kill(vid, signal.SIGKILL)
+            self.state.log(t, "inject", f"key: vehicle {vid} killed (SIGKILL)")
+            self.events.append({"t": round(t, 6), "kind": "kill", "vehicle": vid})
+        else:
+            self._spawn(vid, restart=True)
+            self.state.set_process(vid, ProcessState.RESTARTING, t)
+            self.state.log(t, "inject", f"key: vehicle {vid} restarted")
+            self.events.append({"t": round(t, 6), "kind": "restart", "vehicle": vid})
+
+    def _spawn(self, vid: int, restart: bool = False) -> None:
+        argv = [
+            sys.executable, "-m", "agents", str(self.opts.scenario_path),
+            "--vehicle", str(vid), "--namespace", self.keys.namespace,
+            "--algorithm", self.scenario.algorithm.value, "--speed", repr(self.opts.speed),
+            "--parent-pid", str(os.getpid()),
+        ]
+        for ep in self._endpoints:
+            argv += ["--connect", ep]
+        if self.opts.allow_remote:
+            argv.append("--allow-remote")
+        if restart and vid in self._last_state:
+            argv += ["--initial-state", *(repr(v) for v in self._last_state[vid])]
+        self._supervisor.spawn(vid, ProcessSpec(f"vehicle-{vid}", argv))
+
+    # ------------------------------------------------------------------ main
+    def run(self) -> RunRecord:
+        sc = self.scenario
+        if self.opts.connect:
+            transport = ZenohTransport.client(
+                self.opts.connect, allow_remote=self.opts.allow_remote,
+                blocking_keys=(self.keys.ctl_all(),),
+            )
+            self._endpoints = self.opts.connect
+        else:
+            transport = ZenohTransport.router(
+                self.opts.listen or None, allow_remote=self.opts.allow_remote,
+                blocking_keys=(self.keys.ctl_all(),),
+            )
+            self._endpoints = transport.listen_endpoints
+        self._transport = transport
+        try:
+            transport.declare_liveliness(self.keys.alive_orchestrator())
+            transport.subscribe(
+                self.keys.telemetry_all(), lambda _k, payload: self._inbox.telemetry.put(payload)
+            )
+
+            def on_alive(key: str, alive: bool) -> None:
+                vid = self.keys.parse_alive_key(key)
+                if vid is not None:
+                    self._inbox.alive.put((vid, alive))
+
+            transport.subscribe_liveliness(self.keys.alive_vehicles(), on_alive)
+            for vid in sc.vehicle_ids:
+                self._spawn(vid)
+                self.state.set_process(vid, ProcessState.STARTING, -1.0)
+            self._wait_ready()
+            if not self.stop_requested.is_set():
+                self._start()
+                self._main_loop()
+        finally:
+            self._shutdown()
+        return self._record()
+
+    def _wait_ready(self) -> None:
+        ready: set[int] = set()
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        want = set(self.scenario.vehicle_ids)
+        while ready != want:
+            if self.stop_requested.is_set():
+                return
+            if time.monotonic() > deadline:
+                raise LiveError(f"vehicles not ready after {READY_TIMEOUT_S:g} s: "
+                                f"{sorted(want - ready)}")
+            for ev in self._supervisor.poll():
+                raise LiveError(f"vehicle {ev.key} exited during start-up with code "
+                                f"{ev.returncode}; log: {self._supervisor.log_path(ev.key)}")
+            try:
+                vid, alive = self._inbox.alive.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if alive:
+                ready.add(vid)
+                self.state.set_process(vid, ProcessState.RUNNING, -1.0)
+
+    def _start(self) -> None:
+        assert self._transport is not None
+        self.epoch = time.time() + START_LEAD_S
+        self._start_msg = encode(StartMsg(self.epoch, self.keys.namespace))
+        self._transport.publish(self.keys.ctl("start"), self._start_msg)
+        self._last_start_pub = time.monotonic()
+        self.state.log(0.0, "start", f"start epoch broadcast to {len(self.scenario.vehicle_ids)} vehicles")
+
+    def _main_loop(self) -> None:
+        assert self._transport is not None
+        sc = self.scenario
+        pending = sorted(self.faults, key=lambda ev: ev.at)
+        last_step = sc.steps - 1
+        done_at: float | None = None
+        while not self.stop_requested.is_set():
+            t = self.now()
+            self._drain()
+            # late joiners (restarted vehicles) and lost start messages: repeat the start
+            if time.monotonic() - self._last_start_pub > 0.5:
+                self._transport.publish(self.keys.ctl("start"), self._start_msg)
+                self._last_start_pub = time.monotonic()
+            while pending and pending[0].at <= t + 1e-9:
+                ev = pending.pop(0)
+                if ev.action == FaultAction.DEGRADE:
+                    self._transport.publish(self.keys.fault(ev.vehicle), encode(ev.to_command()))
+                    self.state.log(t, "inject", f"script: vehicle {ev.vehicle} {ev.channel.value} degraded")
+                    self.events.append({"t": round(t, 6), "kind": f"degrade_{ev.channel.value}",
+                                        "vehicle": ev.vehicle, "source": "script"})
+                else:
+                    self.set_channel(ev.vehicle, ev.channel, ev.action == FaultAction.FAIL, "script")
+            for ex in self._supervisor.poll():
+                self._on_exit(ex.key, ex.returncode, t)
+            if self.on_tick is not None:
+                self.on_tick(self)
+            finished = all(self._last_step(v) >= last_step or v not in self._supervisor.running()
+                           for v in sc.vehicle_ids)
+            if t > sc.timing.duration and (finished or done_at is not None):
+                done_at = done_at or time.monotonic()
+                if finished or time.monotonic() - done_at > 2.0:
+                    break
+            if t > sc.timing.duration + 5.0 * max(1.0, 1.0 / self.opts.speed):
+                break  # never hang on a vehicle that stopped reporting
+            time.sleep(0.02)
+
+    def _last_step(self, vid: int) -> int:
+        step = self.state.vehicles[vid].last_step
+        return -1 if step is None else step
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                payload = self._inbox.telemetry.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                msg = decode(payload)
+            except DecodeError:
+                self.rejected_telemetry += 1
+                continue
+            if not isinstance(msg, TelemetryMsg) or msg.sender not in self.scenario.vehicle_ids:
+                self.rejected_telemetry += 1
+                continue
+            self.telemetry.append(msg)
+            self._last_state[msg.sender] = tuple(float(v) for v in msg.state)
+            self.state.on_telemetry(msg)
+        while True:
+            try:
+                vid, alive = self._inbox.alive.get_nowait()
+            except queue.Empty:
+                break
+            if alive:
+                self.state.set_process(vid, ProcessState.RUNNING, self.now())
+
+    def _on_exit(self, vid: int, code: int | None, t: float) -> None:
+        killed = code is not None and code < 0
+        state = ProcessState.KILLED if killed else ProcessState.EXITED
+        detail = f"signal {-code}" if killed and code is not None else f"code {code}"
+        self.state.set_process(vid, state, t, detail)
+        self.state.log(t, "process", f"vehicle {vid} process ended ({detail})")
+        self.exits.append({"t": round(t, 6), "vehicle": vid, "returncode": code})
+
+    def _shutdown(self) -> None:
+        transport = self._transport
+
+        def before_term() -> None:
+            if transport is not None and not transport.closed:
+                transport.publish(self.keys.ctl("stop"), encode(StopMsg(self.stop_reason or "end")))
+
+        report = self._supervisor.stop_all(grace=self.opts.grace, term_grace=2.0,
+                                           before_term=before_term)
+        self.stop_report = report
+        if transport is not None:
+            transport.close()
+
+    # ------------------------------------------------------------------ result
+    def _record(self) -> RunRecord:
+        sc = self.scenario
+        ids = sc.vehicle_ids
+        steps = sc.steps
+        index = {v: n for n, v in enumerate(ids)}
+        positions = np.full((steps, len(ids), 2), np.nan)
+        rows = sorted(
+            (m for m in self.telemetry if 0 <= m.step < steps), key=lambda m: (m.step, m.sender)
+        )
+        # one row per (vehicle, step): the newest boot wins
+        latest: dict[tuple[int, int], TelemetryMsg] = {}
+        for m in rows:
+            latest[(m.sender, m.step)] = m
+        for (vid, step), m in latest.items():
+            positions[step, index[vid]] = m.state[:2]
+        positions = _forward_fill(positions)
+        telemetry = [latest[key] for key in sorted(latest, key=lambda kv: (kv[1], kv[0]))]
+        record = RunRecord(
+            sc, "live", ids, np.arange(steps, dtype=np.float64) * sc.timing.dt, positions,
+            telemetry=telemetry, problems=[m.problem for m in telemetry],
+        )
+        last: dict[int, TelemetryMsg] = {}
+        for m in telemetry:
+            last[m.sender] = m
+        record.messages = {
+            "sent": sum(m.counters.get("sent", 0) for m in last.values()),
+            "received": sum(m.counters.get("received", 0) for m in last.values()),
+            "rejected": sum(m.counters.get("rejected", 0) for m in last.values()),
+        }
+        record.events = [*self.events, *({"kind": "exit", **e} for e in self.exits)]
+        return record
+
+
+def _forward_fill(positions: np.ndarray) -> np.ndarray:
+    """Fill steps a vehicle did not report (dead, restarting) with its last known position,
+    and leading gaps with its first."""
+    out = positions.copy()
+    for n in range(out.shape[1]):
+        col = out[:, n]
+        valid = ~np.isnan(col[:, 0])
+        if not valid.any():
+            continue
+        idx = np.where(valid, np.arange(col.shape[0]), 0)
+        np.maximum.accumulate(idx, out=idx)
+        first = int(np.argmax(valid))
+        idx[:first] = first
+        out[:, n] = col[idx]
+    return out
+
+
+def install_signal_handlers(run: LiveRun) -> Callable[[], None]:
+    """SIGINT/SIGTERM request an orderly stop; returns a function restoring the old handlers."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        run.request_stop(signal.Signals(signum).name)
+
+    for s in old:
+        signal.signal(s, handler)
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    return restore

@@ -26,7 +26,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 
@@ -224,7 +224,7 @@ def _loop(
         for rx in channel.poll():
             node.on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
         out = node.control(k, t_k, x, step_late_ms=max(0.0, late) * 1e3)
-        channel.send(encode(out.plan))
+        channel.send(encode(replace(out.plan, sent_at=clock())))  # stamped as it leaves
         transport.publish(telemetry_key, encode(out.telemetry))
         applied = out.decision.applied
         x = mission.model.step(x, applied)

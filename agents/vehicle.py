@@ -47,6 +47,7 @@ class VehicleNode:
     _retired: dict[int, set[int]] = field(default_factory=dict, init=False)
     _seq: int = field(default=0, init=False)
     _k: int = field(default=0, init=False)
+    _fast_latency_ms: list[float] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
         self.controller = Controller(self.mission.controller)
@@ -100,6 +101,8 @@ class VehicleNode:
                 self._plans.pop((sender, ch), None)
         self._boots[sender] = msg.boot
         self.received += 1
+        if channel == Channel.FAST:
+            self._fast_latency_ms.append((now - msg.sent_at) * 1e3)
         held = self._plans.get((sender, channel))
         if held is None or msg.step > held.step:
             self._plans[(sender, channel)] = msg
@@ -169,6 +172,7 @@ class VehicleNode:
             qp_failures=self.controller.qp_failures,
             step_late_ms=step_late_ms,
             problem=decision.problem.value,
+            fast_latency_ms=tuple(self._fast_latency_ms),
             counters={
                 "sent": self.sent,
                 "received": self.received,
@@ -176,4 +180,5 @@ class VehicleNode:
                 "lost_packets": sum(det.lost_packets.values()),
             },
         )
+        self._fast_latency_ms.clear()
         return StepOutput(plan, telemetry, decision, det)

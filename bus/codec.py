@@ -12,7 +12,7 @@ shape field (a list of ints). Field keys per kind::
     tele   s sender, b boot, n step, t [s], x/xs state + shape (4,), a/as applied + shape (2,),
            m mode, fn faulty_neighbours, ln lost_neighbours, ia info_age {"<id>": age [steps]},
            ms solve_ms [ms], qs qp_status, fo fast_ok, so slow_ok, dm deadline_misses,
-           qf qp_failures, sl step_late_ms [ms], c counters {name: count}, p problem
+           qf qp_failures, sl step_late_ms [ms], c counters {name: count}, p problem, fl fast_latency_ms [ms]
     start  e epoch [s, wall clock], id run_id
     stop   r reason
     fault  i vehicle, ch channel, a action, lat latency [s] or nil, loss probability or nil
@@ -155,7 +155,7 @@ _KIND_FAULT = "fault"
 _FIELDS: dict[str, frozenset[str]] = {
     _KIND_PLAN: frozenset({"v", "k", "s", "b", "q", "n", "t", "x", "xs", "u", "us", "m", "r"}),
     _KIND_TELE: frozenset({"v", "k", "s", "b", "n", "t", "x", "xs", "a", "as", "m", "fn", "ln"})
-    | frozenset({"ia", "ms", "qs", "fo", "so", "dm", "qf", "sl", "c", "p"}),
+    | frozenset({"ia", "ms", "qs", "fo", "so", "dm", "qf", "sl", "c", "p", "fl"}),
     _KIND_START: frozenset({"v", "k", "e", "id"}),
     _KIND_STOP: frozenset({"v", "k", "r"}),
     _KIND_FAULT: frozenset({"v", "k", "i", "ch", "a", "lat", "loss"}),
@@ -261,6 +261,7 @@ def encode(msg: Message) -> bytes:
             "qf": _int(msg.qp_failures),
             "sl": _float(msg.step_late_ms),
             "p": _str(msg.problem),
+            "fl": [_float(v) for v in msg.fast_latency_ms],
             "c": {_str(k): _int(v) for k, v in msg.counters.items()},
         }
     elif isinstance(msg, StartMsg):
@@ -345,6 +346,12 @@ class _Reader:
             return enum(value)
         except ValueError:
             _fail(RejectReason.SCHEMA, f"{key}: unknown value {value!r}")
+
+    def float_list(self, key: str) -> tuple[float, ...]:
+        value = self._raw(key)
+        if not isinstance(value, list):
+            _fail(RejectReason.MALFORMED, f"{key}: expected list, got {type(value).__name__}")
+        return tuple(_check_float(v, key, self._limits) for v in value)
 
     def int_list(self, key: str) -> tuple[int, ...]:
         value = self._raw(key)
@@ -478,6 +485,7 @@ def _decode_tele(r: _Reader, limits: DecodeLimits) -> TelemetryMsg:
         qp_failures=r.int_("qf"),
         step_late_ms=r.float_("sl"),
         problem=r.str_("p"),
+        fast_latency_ms=r.float_list("fl"),
         counters=counters,
     )
 

@@ -79,6 +79,7 @@ class TelemetryMsg:
     step_late_ms: float = 0.0  # how late the step started against the epoch grid
     counters: dict[str, int] = field(default_factory=dict)  # messages sent/received/rejected...
     problem: str = "P1"  # what the controller solved: P1, P3, fallback or failsafe
+    fast_latency_ms: tuple[float, ...] = ()  # one-way latency of each fast plan taken this step
 
 
 @dataclass(frozen=True, slots=True)

@@ -217,6 +217,7 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         scenario_path=args.scenario, headless=args.headless, speed=args.speed,
         listen=tuple(args.listen), connect=tuple(args.connect),
         allow_remote=args.allow_remote, namespace=args.namespace, log_dir=out / "logs",
+        pid_file=out / "processes.json",
     )
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -226,7 +227,10 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         return EXIT_IO
     from orchestrator.results import write_json
 
+    from orchestrator.plot import plot_run
+
     write_json(out / "summary.json", summary)
+    plot_run(run.record, out / "distances.png")
     _print_summary(console, summary, out)
     for ex in run.exits:
         console.print(f"vehicle {ex['vehicle']} exited at t={ex['t']} s (code {ex['returncode']})")

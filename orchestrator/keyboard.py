@@ -25,6 +25,7 @@ import queue
 import select
 import sys
 import threading
+from collections.abc import Iterable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import IO, Any, Literal
@@ -57,7 +58,7 @@ class KeyMapper:
 
     __slots__ = ("_ids", "_pending")
 
-    def __init__(self, vehicle_ids: tuple[int, ...] | list[int]) -> None:
+    def __init__(self, vehicle_ids: Iterable[int]) -> None:
         self._ids = frozenset(vehicle_ids)
         self._pending: str | None = None
 
@@ -87,7 +88,7 @@ class KeyMapper:
         self._pending = low if low in _PREFIXES else None
         return None
 
-    def feed_all(self, chars: str | list[str]) -> list[Action]:
+    def feed_all(self, chars: Iterable[str]) -> list[Action]:
         """Feed every character of ``chars``; the actions completed, in order."""
         actions: list[Action] = []
         for chunk in chars:

@@ -9,6 +9,7 @@ It writes the same result files as ``fleet sim``, with ``mode`` "live".
 
 from __future__ import annotations
 
+import json
 import os
 import queue
 import signal
@@ -47,6 +48,7 @@ class LiveOptions:
     namespace: str | None = None
     grace: float = 3.0  # s for vehicles to stop by themselves before SIGTERM
     log_dir: Path | None = None
+    pid_file: Path | None = None  # kept up to date: {"orchestrator": pid, "vehicles": {id: pid}}
 
 
 class LiveError(RuntimeError):
@@ -147,6 +149,9 @@ class LiveRun:
         if restart and vid in self._last_state:
             argv += ["--initial-state", *(repr(v) for v in self._last_state[vid])]
         self._supervisor.spawn(vid, ProcessSpec(f"vehicle-{vid}", argv))
+        if self.opts.pid_file is not None:
+            pids = {"orchestrator": os.getpid(), "vehicles": self._supervisor.running()}
+            self.opts.pid_file.write_text(json.dumps(pids, sort_keys=True) + "\n")
 
     # ------------------------------------------------------------------ main
     def run(self) -> RunRecord:
@@ -185,7 +190,8 @@ class LiveRun:
                 self._main_loop()
         finally:
             self._shutdown()
-        return self._record()
+        self.record = self._record()
+        return self.record
 
     def _wait_ready(self) -> None:
         ready: set[int] = set()

@@ -126,6 +126,9 @@ def summarize(record: RunRecord) -> dict[str, Any]:
             for d in detections(scenario, detector_series(record.telemetry))
         ],
         "solve_ms": solve_ms,
+        "fast_latency_ms": percentiles_ms(
+            v for row in record.telemetry for v in row.fast_latency_ms
+        ),
         "deadline_misses": deadline_misses,
         "qp_failures": sum(row.qp_failures for row in last.values()),
         "fallback_steps": sum(1 for problem in record.problems if problem == "fallback"),

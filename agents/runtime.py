@@ -107,7 +107,7 @@ def run_vehicle(opts: VehicleOptions) -> int:
         scenario = scenario.with_algorithm(opts.algorithm)
     mission = mission_for(scenario, opts.vehicle)
     keys = KeyBuilder(opts.namespace)
-    dt, speed = scenario.timing.dt, opts.speed
+    speed = opts.speed
     epoch = [time.time()]  # replaced by the start command
 
     def clock() -> float:

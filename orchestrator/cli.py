@@ -187,15 +187,20 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
     p.add_argument("--headless", action="store_true", help="no dashboard: a progress line")
     p.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s (default 1)")
     p.add_argument(
-        "--listen", type=_endpoint_list, default=[],
+        "--listen",
+        type=_endpoint_list,
+        default=[],
         help="host the router on these endpoints (default: tcp/127.0.0.1:<free port>)",
     )
     p.add_argument(
-        "--connect", type=_endpoint_list, default=[],
+        "--connect",
+        type=_endpoint_list,
+        default=[],
         help="join this router (e.g. one started by `fleet router`) instead of hosting one",
     )
     p.add_argument(
-        "--allow-remote", action="store_true",
+        "--allow-remote",
+        action="store_true",
         help="allow non-loopback endpoints (a fleet across machines); multicast stays off",
     )
     p.add_argument("--namespace", help="key namespace (default: a fresh random one)")
@@ -214,9 +219,14 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
     scenario = _sim_variant(load_scenario(args.scenario), args)
     out = args.out if args.out is not None else Path("runs") / "live" / scenario.name
     opts = LiveOptions(
-        scenario_path=args.scenario, headless=args.headless, speed=args.speed,
-        listen=tuple(args.listen), connect=tuple(args.connect),
-        allow_remote=args.allow_remote, namespace=args.namespace, log_dir=out / "logs",
+        scenario_path=args.scenario,
+        headless=args.headless,
+        speed=args.speed,
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        allow_remote=args.allow_remote,
+        namespace=args.namespace,
+        log_dir=out / "logs",
         pid_file=out / "processes.json",
     )
     out.mkdir(parents=True, exist_ok=True)
@@ -225,9 +235,8 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
     except LiveError as exc:
         _error(str(exc))
         return EXIT_IO
-    from orchestrator.results import write_json
-
     from orchestrator.plot import plot_run
+    from orchestrator.results import write_json
 
     write_json(out / "summary.json", summary)
     plot_run(run.record, out / "distances.png")

@@ -62,6 +62,7 @@ MAP_COLS = 40
 MAP_ROWS = 15
 WARN_MARGIN = 0.5  # m: a linked pair within this of its desired spacing (below) turns yellow
 NARROW = 110  # columns: below this the pair table and the map are stacked
+COMPACT = 125  # columns: below this the vehicle table drops its QP status and step columns
 NONE = "–"
 
 
@@ -123,17 +124,20 @@ def _vehicle_row(view: VehicleView) -> list[RenderableType]:
     msg = view.telemetry
     if msg is None:
         mode: Text = Text("no telemetry", style="dim")
+        status: Text = Text(NONE, style="dim")
         vf = lost = age = solve = misses = qp = step = NONE
     else:
         mode = Text(msg.mode.value, style=MODE_STYLE.get(msg.mode, ""))
+        if msg.qp_status == "solved":
+            status = Text("ok", style="green")
+        else:
+            status = Text(msg.qp_status, style="red")
         vf = _ids(msg.faulty_neighbours)
         lost = _ids(msg.lost_neighbours)
         age = " ".join(f"{j}:{a}" for j, a in sorted(msg.info_age.items())) or NONE
         solve = f"{_fmt_m(view.solve_median)}/{_fmt_m(view.solve_p99)}"
         misses = str(msg.deadline_misses)
         qp = str(msg.qp_failures)
-        if msg.qp_status != "solved":
-            qp += f" {msg.qp_status}"
         step = str(msg.step)
     return [
         str(view.vid),
@@ -147,26 +151,33 @@ def _vehicle_row(view: VehicleView) -> list[RenderableType]:
         solve,
         misses,
         qp,
+        status,
         step,
     ]
 
 
-def _vehicle_table(state: FleetState) -> Table:
-    table = Table(box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False, show_edge=False)
-    table.add_column("id", justify="right")
-    table.add_column("process")
-    table.add_column("mode")
-    table.add_column("fast")
-    table.add_column("slow")
-    table.add_column("V_F")
-    table.add_column("lost")
-    table.add_column("info age")
-    table.add_column("solve ms p50/p99", justify="right")
-    table.add_column("misses", justify="right")
-    table.add_column("QP fail")
-    table.add_column("step", justify="right")
+def _vehicle_table(state: FleetState, compact: bool) -> Table:
+    """``compact`` drops the QP status and step columns (narrow terminals)."""
+    table = Table(
+        box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False, show_edge=False, collapse_padding=True
+    )
+    table.add_column("id", justify="right", no_wrap=True)
+    table.add_column("process", no_wrap=True)
+    table.add_column("mode", no_wrap=True, min_width=len(VehicleMode.NEIGHBOUR_FAULTY.value))
+    table.add_column("fast", no_wrap=True, min_width=4)
+    table.add_column("slow", no_wrap=True, min_width=4)
+    table.add_column("V_F", min_width=3, overflow="fold")
+    table.add_column("lost", min_width=4, overflow="fold")
+    table.add_column("info age", min_width=7)
+    table.add_column("p50/p99 ms", justify="right", min_width=9)
+    table.add_column("misses", justify="right", min_width=4)
+    table.add_column("QP fail", justify="right", min_width=4)
+    if not compact:
+        table.add_column("QP", no_wrap=True, max_width=16, overflow="ellipsis")
+        table.add_column("step", justify="right", no_wrap=True)
     for vid in sorted(state.vehicles):
-        table.add_row(*_vehicle_row(state.vehicles[vid]))
+        cells = _vehicle_row(state.vehicles[vid])
+        table.add_row(*(cells[:-2] if compact else cells))
     return table
 
 
@@ -196,7 +207,9 @@ def _pair_row(pair: PairView, d_min: float) -> list[RenderableType]:
 
 
 def _pair_table(state: FleetState, scenario: Scenario) -> Table:
-    table = Table(box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False, show_edge=False)
+    table = Table(
+        box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False, show_edge=False, collapse_padding=True
+    )
     table.add_column("pair")
     table.add_column("")
     table.add_column("dist m", justify="right")
@@ -295,7 +308,8 @@ def render(
     footer: str | None = None,
 ) -> RenderableType:
     """The whole dashboard for ``state``. ``width`` (columns, when known) picks the layout:
-    below ``NARROW`` the pair table and the map are stacked. ``footer`` defaults to the key help
+    below ``COMPACT`` the vehicle table drops its QP status and step columns, below ``NARROW``
+    the pair table and the map are stacked. ``footer`` defaults to the key help
     of a fresh :class:`KeyMapper`; pass ``mapper.footer_text()`` to show a pending prefix."""
     map_panel = Panel(
         ascii_map(state, scenario),
@@ -318,7 +332,7 @@ def render(
     help_text = footer if footer is not None else KeyMapper(scenario.vehicle_ids).footer_text()
     return Group(
         _header(state, scenario),
-        _vehicle_table(state),
+        _vehicle_table(state, compact=width is not None and width < COMPACT),
         Text(""),
         middle,
         _events(state),

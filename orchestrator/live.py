@@ -114,11 +114,15 @@ class LiveRun:
         self._transport.publish(self.keys.fault(vid), encode(FaultCmd(vid, channel, action)))
         self._channel_down[(vid, channel)] = failed
         t = self.now()
-        self.state.set_channel(vid, channel, failed, t)
-        verb = "fails" if failed else "restored"
-        self.state.log(t, "inject", f"{source}: vehicle {vid} {channel.value} channel {verb}")
-        self.events.append({"t": round(t, 6), "kind": f"{action.value}_{channel.value}",
-                            "vehicle": vid, "source": source})
+        self.state.set_channel(vid, channel, failed, t)  # logs the injection
+        self.events.append(
+            {
+                "t": round(t, 6),
+                "kind": f"{action.value}_{channel.value}",
+                "vehicle": vid,
+                "source": source,
+            }
+        )
 
     def toggle_channel(self, vid: int, channel: Channel) -> None:
         self.set_channel(vid, channel, not self._channel_down.get((vid, channel), False), "key")
@@ -137,10 +141,20 @@ class LiveRun:
 
     def _spawn(self, vid: int, restart: bool = False) -> None:
         argv = [
-            sys.executable, "-m", "agents", str(self.opts.scenario_path),
-            "--vehicle", str(vid), "--namespace", self.keys.namespace,
-            "--algorithm", self.scenario.algorithm.value, "--speed", repr(self.opts.speed),
-            "--parent-pid", str(os.getpid()),
+            sys.executable,
+            "-m",
+            "agents",
+            str(self.opts.scenario_path),
+            "--vehicle",
+            str(vid),
+            "--namespace",
+            self.keys.namespace,
+            "--algorithm",
+            self.scenario.algorithm.value,
+            "--speed",
+            repr(self.opts.speed),
+            "--parent-pid",
+            str(os.getpid()),
         ]
         for ep in self._endpoints:
             argv += ["--connect", ep]
@@ -158,13 +172,15 @@ class LiveRun:
         sc = self.scenario
         if self.opts.connect:
             transport = ZenohTransport.client(
-                self.opts.connect, allow_remote=self.opts.allow_remote,
+                self.opts.connect,
+                allow_remote=self.opts.allow_remote,
                 blocking_keys=(self.keys.ctl_all(),),
             )
             self._endpoints = self.opts.connect
         else:
             transport = ZenohTransport.router(
-                self.opts.listen or None, allow_remote=self.opts.allow_remote,
+                self.opts.listen or None,
+                allow_remote=self.opts.allow_remote,
                 blocking_keys=(self.keys.ctl_all(),),
             )
             self._endpoints = transport.listen_endpoints
@@ -201,11 +217,14 @@ class LiveRun:
             if self.stop_requested.is_set():
                 return
             if time.monotonic() > deadline:
-                raise LiveError(f"vehicles not ready after {READY_TIMEOUT_S:g} s: "
-                                f"{sorted(want - ready)}")
+                raise LiveError(
+                    f"vehicles not ready after {READY_TIMEOUT_S:g} s: {sorted(want - ready)}"
+                )
             for ev in self._supervisor.poll():
-                raise LiveError(f"vehicle {ev.key} exited during start-up with code "
-                                f"{ev.returncode}; log: {self._supervisor.log_path(ev.key)}")
+                raise LiveError(
+                    f"vehicle {ev.key} exited during start-up with code "
+                    f"{ev.returncode}; log: {self._supervisor.log_path(ev.key)}"
+                )
             try:
                 vid, alive = self._inbox.alive.get(timeout=0.05)
             except queue.Empty:
@@ -220,7 +239,9 @@ class LiveRun:
         self._start_msg = encode(StartMsg(self.epoch, self.keys.namespace))
         self._transport.publish(self.keys.ctl("start"), self._start_msg)
         self._last_start_pub = time.monotonic()
-        self.state.log(0.0, "start", f"start epoch broadcast to {len(self.scenario.vehicle_ids)} vehicles")
+        self.state.log(
+            0.0, "start", f"start epoch broadcast to {len(self.scenario.vehicle_ids)} vehicles"
+        )
 
     def _main_loop(self) -> None:
         assert self._transport is not None
@@ -239,17 +260,29 @@ class LiveRun:
                 ev = pending.pop(0)
                 if ev.action == FaultAction.DEGRADE:
                     self._transport.publish(self.keys.fault(ev.vehicle), encode(ev.to_command()))
-                    self.state.log(t, "inject", f"script: vehicle {ev.vehicle} {ev.channel.value} degraded")
-                    self.events.append({"t": round(t, 6), "kind": f"degrade_{ev.channel.value}",
-                                        "vehicle": ev.vehicle, "source": "script"})
+                    self.state.log(
+                        t, "inject", f"script: vehicle {ev.vehicle} {ev.channel.value} degraded"
+                    )
+                    self.events.append(
+                        {
+                            "t": round(t, 6),
+                            "kind": f"degrade_{ev.channel.value}",
+                            "vehicle": ev.vehicle,
+                            "source": "script",
+                        }
+                    )
                 else:
-                    self.set_channel(ev.vehicle, ev.channel, ev.action == FaultAction.FAIL, "script")
+                    self.set_channel(
+                        ev.vehicle, ev.channel, ev.action == FaultAction.FAIL, "script"
+                    )
             for ex in self._supervisor.poll():
                 self._on_exit(ex.key, ex.returncode, t)
             if self.on_tick is not None:
                 self.on_tick(self)
-            finished = all(self._last_step(v) >= last_step or v not in self._supervisor.running()
-                           for v in sc.vehicle_ids)
+            finished = all(
+                self._last_step(v) >= last_step or v not in self._supervisor.running()
+                for v in sc.vehicle_ids
+            )
             if t > sc.timing.duration and (finished or done_at is not None):
                 done_at = done_at or time.monotonic()
                 if finished or time.monotonic() - done_at > 2.0:
@@ -302,8 +335,9 @@ class LiveRun:
             if transport is not None and not transport.closed:
                 transport.publish(self.keys.ctl("stop"), encode(StopMsg(self.stop_reason or "end")))
 
-        report = self._supervisor.stop_all(grace=self.opts.grace, term_grace=2.0,
-                                           before_term=before_term)
+        report = self._supervisor.stop_all(
+            grace=self.opts.grace, term_grace=2.0, before_term=before_term
+        )
         self.stop_report = report
         if transport is not None:
             transport.close()
@@ -327,8 +361,13 @@ class LiveRun:
         positions = _forward_fill(positions)
         telemetry = [latest[key] for key in sorted(latest, key=lambda kv: (kv[1], kv[0]))]
         record = RunRecord(
-            sc, "live", ids, np.arange(steps, dtype=np.float64) * sc.timing.dt, positions,
-            telemetry=telemetry, problems=[m.problem for m in telemetry],
+            sc,
+            "live",
+            ids,
+            np.arange(steps, dtype=np.float64) * sc.timing.dt,
+            positions,
+            telemetry=telemetry,
+            problems=[m.problem for m in telemetry],
         )
         last: dict[int, TelemetryMsg] = {}
         for m in telemetry:

@@ -61,10 +61,16 @@ def run_live(
     restore = install_signal_handlers(run)
     try:
         if interactive:
-            with KeyReader() as reader_ctx, Live(
-                render(run.state, scenario, width=console.width),
-                console=console, refresh_per_second=REFRESH_HZ, screen=False, transient=False,
-            ) as live_ctx:
+            with (
+                KeyReader() as reader_ctx,
+                Live(
+                    render(run.state, scenario, width=console.width),
+                    console=console,
+                    refresh_per_second=REFRESH_HZ,
+                    screen=False,
+                    transient=False,
+                ) as live_ctx,
+            ):
                 reader, live = reader_ctx, live_ctx
                 record = run.run()
         else:

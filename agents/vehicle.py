@@ -178,6 +178,7 @@ class VehicleNode:
                 "received": self.received,
                 "rejected": sum(self.rejected.values()),
                 "lost_packets": sum(det.lost_packets.values()),
+                **{f"rejected_{reason}": n for reason, n in sorted(self.rejected.items())},
             },
         )
         self._fast_latency_ms.clear()

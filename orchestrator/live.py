@@ -377,6 +377,13 @@ class LiveRun:
             "received": sum(m.counters.get("received", 0) for m in last.values()),
             "rejected": sum(m.counters.get("rejected", 0) for m in last.values()),
         }
+        by_reason: dict[str, int] = {}
+        for m in last.values():
+            for name, n in m.counters.items():
+                if name.startswith("rejected_"):
+                    reason = name.removeprefix("rejected_")
+                    by_reason[reason] = by_reason.get(reason, 0) + n
+        record.rejected_by_reason = dict(sorted(by_reason.items()))
         record.events = [*self.events, *({"kind": "exit", **e} for e in self.exits)]
         return record
 

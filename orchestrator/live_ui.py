@@ -80,4 +80,5 @@ def run_live(
     summary = write_run(record, out)
     summary["process_exits"] = run.exits
     summary["stop_reason"] = run.stop_reason or "end of scenario"
+    summary["telemetry_rejected"] = run.rejected_telemetry
     return run, summary

@@ -21,7 +21,18 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     p.add_argument("--parent-pid", type=int)
     p.add_argument("--allow-remote", action="store_true")
     p.add_argument("--initial-state", type=float, nargs=4, metavar=("PX", "PY", "VX", "VY"))
+    p.add_argument(
+        "--initial-step",
+        type=int,
+        metavar="K",
+        help="the step at which --initial-state held; the vehicle coasts from there (restart)",
+    )
     p.add_argument("--start-timeout", type=float, default=60.0)
+    p.add_argument(
+        "--credentials", type=Path, metavar="FILE", help="Zenoh user/password file (--secure)"
+    )
+    # tests of the shutdown escalation only: ignore SIGTERM and the stop command
+    p.add_argument("--ignore-sigterm", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if not a.speed > 0:
         p.error(f"--speed must be > 0 (got {a.speed})")
@@ -35,7 +46,10 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         parent_pid=a.parent_pid,
         allow_remote=a.allow_remote,
         initial_state=tuple(a.initial_state) if a.initial_state else None,
+        initial_step=a.initial_step,
         start_timeout=a.start_timeout,
+        ignore_sigterm=a.ignore_sigterm,
+        credentials=a.credentials,
     )
 
 

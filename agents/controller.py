@@ -2,23 +2,57 @@
 
 Pure apart from the PIQP solve: it takes the measured state, the neighbour plans held and the
 fault detector's verdict, and returns the input to apply and the plan to publish. It never sees
-a transport or a clock; time enters as the step index ``k``.
+a transport; time enters as the step index ``k`` (the wall clock only measures solve times).
+
+What a step does, in order:
+
+* **Latched failsafe** (Algorithm 2: as soon as any neighbour is lost; both algorithms: when
+  every neighbour is lost). Released only when the detector is back to normal, i.e. after its
+  recovery hysteresis. A vehicle that lost *every* neighbour brakes
+  (:func:`agents.dynamics.braking_input`): that is the contract its neighbours bound its tube
+  with (:func:`agents.tube.lost_reach`). Any other latched vehicle solves the **failsafe QP**:
+  target = rest at the point where braking from the latch state would stop, no formation cost,
+  the same collision rows as Problem 3 (faulty neighbours with their 19f tube, a lost neighbour
+  with its bounded tube: full input range until it latched, braking after), the rate limit
+  (19f) only when a neighbour that is faulty but not lost may be predicting us from a stale plan.
+  If that QP fails, it brakes.
+* Otherwise **Problem 1 / 3**. A solve that fails, is non-finite, violates a hard row or overruns
+  the solve budget is never applied nor published: the vehicle follows the shifted last solved
+  plan (**fallback**), and once that plan has run out (``H`` failed steps in a row) the failsafe
+  QP (not latched: every step first tries the normal problem again), braking if it fails too.
+
+**Retreat.** When we are already inside a tube grown by ``d_min`` (a lost neighbour's worst-case
+box, a stale plan's tube grown with its age), its executed-step row may be out of reach of every
+admissible input, and the QP would be infeasible. In Problem 3 (tube neighbours only) and in the
+failsafe QP (every row) such a row is relaxed at the executed step only: the rows with real,
+fresh plans stay hard there, and the softened later steps (penalised slack) drive the vehicle out
+of the tube. The status is then ``solved:retreat``. Problem 1, and Problem 3 whenever every row is
+reachable, are unchanged.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
 
-from agents.dynamics import NX, DiscreteModel
+from agents.dynamics import NX, DiscreteModel, braking_input
 from agents.plans import align, braking_rollout, shifted
-from agents.qp import DrhcQp, NeighbourTerm, QpData, QpStructure, QpWeights
-from agents.tube import Tube, support
+from agents.qp import (
+    DrhcQp,
+    FaultKind,
+    NeighbourTerm,
+    QpData,
+    QpResult,
+    QpStructure,
+    QpWeights,
+    SolverFault,
+)
+from agents.tube import Tube, latch_offset, lost_reach, support
 from orchestrator.scenario import Algorithm
 
 FloatArray = npt.NDArray[np.float64]
@@ -27,8 +61,8 @@ FloatArray = npt.NDArray[np.float64]
 class Problem(StrEnum):
     P1 = "P1"  # fault-free DRHC
     P3 = "P3"  # reconfigurable DRHC with rate limit, tubes and tails
-    FALLBACK = "fallback"  # the QP failed: the shifted previous plan
-    FAILSAFE = "failsafe"  # latched braking to rest
+    FALLBACK = "fallback"  # the QP failed: the shifted last solved plan
+    FAILSAFE = "failsafe"  # stop: the failsafe QP, or braking (latched, or the plan ran out)
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +78,11 @@ class ControllerConfig:
     tail_length: int  # L, steps of faulty-neighbour tail prediction (<= H)
     algorithm: Algorithm
     use_tube: bool = True  # ablation: False keeps rate limit and tails but drops the margins
+    lost_after: float | None = None  # s, the detector's; bounds a lost neighbour's tube (None:
+    # the unbounded full-range tube)
+    solve_budget_s: float | None = None  # s: a solve slower than this is discarded (overrun);
+    # None in simulated runs (wall time is not part of the model, and runs stay deterministic)
+    solver_fault: SolverFault | None = None  # injected solver faults (tests)
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,18 +119,29 @@ class Decision:
     rate_limited: bool
     ages: dict[int, int]
     max_slack: float
+    degraded: bool = False  # the plan is not the output of a successful solve this step
+    latched: bool = False  # the failsafe is latched (until the detector is normal again)
+    rejected: QpResult | None = None  # the refused solver output (diagnostics; never published)
 
 
 @dataclass
 class Controller:
     config: ControllerConfig
+    clock: Callable[[], float] = time.perf_counter  # s; measures solve times only
     _qps: dict[QpStructure, DrhcQp] = field(default_factory=dict, init=False)
+    _failsafe_qp: DrhcQp | None = field(default=None, init=False)
     _tube: Tube = field(init=False)
     _prev_step: int | None = field(default=None, init=False)
     _prev_states: FloatArray | None = field(default=None, init=False)
     _prev_inputs: FloatArray | None = field(default=None, init=False)
+    _solved_step: int | None = field(default=None, init=False)
+    _solved_inputs: FloatArray | None = field(default=None, init=False)
+    _rest: FloatArray | None = field(default=None, init=False)  # failsafe target position
+    _lost_cache: dict[int, tuple[int, FloatArray, FloatArray]] = field(
+        default_factory=dict, init=False
+    )  # neighbour -> (plan step, lo, hi) of its lost_reach
     failsafe_latched: bool = field(default=False, init=False)
-    qp_failures: int = field(default=0, init=False)
+    qp_failures: int = field(default=0, init=False)  # solves refused (any QP)
 
     def __post_init__(self) -> None:
         c = self.config
@@ -116,26 +166,30 @@ class Controller:
         guess[:, :2] += taus * x[2:]
         return guess
 
-    def step(self, x: FloatArray, s: Situation) -> Decision:
+    def _fault(self, k: int) -> FaultKind | None:
+        f = self.config.solver_fault
+        return None if f is None else f.kind_at(k)
+
+    def _solve(self, qp: DrhcQp, data: QpData, k: int) -> QpResult:
+        """Update and solve, with the injected fault of step ``k`` and the solve budget."""
+        fault = self._fault(k)
+        t = self.clock()
+        qp.update(data)
+        result = qp.solve(data.x0, fault)
+        elapsed = self.clock() - t
+        f = self.config.solver_fault
+        if fault == FaultKind.OVERRUN and f is not None:
+            elapsed += f.delay_s  # the injected clock: the solve "took" this much longer
+        budget = self.config.solve_budget_s
+        if result.ok and budget is not None and elapsed > budget:
+            result = replace(result, ok=False, status="overrun")
+        return result
+
+    def _terms(
+        self, x: FloatArray, s: Situation, tube_set: frozenset[int], tails: tuple[int, ...]
+    ) -> list[NeighbourTerm]:
         c = self.config
-        t0 = time.perf_counter()
         H, model = c.horizon, c.model
-        ages = {j: s.k - p.step for j, p in s.plans.items() if p is not None}
-
-        if self.failsafe_latched or (c.neighbours and s.lost >= set(c.neighbours)):
-            self.failsafe_latched = True
-            states, inputs = braking_rollout(model, x, H)
-            return self._commit(
-                s.k, states, inputs, Problem.FAILSAFE, "failsafe", t0, 0, False, ages, 0.0
-            )
-
-        reconfigure = c.algorithm == Algorithm.RECONFIGURABLE and bool(
-            s.faulty or s.lost or s.own_fault
-        )
-        tube_set = (s.faulty | s.lost) if reconfigure else frozenset()
-        tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
-        qp = self._qp(tails)
-
         own_prev = self._own_previous(s.k, x)
         terms = []
         for i, j in enumerate(c.neighbours):
@@ -146,12 +200,19 @@ class Controller:
                 continue
             age = s.k - plan.step
             pred = align(model, plan.states, age, H)
+            half: FloatArray | None = None
+            if j in s.lost and c.use_tube and c.lost_after is not None and j in tube_set:
+                centre, half = self._lost_box(j, plan, s.k)
+                pred = pred.copy()
+                pred[:, :2] = centre
             diff = own_prev[:, :2] - pred[:, :2]
             dist = np.linalg.norm(diff, axis=1, keepdims=True)
             fallback_dir = x[:2] - pred[0, :2]
             fb = fallback_dir / max(float(np.linalg.norm(fallback_dir)), 1e-9)
             normals = np.where(dist > 1e-6, diff / np.maximum(dist, 1e-9), fb)
-            if j in tube_set and c.use_tube:
+            if half is not None:
+                margins = support(half, normals)
+            elif j in tube_set and c.use_tube:
                 h = self._tube.over_horizon(age, lost=j in s.lost)
                 margins = support(h, normals)
             else:
@@ -169,28 +230,81 @@ class Controller:
                     tt = np.vstack([tt, np.repeat(nt[-1:], c.tail_length - tt.shape[0], axis=0)])
                 term.tail_target = tt
             terms.append(term)
+        return terms
 
+    def _lost_box(self, j: int, plan: HeldPlan, k: int) -> tuple[FloatArray, FloatArray]:
+        """Centre and half-widths (H, 2) of a lost neighbour's reachable box at our steps
+        ``k+1..k+H`` (:func:`agents.tube.lost_reach` from its plan's measured state)."""
+        c = self.config
+        assert c.lost_after is not None
+        H, age = c.horizon, k - plan.step
+        cached = self._lost_cache.get(j)
+        if cached is None or cached[0] != plan.step or cached[1].shape[0] < age + H + 1:
+            latch = latch_offset(c.lost_after, c.model.dt)
+            lo, hi = lost_reach(c.model, plan.states[0], latch, max(2 * (age + H), latch + 4 * H))
+            cached = self._lost_cache[j] = (plan.step, lo, hi)
+        lo, hi = cached[1][age + 1 : age + 1 + H], cached[2][age + 1 : age + 1 + H]
+        return (lo + hi) / 2.0, (hi - lo) / 2.0
+
+    def _rate_box(self, k: int, rate_limited: bool) -> tuple[FloatArray, FloatArray]:
+        c = self.config
+        H, model = c.horizon, c.model
         u_lo = np.full((H, 2), -model.u_max)
         u_hi = np.full((H, 2), model.u_max)
-        rate_limited = reconfigure and self._prev_inputs is not None
         if rate_limited:
             assert self._prev_inputs is not None and self._prev_step is not None
-            shift = s.k - self._prev_step
+            shift = k - self._prev_step
             prev = self._prev_inputs[shift:]
             n = min(prev.shape[0], H)
             u_lo[:n] = np.maximum(u_lo[:n], prev[:n] - c.mu)
             u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
+        return u_lo, u_hi
 
-        data = QpData(x, s.target, u_lo, u_hi, terms, c.d_min)
-        qp.update(data)
-        result = qp.solve(x)
+    def step(self, x: FloatArray, s: Situation) -> Decision:
+        c = self.config
+        t0 = self.clock()
+        H, model = c.horizon, c.model
+        ages = {j: s.k - p.step for j, p in s.plans.items() if p is not None}
+        reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
+        everyone_lost = bool(c.neighbours) and s.lost >= set(c.neighbours)
+
+        if self.failsafe_latched and not (everyone_lost or s.lost or s.faulty or s.own_fault):
+            self.release_failsafe()  # the detector is normal again: its hysteresis has decided
+        if everyone_lost or (reconfigurable and s.lost):
+            if not self.failsafe_latched:
+                self._rest = None  # a new failsafe run: anchor its rest point here
+            self.failsafe_latched = True
+        if self.failsafe_latched:
+            if everyone_lost or not reconfigurable:
+                states, inputs = braking_rollout(model, x, H)
+                return self._commit(
+                    s.k, states, inputs, Problem.FAILSAFE, "braking", t0, 0, False, ages, 0.0
+                )
+            return self._failsafe(x, s, t0, ages, None)
+
+        reconfigure = reconfigurable and bool(s.faulty or s.lost or s.own_fault)
+        tube_set = (s.faulty | s.lost) if reconfigure else frozenset()
+        tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
+        qp = self._qp(tails)
+        terms = self._terms(x, s, tube_set, tails)
+        rate_limited = reconfigure and self._prev_inputs is not None
+        u_lo, u_hi = self._rate_box(s.k, rate_limited)
+        retreat = reconfigure and _relax_unreachable_rows(
+            model,
+            x,
+            u_lo[0],
+            u_hi[0],
+            [t for j, t in zip(c.neighbours, terms, strict=True) if j in tube_set],
+            c.d_min,
+        )
+        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, terms, c.d_min), s.k)
         if result.ok:
             return self._commit(
                 s.k,
                 result.states,
                 result.inputs,
                 Problem.P3 if reconfigure else Problem.P1,
-                "solved",
+                "solved:retreat" if retreat else "solved",
                 t0,
                 result.iterations,
                 rate_limited,
@@ -198,21 +312,87 @@ class Controller:
                 result.max_slack,
             )
         self.qp_failures += 1
-        if self._prev_inputs is not None and self._prev_step is not None:
-            states, inputs, _ = shifted(model, x, self._prev_inputs, s.k - self._prev_step, H)
-        else:
-            states, inputs = braking_rollout(model, x, H)
+        if self._solved_inputs is not None and self._solved_step is not None:
+            shift = s.k - self._solved_step
+            states, inputs, kept = shifted(model, x, self._solved_inputs, shift, H)
+            if kept > 0:
+                return self._commit(
+                    s.k,
+                    states,
+                    inputs,
+                    Problem.FALLBACK,
+                    result.status,
+                    t0,
+                    result.iterations,
+                    rate_limited,
+                    ages,
+                    0.0,
+                    degraded=True,
+                    rejected=result,
+                )
+        # the last solved plan has run out (or there never was one): the failsafe, not latched
+        return self._failsafe(x, s, t0, ages, result)
+
+    def _failsafe(
+        self,
+        x: FloatArray,
+        s: Situation,
+        t0: float,
+        ages: dict[int, int],
+        failed: QpResult | None,
+    ) -> Decision:
+        """The failsafe QP (stop at the rest point, keep clear), braking if it fails.
+        ``failed`` is the refused solve of the normal problem this step, if any."""
+        c = self.config
+        H, model = c.horizon, c.model
+        if self._rest is None:
+            self._rest = _rest_point(model, x)
+        target = np.zeros((H, NX))
+        target[:, :2] = self._rest
+        tube_set = (s.faulty | s.lost) if c.algorithm == Algorithm.RECONFIGURABLE else frozenset()
+        terms = self._terms(x, s, tube_set, ())
+        # 19f protects the neighbours that may predict us from a stale plan: those faulty but
+        # not lost (a lost one hears nothing), and all of them when our own fast channel failed
+        rate_limited = bool(s.own_fault or (s.faulty - s.lost)) and self._prev_inputs is not None
+        u_lo, u_hi = self._rate_box(s.k, rate_limited)
+        retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], terms, c.d_min)
+        if self._failsafe_qp is None:
+            w = c.weights
+            weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
+            self._failsafe_qp = DrhcQp(model, weights, QpStructure(H, len(c.neighbours)))
+        result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, terms, c.d_min), s.k)
+        latched = self.failsafe_latched
+        if result.ok:
+            return self._commit(
+                s.k,
+                result.states,
+                result.inputs,
+                Problem.FAILSAFE,
+                "solved:retreat" if retreat else "solved",
+                t0,
+                result.iterations,
+                rate_limited,
+                ages,
+                result.max_slack,
+                degraded=not latched,  # the plan ran out: the normal problem is failing
+                rejected=failed,
+            )
+        self.qp_failures += 1
+        states, inputs = braking_rollout(model, x, H)
+        why = result.status if failed is None else failed.status
         return self._commit(
             s.k,
             states,
             inputs,
-            Problem.FALLBACK,
-            result.status,
+            Problem.FAILSAFE,
+            f"braking:{why}",
             t0,
             result.iterations,
-            rate_limited,
+            False,
             ages,
             0.0,
+            degraded=True,
+            rejected=failed or result,
         )
 
     def _commit(
@@ -227,25 +407,92 @@ class Controller:
         rate_limited: bool,
         ages: dict[int, int],
         max_slack: float,
+        degraded: bool = False,
+        rejected: QpResult | None = None,
     ) -> Decision:
         if not (np.all(np.isfinite(states)) and np.all(np.isfinite(inputs))):
             raise AssertionError("a non-finite plan reached commit")
         self._prev_step, self._prev_states, self._prev_inputs = k, states, inputs
+        if problem in (Problem.P1, Problem.P3):
+            self._solved_step, self._solved_inputs = k, inputs  # what a fallback shifts
+        if problem != Problem.FAILSAFE:
+            self._rest = None
         return Decision(
             applied=inputs[0].copy(),
             states=states,
             inputs=inputs,
             problem=problem,
             status=status,
-            solve_ms=(time.perf_counter() - t0) * 1e3,
+            solve_ms=(self.clock() - t0) * 1e3,
             iterations=iterations,
             rate_limited=rate_limited,
             ages=ages,
             max_slack=max_slack,
+            degraded=degraded,
+            latched=self.failsafe_latched,
+            rejected=rejected,
         )
 
     def release_failsafe(self) -> None:
         self.failsafe_latched = False
+        self._rest = None
+
+    def latch_failsafe(self) -> None:
+        """Latch the failsafe from outside (the node does after a stall of its host); released
+        like any latch, once the detector is normal again."""
+        if not self.failsafe_latched:
+            self._rest = None  # a new failsafe run: anchored at the next step
+        self.failsafe_latched = True
+
+
+_RETREAT_EPS = 1e-3  # m: how far inside the best reachable value a relaxed row is put
+
+
+def _relax_unreachable_rows(
+    model: DiscreteModel,
+    x: FloatArray,
+    u_lo: FloatArray,
+    u_hi: FloatArray,
+    terms: list[NeighbourTerm],
+    d_min: float,
+) -> bool:
+    """In the failsafe QP, an executed-step collision row that no admissible input can satisfy
+    (we are already inside a neighbour's tube grown by d_min, e.g. a lost neighbour's worst-case
+    box) is relaxed to the best any input can do: the QP then retreats from the tube at full
+    authority instead of failing and braking blindly. ``u_lo``/``u_hi`` (2,) bound the executed
+    input; the velocity box narrows them further. Changes the terms' margins in place; True when
+    a row was relaxed."""
+    a_vv, b_v, b_p = model.A[2, 2], model.B[2, 0], model.B[0, 0]
+    v = x[2:]
+    lo = np.maximum(u_lo, (-model.v_max - a_vv * v) / b_v)
+    hi = np.minimum(u_hi, (model.v_max - a_vv * v) / b_v)
+    if np.any(lo > hi):
+        return False  # nothing admissible: the QP fails and the vehicle brakes
+    free = (model.A @ x)[:2]  # position at k+1 with zero input
+    relaxed = False
+    for term in terms:
+        if not term.active or term.tail_age >= term.margins.shape[0]:
+            continue  # (a tail that starts at the executed step has its own row there)
+        n = term.normals[0]
+        best = float(n @ free + b_p * np.sum(np.where(n > 0, n * hi, n * lo)))
+        worst = float(n @ free + b_p * np.sum(np.where(n > 0, n * lo, n * hi)))
+        rhs = d_min + float(term.margins[0]) + float(n @ term.predicted[0, :2])
+        if rhs > best - _RETREAT_EPS:
+            margins = term.margins.copy()
+            margins[0] = worst - _RETREAT_EPS - d_min - float(n @ term.predicted[0, :2])
+            term.margins = margins
+            relaxed = True
+    return relaxed
+
+
+def _rest_point(model: DiscreteModel, x: FloatArray) -> FloatArray:
+    """Where braking from ``x`` comes to rest (m, (2,))."""
+    state = np.asarray(x, dtype=np.float64).copy()
+    for _ in range(100_000):
+        if np.all(np.abs(state[2:]) < 1e-9):
+            break
+        state = model.step(state, braking_input(model, state[2:]))
+    return state[:2].copy()
 
 
 def _inactive(horizon: int) -> NeighbourTerm:

@@ -20,10 +20,15 @@ Rules (see DESIGN.md section 6):
   ``last_fast - run_start >= recovery_hold`` while the link is not silent. The span is measured
   between messages actually heard, so the passing of time alone never recovers anything. My own
   fault clears when at least one neighbour qualifies; ``V_F`` is then recomputed per neighbour.
-- Per (neighbour, channel) the last ``boot`` and ``seq`` are tracked: a new boot resets the
-  tracking (the sender restarted), a jump ``seq > last + 1`` counts ``seq - last - 1`` lost
-  packets, and ``seq <= last`` is a duplicate or reordered sample: counted, not accepted, and it
-  does not refresh the timer.
+- Per (neighbour, channel) the last ``boot``, the newest ``seq`` and a bounded window of the
+  :data:`SEQ_WINDOW` seqs up to the newest (which of them were seen) are tracked. A new boot
+  resets the tracking (the sender restarted). ``seq > newest`` is accepted; a jump
+  ``seq > newest + 1`` counts ``seq - newest - 1`` lost packets. ``seq <= newest`` is never
+  accepted and never refreshes the timer; it is either a *duplicate* (that seq was already seen
+  on that channel, whether it was accepted or not) or *late* (a seq never seen, older than the
+  newest: a reordered message, or one older than the window so that nobody can tell). A late
+  message within the window takes back the lost packet its gap counted. Both are counted
+  separately (:attr:`DetectorState.duplicates`, :attr:`DetectorState.late`).
 
 Time comparisons tolerate ``_EPS`` (1 ns) of float rounding, so that grid-aligned times (``k *
 dt`` plus a latency) compare as intended.
@@ -50,6 +55,7 @@ from typing import Literal
 from bus.messages import Channel, VehicleMode
 
 __all__ = [
+    "SEQ_WINDOW",
     "DetectorEvent",
     "DetectorParams",
     "DetectorState",
@@ -59,6 +65,10 @@ __all__ = [
 ]
 
 _EPS = 1e-9  # s, tolerance of time comparisons against float rounding
+
+SEQ_WINDOW = 64
+"""Seqs remembered per (neighbour, channel) below the newest, to tell duplicates from late ones."""
+_WINDOW_MASK = (1 << SEQ_WINDOW) - 1
 
 EventKind = Literal[
     "own_fault", "own_recovered", "neighbour_fault", "neighbour_recovered", "lost", "found"
@@ -86,10 +96,11 @@ class DetectorParams:
 class HeardResult:
     """What :meth:`FaultDetector.heard` made of one message."""
 
-    accepted: bool  # new sample: the timer was refreshed
-    duplicate: bool  # seq <= last seen for this boot: counted, timer not refreshed
-    gap: int  # packets missed just before this one (seq - last - 1), 0 if none
+    accepted: bool  # new sample (seq > newest): the timer was refreshed
+    duplicate: bool  # this (boot, seq) was already seen on this channel: counted, not accepted
+    gap: int  # packets missed just before this one (seq - newest - 1), 0 if none
     new_boot: bool = False  # the sender restarted (boot differs from the last one seen)
+    late: bool = False  # seq never seen but older than the newest (reordered): not accepted
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,8 +126,10 @@ class DetectorState:
     lost: frozenset[int]
     mode: VehicleMode
     link_channel: Mapping[int, Channel]  # neighbour -> channel its plans are taken from
-    lost_packets: Mapping[tuple[int, Channel], int]  # cumulative, per (neighbour, channel)
+    # cumulative, per (neighbour, channel): seqs skipped by a gap that did not arrive late since
+    lost_packets: Mapping[tuple[int, Channel], int]
     duplicates: int  # cumulative
+    late: int = 0  # cumulative: late (reordered) messages, never accepted
     events: tuple[DetectorEvent, ...] = field(default=())
 
     def channel_for(self, neighbour: int) -> Channel:
@@ -137,7 +150,9 @@ class _Link:
 @dataclass(slots=True)
 class _SeqTrack:
     boot: int | None = None
-    seq: int = 0
+    seq: int = 0  # newest seq seen of this boot
+    first: int = 0  # first seq seen of this boot (older ones were never counted as lost)
+    seen: int = 0  # bit i set: seq - i was seen (i < SEQ_WINDOW)
 
 
 def _mode(own: bool, faulty: frozenset[int], lost: frozenset[int]) -> VehicleMode:
@@ -159,6 +174,7 @@ class FaultDetector:
     __slots__ = (
         "_duplicates",
         "_faulty",
+        "_late",
         "_link_channel",
         "_links",
         "_lost",
@@ -188,6 +204,7 @@ class FaultDetector:
         self._lost_packets = {(n, ch): 0 for n in order for ch in Channel}
         self._lost_packets_view: Mapping[tuple[int, Channel], int] | None = None
         self._duplicates = 0
+        self._late = 0
         self._own = False
         self._faulty = _EMPTY
         self._lost = _EMPTY
@@ -201,6 +218,7 @@ class FaultDetector:
             link_channel=self._link_channel,
             lost_packets=self._packets_view(),
             duplicates=0,
+            late=0,
         )
 
     # -- queries ---------------------------------------------------------------------------
@@ -241,13 +259,26 @@ class FaultDetector:
         if track.boot != boot:
             new_boot = track.boot is not None
             track.boot = boot
-            track.seq = seq
+            track.seq = track.first = seq
+            track.seen = 1
         elif seq <= track.seq:
-            self._duplicates += 1
-            return HeardResult(accepted=False, duplicate=True, gap=0)
+            offset = track.seq - seq
+            bit = 1 << offset if offset < SEQ_WINDOW else 0
+            if track.seen & bit:
+                self._duplicates += 1
+                return HeardResult(accepted=False, duplicate=True, gap=0)
+            self._late += 1
+            if bit:
+                track.seen |= bit
+                if seq > track.first:  # its gap counted it as lost: it was only late
+                    self._lost_packets[key] -= 1
+                    self._lost_packets_view = None
+            return HeardResult(accepted=False, duplicate=False, gap=0, late=True)
         else:
-            gap = seq - track.seq - 1
+            shift = seq - track.seq
+            gap = shift - 1
             track.seq = seq
+            track.seen = ((track.seen << shift) | 1) & _WINDOW_MASK if shift < SEQ_WINDOW else 1
             if gap:
                 self._lost_packets[key] += gap
                 self._lost_packets_view = None
@@ -336,6 +367,7 @@ class FaultDetector:
             link_channel=self._link_channel,
             lost_packets=self._packets_view(),
             duplicates=self._duplicates,
+            late=self._late,
             events=tuple(events),
         )
         return self._state

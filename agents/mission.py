@@ -85,6 +85,7 @@ def mission_for(scenario: Scenario, vid: int) -> Mission:
         tail_length=min(rc.max_age, t.horizon),
         algorithm=scenario.algorithm,
         use_tube=rc.tube,
+        lost_after=rc.lost_after,
     )
     detector = DetectorParams(
         t_c=scenario.channels.t_c, recovery_hold=rc.recovery_hold, lost_after=rc.lost_after

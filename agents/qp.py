@@ -28,13 +28,20 @@ The sparsity pattern is fixed per :class:`QpStructure`: ``setup()`` runs once, e
 only updates values (``update()``); rows or couplings not used at a step keep their place with
 infinite bounds or zero values. Problem 1 is the structure without tails (and the caller leaves
 the input box untightened).
+
+Two guards surround the solver: no non-finite value ever reaches it (:func:`_require_finite` on
+the step's data, and a check of the assembled vectors and matrices in front of every
+``setup``/``update``, both raising ``ValueError``), and a result is only ``ok`` when PIQP says
+solved, every value is finite and the hard rows hold. :class:`SolverFault` injects failures for
+tests (a failure status, the iteration limit, NaN in the solution, an overrun).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +56,38 @@ INF = np.inf
 _OFF = 1e3  # m: how far below its row value an unused collision row's bound sits. Finite
 # because PIQP warns about rows infinite on both sides; moderate because a huge slack hurts its
 # interior-point scaling (1e9 made it hit max_iter).
+
+
+class FaultKind(StrEnum):
+    """What an injected solver fault does to one solve."""
+
+    STATUS = "status"  # PIQP solves, but the status is forced to primal infeasible
+    MAX_ITER = "max_iter"  # a real PIQP run stopped by an iteration limit of 1
+    NAN = "nan"  # the solution vector comes back with NaN in it
+    OVERRUN = "overrun"  # the solve takes ``delay_s`` longer (an injected clock, no sleep)
+
+
+@dataclass(frozen=True, slots=True)
+class SolverFault:
+    """An injectable solver fault: every solve at a step in ``steps`` suffers ``kind``."""
+
+    kind: FaultKind
+    steps: frozenset[int]
+    delay_s: float = 0.25  # s, for OVERRUN: how much later the clock reads after the solve
+
+    @classmethod
+    def at(cls, kind: FaultKind | str, steps: Iterable[int], delay_s: float = 0.25) -> SolverFault:
+        return cls(FaultKind(kind), frozenset(int(k) for k in steps), float(delay_s))
+
+    @classmethod
+    def consecutive(
+        cls, kind: FaultKind | str, first: int, count: int, delay_s: float = 0.25
+    ) -> SolverFault:
+        """``count`` consecutive faulty steps from step ``first``."""
+        return cls.at(kind, range(first, first + count), delay_s)
+
+    def kind_at(self, k: int) -> FaultKind | None:
+        return self.kind if k in self.steps else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -465,6 +504,7 @@ class DrhcQp:
 
         p_values, signature = self._cost_values(data)
         G = self._G.with_values(g) if self.N else None
+        self._check_solver_input(p_values, g)
         if not self._is_setup:
             P = self._P.with_values(p_values)
             self.solver.setup(
@@ -493,19 +533,46 @@ class DrhcQp:
             )
         self._p_signature = signature
 
-    def solve(self, x0: FloatArray) -> QpResult:
+    def _check_solver_input(self, p_values: FloatArray, g_values: FloatArray) -> None:
+        """The assertion in front of the solver: every value PIQP is about to receive is finite
+        (bounds may be infinite, never NaN). Raises ValueError, also under ``python -O``."""
+        finite = (p_values, self.c, self.b_eq, self.A_eq.data, g_values)
+        bounds = (self.h_l, self.h_u, self.x_l, self.x_u)
+        if not all(np.all(np.isfinite(a)) for a in finite) or any(
+            np.any(np.isnan(a)) for a in bounds
+        ):
+            raise ValueError("non-finite value in front of the solver: refusing to call PIQP")
+
+    def solve(self, x0: FloatArray, fault: FaultKind | None = None) -> QpResult:
         """Solve the problem as last updated. ``ok`` only for a solved, finite solution that
-        respects the hard constraints (executed-step collision rows, input box)."""
-        status = self.solver.solve()
+        respects the hard constraints (executed-step collision rows, input box). ``fault``
+        injects a failure into this solve (tests); OVERRUN is the caller's business (it owns
+        the clock and the budget), here it changes nothing."""
+        if fault == FaultKind.MAX_ITER:
+            limit = self.solver.settings.max_iter
+            self.solver.settings.max_iter = 1
+            try:
+                status = self.solver.solve()
+            finally:
+                self.solver.settings.max_iter = limit
+        else:
+            status = self.solver.solve()
+        if fault == FaultKind.STATUS:
+            status = piqp.PIQP_PRIMAL_INFEASIBLE
         res = self.solver.result
         info = res.info
-        z = np.asarray(res.x)
+        z = np.array(res.x, dtype=np.float64)
+        if fault == FaultKind.NAN:
+            z[:: max(1, z.size // 7)] = np.nan
         H = self.H
         inputs = z[self.iu : self.ix].reshape(H, NU).copy()
         states = np.vstack([x0, z[self.ix : self.isl].reshape(H, NX)])
         slack = z[self.isl : self.itail]
-        ok = status == piqp.PIQP_SOLVED and bool(np.all(np.isfinite(z)))
+        finite = bool(np.all(np.isfinite(z)))
+        ok = status == piqp.PIQP_SOLVED and finite
         name = "solved" if status == piqp.PIQP_SOLVED else str(status).rsplit(".", 1)[-1].lower()
+        if status == piqp.PIQP_SOLVED and not finite:
+            name = "non_finite_solution"
         if ok:
             tol = 1e-4
             box_ok = np.all(inputs >= self.x_l[self.iu : self.ix].reshape(H, NU) - tol) and np.all(

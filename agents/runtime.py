@@ -4,14 +4,32 @@ Only this module and ``agents/__main__.py`` touch processes, clocks and the netw
 decisions are :class:`agents.vehicle.VehicleNode`'s, exactly as in the simulated runner.
 
 Time: the shared axis is ``t = (time.time() - epoch) * speed`` seconds, ``epoch`` broadcast by
-the orchestrator; step ``k`` starts at ``t_k = k dt``. The loop stays on that grid: a step that
-starts late is counted (``step_late_ms``); when the host stalls for more than a step, the skipped
-steps are integrated with the held input (the plant does not stop) and counted as deadline
-misses, so the vehicle never drifts off the fleet's grid.
+the orchestrator; step ``k`` starts at ``t_k = k dt``.
+
+Two threads share the vehicle:
+
+* the **actuator** (a thread of its own, the plant's side): at every step boundary ``t_k+1`` of
+  the epoch grid it integrates the plant over step ``k`` with the input
+  :class:`agents.actuator.Actuator` chooses (the command made at step ``k``; without one the
+  held plan for one step, then braking: its watchdog), then hands the measurement ``x_k+1`` to
+  the control loop. It also takes the orchestrator's control commands (stop, channel faults,
+  hang) and watches the parent. A step run without a fresh command is a deadline miss and gets
+  a telemetry row of its own (``problem`` "watchdog"). When the host stalls (SIGSTOP, a frozen
+  machine), the steps it missed are integrated on resume with the same watchdog rule (what a
+  separate actuator would have done meanwhile: brake), each with its row, so the vehicle never
+  drifts off the fleet's grid and the orchestrator's ground truth has no hole.
+* the **control loop** (the main thread): waits for a measurement, feeds the received plans to
+  the node, solves, *posts* the command to the actuator and, if the actuator took it (its step
+  had not ended yet), publishes the plan on both channels and its telemetry. A command that
+  comes after its step ended is refused: its plan assumed an input that was never applied, so
+  it is neither published nor reported.
+
+Exactly one telemetry row per step, from one of the two, in step order.
 
 The process exits cleanly on a stop command, SIGINT or SIGTERM, and by itself when the
 orchestrator dies (parent-death signal, a changed parent pid, or the orchestrator's liveliness
-token disappearing).
+token disappearing). ``--ignore-sigterm`` (tests of the shutdown escalation only) makes it ignore
+SIGTERM and the stop command, so that only SIGKILL ends it before the scenario does.
 """
 
 from __future__ import annotations
@@ -26,19 +44,22 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import FrameType
 
 import numpy as np
 import numpy.typing as npt
 
+from agents.actuator import Actuator, watchdog_row
+from agents.dynamics import DiscreteModel
 from agents.mission import Mission, channel_params, mission_for
 from agents.vehicle import VehicleNode
 from bus.channel import DualChannel
 from bus.codec import DecodeError, decode, encode
 from bus.keys import KeyBuilder
-from bus.messages import FaultCmd, StartMsg, StopMsg
+from bus.messages import FaultCmd, HangCmd, StartMsg, StopMsg, TelemetryMsg
+from bus.zenoh_config import Credentials
 from bus.zenoh_transport import ZenohLivelinessToken, ZenohTransport
 from orchestrator.scenario import Scenario, load_scenario
 
@@ -47,6 +68,8 @@ FloatArray = npt.NDArray[np.float64]
 EXIT_OK = 0
 EXIT_ORPHANED = 3  # the orchestrator died
 EXIT_NO_START = 4  # no start command arrived in time
+
+_WAIT_SLICE = 0.1  # s of wall time between two checks of the stop flag while waiting
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,8 +82,11 @@ class VehicleOptions:
     speed: float = 1.0  # simulated seconds per wall-clock second
     parent_pid: int | None = None
     allow_remote: bool = False
-    initial_state: tuple[float, float, float, float] | None = None  # restart: where it is now
+    initial_state: tuple[float, float, float, float] | None = None  # restart: where it was
+    initial_step: int | None = None  # the step at which initial_state held (coasts from there)
     start_timeout: float = 60.0  # s of wall time to wait for the start command
+    ignore_sigterm: bool = False  # tests of the shutdown escalation: ignore SIGTERM and stop
+    credentials: Path | None = None  # Zenoh user/password file (fleet live --secure)
 
 
 def _set_parent_death_signal() -> None:
@@ -76,7 +102,7 @@ def _set_parent_death_signal() -> None:
 
 
 class _Stop:
-    """Why the loop must end (set from signal handlers and Zenoh callbacks)."""
+    """Why the loop must end (set from signal handlers, Zenoh callbacks and the actuator)."""
 
     def __init__(self) -> None:
         self.event = threading.Event()
@@ -89,6 +115,19 @@ class _Stop:
             self.event.set()
 
 
+def initial_state_at(
+    model: DiscreteModel, x: FloatArray, from_step: int | None, to_step: int
+) -> FloatArray:
+    """``x`` (held at ``from_step``) coasted with zero input to ``to_step``: where a vehicle whose
+    computer was dead (motors off) is when it starts again. The orchestrator's ground truth
+    propagates a dead vehicle the same way."""
+    out = np.asarray(x, dtype=np.float64).copy()
+    if from_step is not None:
+        for _ in range(max(0, to_step - from_step)):
+            out = model.A @ out
+    return out
+
+
 def run_vehicle(opts: VehicleOptions) -> int:
     """Run one vehicle until the end of the scenario or a stop; returns the exit code."""
     _set_parent_death_signal()
@@ -99,7 +138,7 @@ def run_vehicle(opts: VehicleOptions) -> int:
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         stop.set(f"signal {signal.Signals(signum).name}")
 
-    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN if opts.ignore_sigterm else on_signal)
     signal.signal(signal.SIGINT, on_signal)
 
     scenario = load_scenario(opts.scenario)
@@ -116,7 +155,10 @@ def run_vehicle(opts: VehicleOptions) -> int:
     control: queue.SimpleQueue[bytes] = queue.SimpleQueue()
     token: ZenohLivelinessToken | None = None
     transport = ZenohTransport.client(
-        opts.connect, allow_remote=opts.allow_remote, blocking_keys=(keys.telemetry_all(),)
+        opts.connect,
+        allow_remote=opts.allow_remote,
+        blocking_keys=(keys.telemetry_all(),),
+        auth=Credentials.read(opts.credentials) if opts.credentials is not None else None,
     )
     try:
         fast, slow = channel_params(scenario)
@@ -139,7 +181,10 @@ def run_vehicle(opts: VehicleOptions) -> int:
         if start is None:
             return stop.code if stop.event.is_set() else EXIT_NO_START
         epoch[0] = start.epoch
-        return _loop(opts, scenario, mission, transport, channel, control, stop, keys, clock)
+        vehicle = _Vehicle(opts, scenario, mission, transport, channel, control, stop, keys)
+        vehicle.epoch = start.epoch
+        vehicle.clock = clock
+        return vehicle.run()
     finally:
         if token is not None:
             token.undeclare()
@@ -164,83 +209,203 @@ def _wait_for_start(
             continue
         if isinstance(msg, StartMsg):
             return msg
-        if isinstance(msg, StopMsg):
+        if isinstance(msg, StopMsg) and not opts.ignore_sigterm:
             stop.set(f"stop: {msg.reason}")
     return None
 
 
-def _loop(
-    opts: VehicleOptions,
-    scenario: Scenario,
-    mission: Mission,
-    transport: ZenohTransport,
-    channel: DualChannel,
-    control: queue.SimpleQueue[bytes],
-    stop: _Stop,
-    keys: KeyBuilder,
-    clock: Callable[[], float],
-) -> int:
-    dt, speed = scenario.timing.dt, opts.speed
-    period = dt / speed  # s of wall time per step
-    now_t = clock()
-    k = max(0, math.ceil(now_t / dt - 1e-9))
-    x: FloatArray = (
-        np.asarray(opts.initial_state, dtype=np.float64)
-        if opts.initial_state is not None
-        else mission.initial_state()
-    )
-    boot = secrets.randbits(48)
-    node = VehicleNode(mission, boot=boot, start=k * dt)
-    telemetry_key = keys.telemetry(opts.vehicle)
-    applied = np.zeros(2)
-    epoch_wall = time.time() - now_t / speed
-    while k < scenario.steps and not stop.event.is_set():
-        target = epoch_wall + k * period
-        wait = target - time.time()
-        if wait > 0 and stop.event.wait(wait):
-            break
-        if opts.parent_pid is not None and os.getppid() != opts.parent_pid:
-            stop.set("parent died", EXIT_ORPHANED)
-            break
-        late = time.time() - target
-        if late >= period:
-            # the host stalled past a whole step: the plant moved on with the held input
-            skipped = int(late // period)
-            for _ in range(skipped):
-                x = mission.model.step(x, applied)
-            k += skipped
-            node.deadline_misses += skipped
-            if k >= scenario.steps:
-                break
-            target = epoch_wall + k * period
-            late = time.time() - target
-        t_k = k * dt
+@dataclass
+class _Vehicle:
+    """The running vehicle: the actuator thread and the control loop (see the module doc)."""
+
+    opts: VehicleOptions
+    scenario: Scenario
+    mission: Mission
+    transport: ZenohTransport
+    channel: DualChannel
+    control: queue.SimpleQueue[bytes]
+    stop: _Stop
+    keys: KeyBuilder
+    epoch: float = 0.0  # wall-clock time of step 0
+    clock: Callable[[], float] = time.time
+    # shared between the two threads, under `cond`
+    cond: threading.Condition = field(default_factory=threading.Condition)
+    k: int | None = None  # the step whose measurement `x` is current (its input not yet applied)
+    x: FloatArray = field(default_factory=lambda: np.zeros(4))
+    done: bool = False  # the actuator ran the last step (or stopped)
+    last_row: TelemetryMsg | None = None  # the latest telemetry row published
+    hang: threading.Event = field(default_factory=threading.Event)
+
+    def __post_init__(self) -> None:
+        self.actuator = Actuator(self.mission.model)
+        self.telemetry_key = self.keys.telemetry(self.opts.vehicle)
+        self.boot = secrets.randbits(48)
+        self.period = self.scenario.timing.dt / self.opts.speed  # s of wall time per step
+
+    # ------------------------------------------------------------------ both threads
+
+    def run(self) -> int:
+        dt = self.scenario.timing.dt
+        k0 = max(0, math.ceil(self.clock() / dt - 1e-9))
+        x0 = (
+            initial_state_at(
+                self.mission.model, np.asarray(self.opts.initial_state), self.opts.initial_step, k0
+            )
+            if self.opts.initial_state is not None
+            else self.mission.initial_state()
+        )
+        node = VehicleNode(self.mission, boot=self.boot, start=k0 * dt)
+        plant = threading.Thread(
+            target=self._actuate, args=(k0, x0, node), name="actuator", daemon=True
+        )
+        plant.start()
+        try:
+            self._control_loop(node)
+        finally:
+            self.stop.set("control loop ended")  # no-op when already set (keeps the reason)
+            with self.cond:
+                self.cond.notify_all()
+            plant.join(timeout=5.0)
+            self.channel.close()
+        return self.stop.code
+
+    def _publish_row(self, row: TelemetryMsg) -> None:
+        """Publish a telemetry row (caller holds `cond`, so rows leave in step order)."""
+        self.transport.publish(self.telemetry_key, encode(row))
+        self.last_row = row
+
+    # ------------------------------------------------------------------ actuator thread
+
+    def _wait_until(self, wall: float) -> bool:
+        """Sleep until wall-clock time ``wall``; False when told to stop first."""
+        while True:
+            left = wall - time.time()
+            if left <= 0:
+                return True
+            if self.stop.event.wait(min(left, _WAIT_SLICE)):
+                return False
+
+    def _actuate(self, k0: int, x0: FloatArray, node: VehicleNode) -> None:
+        try:
+            self._actuate_steps(k0, x0, node)
+        finally:
+            with self.cond:
+                self.done = True
+                self.cond.notify_all()
+
+    def _actuate_steps(self, k: int, x: FloatArray, node: VehicleNode) -> None:
+        steps, model, dt = self.scenario.steps, self.mission.model, self.scenario.timing.dt
+        if k >= steps or not self._wait_until(self.epoch + k * self.period):
+            return
+        with self.cond:
+            self.k, self.x = k, x.copy()
+            self.cond.notify_all()
+        while True:
+            if not self._wait_until(self.epoch + (k + 1) * self.period):
+                return
+            self._drain_control()
+            if self.opts.parent_pid is not None and os.getppid() != self.opts.parent_pid:
+                self.stop.set("parent died", EXIT_ORPHANED)
+            # every boundary passed since the last one (more than one after a stall)
+            elapsed = int((time.time() - self.epoch) / self.period + 1e-9)
+            end = min(steps, max(k + 1, elapsed))
+            with self.cond:
+                for j in range(k, end):
+                    u, source = self.actuator.input_for(j, x)
+                    if source != "command":
+                        self._publish_row(
+                            watchdog_row(
+                                self.last_row,
+                                vid=self.opts.vehicle,
+                                boot=self.boot,
+                                k=j,
+                                t=j * dt,
+                                x=x,
+                                u=u,
+                                source=source,
+                                actuator=self.actuator,
+                                deadline_misses=self.actuator.watchdog_steps,
+                            )
+                        )
+                    x = model.step(x, u)
+                k = end
+                self.k, self.x = k, x.copy()
+                self.cond.notify_all()
+            if k >= steps or self.stop.event.is_set():
+                return
+
+    def _drain_control(self) -> None:
+        me = self.opts.vehicle
         while True:
             try:
-                payload = control.get_nowait()
+                payload = self.control.get_nowait()
             except queue.Empty:
-                break
-            _on_control(payload, opts.vehicle, channel, stop)
-        for rx in channel.poll():
-            node.on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
-        out = node.control(k, t_k, x, step_late_ms=max(0.0, late) * 1e3)
-        channel.send(encode(replace(out.plan, sent_at=clock())))  # stamped as it leaves
-        transport.publish(telemetry_key, encode(out.telemetry))
-        applied = out.decision.applied
-        x = mission.model.step(x, applied)
-        if time.time() > target + period:
-            node.deadline_misses += 1
-        k += 1
-    channel.close()
-    return stop.code
+                return
+            try:
+                msg = decode(payload)
+            except DecodeError:
+                continue
+            if isinstance(msg, StopMsg) and not self.opts.ignore_sigterm:
+                self.stop.set(f"stop: {msg.reason}")
+            elif isinstance(msg, FaultCmd) and msg.vehicle == me:
+                self.channel.apply(msg)
+            elif isinstance(msg, HangCmd) and msg.vehicle == me:
+                self.hang.set()
 
+    # ------------------------------------------------------------------ control loop
 
-def _on_control(payload: bytes, me: int, channel: DualChannel, stop: _Stop) -> None:
-    try:
-        msg = decode(payload)
-    except DecodeError:
-        return
-    if isinstance(msg, StopMsg):
-        stop.set(f"stop: {msg.reason}")
-    elif isinstance(msg, FaultCmd) and msg.vehicle == me:
-        channel.apply(msg)
+    def _next_measurement(self, after: int | None) -> tuple[int, FloatArray] | None:
+        """The newest measurement of a step after ``after``; None once the run is over."""
+        with self.cond:
+            while True:
+                if self.stop.event.is_set() or self.done:
+                    return None
+                if self.k is not None and (after is None or self.k > after):
+                    return self.k, self.x.copy()
+                self.cond.wait(_WAIT_SLICE)
+
+    def _control_loop(self, node: VehicleNode) -> None:
+        dt = self.scenario.timing.dt
+        last: int | None = None
+        while True:
+            got = self._next_measurement(last)
+            if got is None:
+                return
+            if self.hang.is_set():
+                # a hung control loop (test fault): no more plans, the actuator brakes; blocked
+                # until the process is told to stop or the actuator has run the last step
+                while not self.stop.event.wait(_WAIT_SLICE) and not self.done:
+                    pass
+                return
+            k, x = got
+            last = k
+            t_k = k * dt
+            late = time.time() - (self.epoch + k * self.period)
+            node.begin_step(k, t_k)
+            for rx in self.channel.poll():
+                node.on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
+            node.deadline_misses = self.actuator.watchdog_steps
+            out = node.control(k, t_k, x, step_late_ms=max(0.0, late) * 1e3)
+            row = out.telemetry
+            if self.actuator.watchdog_steps:
+                counters = {**row.counters, "watchdog_steps": self.actuator.watchdog_steps}
+                if self.actuator.brake_from is not None:
+                    counters["watchdog_brake_from"] = self.actuator.brake_from
+                row = replace(row, counters=counters)
+            budget = self.channel.rx_budget  # flood cap (bus/rx_cap.py): what it dropped
+            if any(budget.overflow.values()) or any(budget.truncated.values()):
+                row = replace(
+                    row,
+                    counters={
+                        **row.counters,
+                        "rx_overflow": sum(budget.overflow.values()),
+                        "rx_truncated": sum(budget.truncated.values()),
+                    },
+                )
+            with self.cond:
+                accepted = self.k == k and not self.done
+                if accepted:
+                    self.actuator.command(k, out.decision.inputs)
+                    self._publish_row(row)
+            if accepted:
+                self.channel.send(encode(replace(out.plan, sent_at=self.clock())))

@@ -8,7 +8,8 @@ its applied input differs from the stale plan's by at most
     bound_s = min((s - m) * mu, full)                      (the chain of 19f, eq. 17)
 
 and by ``full`` (the whole input range, ``2 u_max``) where the stale plan has no input, or for a
-lost neighbour whose rate limit cannot be assumed. By (15)-(16) the position deviation at step
+lost neighbour whose rate limit cannot be assumed (``lost=True``: unbounded in time, only used
+when the detector's ``lost_after`` is unknown; see below for the bounded tube). By (15)-(16) the position deviation at step
 ``n`` lies in the zonotope ``sum_{s=m}^{n-1} Phi^{n-1-s} B box(bound_s)``; this module returns the
 half-widths of its bounding box per axis, ``h_n = sum_s |[Phi^{n-1-s} B]_pos| bound_s``.
 The paper's constant ``d mu`` is this bound at the executed step. Collision avoidance keeps
@@ -17,16 +18,28 @@ The paper's constant ``d mu`` is this bound at the executed step. Collision avoi
 The tube is claimed for the neighbour's *true* position at the absolute steps ``m..m+H`` and
 beyond, provided the neighbour really obeyed (19f) on every replan after ``m``; see
 ``tests/agents/test_tube.py`` for the property test of that claim.
+
+**A lost neighbour** (silent on both channels) obeys no known rate bound, and a full-range tube
+around its stale plan grows without bound. It is bounded instead by the failsafe contract that
+every vehicle runs (:func:`latch_offset`, :func:`lost_reach`): it is known to have latched the
+failsafe, and to brake, at the latest a fixed number of steps after its last plan; until then
+it may apply any input in its box. Its reachable positions are therefore a box that stops
+growing once the braking is over, see :func:`lost_reach` for the derivation and
+``tests/reliability/test_failsafe_tube.py`` for the property test. *Assumptions, stated:* the
+lost vehicle still runs this controller (a frozen or stopped process does not move, which the
+bound covers; a plant coasting without its controller is not covered), a failed channel drops
+both directions (the bus model), and the last plan it sent before failing reached us.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-from agents.dynamics import DiscreteModel
+from agents.dynamics import DiscreteModel, braking_input
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -103,3 +116,77 @@ class Tube:
         h.setflags(write=False)
         self._cache[key] = h
         return h
+
+
+# ---- lost neighbours: full range until the failsafe latch, the braking envelope after --------
+
+
+def latch_offset(lost_after: float, dt: float, extra_delay: float = 0.0) -> int:
+    """Steps after the stamp ``m`` of the last plan we hold from a lost neighbour by which that
+    neighbour has latched the failsafe: its input at absolute step ``m + latch_offset(...)`` and
+    every later one is a braking input (:func:`agents.dynamics.braking_input`).
+
+    Derivation (every vehicle runs the same controller; times on the shared axis, ``t_k = k dt``).
+    Assumptions: (A1) a failed channel drops what its vehicle sends *and* receives (the bus
+    model, ``bus/channel.py``), so a vehicle that went silent to us went deaf at the same
+    moment ``t_f``; (A2) no trailing loss: plan ``m + 1`` was not sent before ``t_f`` (else it
+    would have reached us), so ``t_f <= t_{m+1}``. Then the silent vehicle last heard any
+    neighbour at ``<= t_{m+1}``; its detector declares a neighbour lost at its first step ``k``
+    with ``t_k - t_{m+1} > lost_after``, i.e. at ``k <= m + 1 + floor(lost_after / dt) + 1``;
+    having lost every neighbour it latches the failsafe at that very step and brakes from then
+    on. ``extra_delay`` (s) widens the bound for a neighbour that heard us only through a
+    delayed channel (not used by the controller: a vehicle that lost *every* neighbour brakes
+    and does not rely on the tubes it computes).
+    """
+    if dt <= 0 or lost_after < 0 or extra_delay < 0:
+        raise ValueError("latch_offset needs dt > 0, lost_after >= 0, extra_delay >= 0")
+    return 2 + math.floor((lost_after + extra_delay) / dt + 1e-9)
+
+
+def lost_reach(
+    model: DiscreteModel, x_m: FloatArray, latch: int, steps: int
+) -> tuple[FloatArray, FloatArray]:
+    """Per-axis bounds ``(lo, hi)`` (m), each ``(steps + 1, 2)``, on the position of a neighbour
+    at absolute steps ``m .. m + steps``, given its state ``x_m`` (4,) at ``m`` (the measured
+    state its last plan starts from), when it may apply any input in its box ``|u| <= u_max``
+    (keeping ``|v| <= v_max``, which its controller enforces; ``max(v_max, |v_m|)`` per axis if
+    it starts faster) up to step ``m + latch - 1`` and
+    brakes with :func:`agents.dynamics.braking_input` from step ``m + latch`` on (or from any
+    earlier step: an earlier latch stays inside).
+
+    Derivation, per axis (the axes are decoupled). With ``v+ = a v + b_v u`` and
+    ``p+ = p + a_pv v + b_p u``, eliminating ``u`` gives ``p+ - p = alpha v + beta v+`` with
+    ``alpha = dt (1/x - 1/(e^x - 1)) > 0`` and ``beta = dt (1/(1 - e^-x) - 1/x) > 0``
+    (``x = c dt``; both ``dt/2`` for ``c = 0``), so a position is increasing in every velocity
+    of its past. The upper trajectory ``U`` takes the largest input the box and ``v_max``
+    allow until the latch (``U+ = min(a U + b_v u_max, v_max)``), then the braking step
+    ``f(v) = a v + b_v brake(v)``. Both steps are non-decreasing in ``v``, and every input the
+    neighbour may apply gives ``v+`` no larger than the upper step of the same ``v``: by
+    induction its velocity stays ``<= U`` at every step (before its own latch any input is
+    allowed, after it ``f`` is applied to a smaller velocity), hence its position stays
+    ``<= P``, the position of ``U``. The lower bound is the mirror image. The bound is tight:
+    the neighbour that accelerates fully until the latch and then brakes reaches it. Once the
+    braking has brought ``U`` and ``L`` to rest the box is constant: the tube stops growing.
+    """
+    if latch < 0 or steps < 0:
+        raise ValueError("latch and steps must be >= 0")
+    a_pv, a_vv = float(model.A[0, 2]), float(model.A[2, 2])
+    b_p, b_v = float(model.B[0, 0]), float(model.B[2, 0])
+    u_max = model.u_max
+    # rows: (upper x, upper y, -lower x, -lower y); the lower bound is the upper bound of -x
+    p = np.array([x_m[0], x_m[1], -x_m[0], -x_m[1]], dtype=np.float64)
+    v = np.array([x_m[2], x_m[3], -x_m[2], -x_m[3]], dtype=np.float64)
+    v_cap = np.maximum(model.v_max, np.abs(v))
+    out = np.empty((steps + 1, 4))
+    out[0] = p
+    for n in range(steps):
+        if n < latch:
+            u = np.clip((v_cap - a_vv * v) / b_v, -u_max, u_max)
+        else:
+            u = braking_input(model, v)  # elementwise: the same input per axis
+        p = p + a_pv * v + b_p * u
+        v = a_vv * v + b_v * u
+        out[n + 1] = p
+    hi = out[:, :2].copy()
+    lo = -out[:, 2:]
+    return lo, hi

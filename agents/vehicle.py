@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from agents.boots import boot_conflict
 from agents.controller import Controller, Decision, HeldPlan, Problem, Situation
 from agents.fault_detector import DetectorState, FaultDetector
 from agents.mission import Mission
@@ -45,9 +46,16 @@ class VehicleNode:
     _plans: dict[tuple[int, Channel], PlanMsg] = field(default_factory=dict, init=False)
     _boots: dict[int, int] = field(default_factory=dict, init=False)
     _retired: dict[int, set[int]] = field(default_factory=dict, init=False)
+    _boot_heard: dict[int, float] = field(default_factory=dict, init=False)  # adopted boot
     _seq: int = field(default=0, init=False)
     _k: int = field(default=0, init=False)
     _fast_latency_ms: list[float] = field(default_factory=list, init=False)
+    # stall of the host (process faults, issue 4): see begin_step
+    stalls: int = field(default=0, init=False)
+    _begun: int | None = field(default=None, init=False)  # k of the last begin_step
+    _last_now: float | None = field(default=None, init=False)
+    _resumed_at: float | None = field(default=None, init=False)
+    _stall_latched: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         self.controller = Controller(self.mission.controller)
@@ -75,6 +83,11 @@ class VehicleNode:
         return self.on_plan(channel, sender, msg, now)
 
     def on_plan(self, channel: Channel, sender: int, msg: PlanMsg, now: float) -> bool:
+        """Take one decoded plan from ``sender``'s ``channel`` received at ``now`` (s). True when
+        accepted. A repeat of a ``(boot, seq)`` already seen on that channel is rejected as
+        DUPLICATE, a never-seen seq older than the newest (reordered, late) as STALE: neither
+        is applied, so the plans held per (sender, channel), and the freshest of them the
+        controller uses, only ever move to strictly larger step and seq."""
         if msg.sender != sender or sender not in self.mission.neighbours:
             self.reject(RejectReason.SENDER_MISMATCH)
             return False
@@ -83,6 +96,19 @@ class VehicleNode:
             return False
         if msg.boot in self._retired.get(sender, ()):
             self.reject(RejectReason.OLD_BOOT)
+            return False
+        # boot rule (agents/boots.py): another boot never displaces one that still talks
+        if boot_conflict(
+            self._boots.get(sender),
+            self._boot_heard.get(sender),
+            msg.boot,
+            now,
+            self.mission.detector.lost_after,
+        ):
+            self.reject(RejectReason.BOOT_CONFLICT)
+            return False
+        if self._resumed_at is not None and msg.sent_at < self._resumed_at:
+            self.reject(RejectReason.STALE)  # sent before our last stall ended: queued, old
             return False
         if msg.step > self._k + 1:
             self.reject(RejectReason.FUTURE)
@@ -94,17 +120,22 @@ class VehicleNode:
         if heard.duplicate:
             self.reject(RejectReason.DUPLICATE)
             return False
+        if heard.late:
+            self.reject(RejectReason.STALE)
+            return False
         known = self._boots.get(sender)
         if known is not None and known != msg.boot:
             self._retired.setdefault(sender, set()).add(known)
             for ch in Channel:
                 self._plans.pop((sender, ch), None)
         self._boots[sender] = msg.boot
+        last = self._boot_heard.get(sender)
+        self._boot_heard[sender] = now if known != msg.boot or last is None else max(last, now)
         self.received += 1
         if channel == Channel.FAST:
             self._fast_latency_ms.append((now - msg.sent_at) * 1e3)
         held = self._plans.get((sender, channel))
-        if held is None or msg.step > held.step:
+        if held is None or (msg.step > held.step and msg.seq > held.seq):
             self._plans[(sender, channel)] = msg
         return True
 
@@ -116,10 +147,41 @@ class VehicleNode:
                 best = p
         return None if best is None else HeldPlan(best.step, best.states)
 
+    def begin_step(self, k: int, now: float) -> bool:
+        """Start step ``k`` at ``now`` (s); call it before feeding the step's payloads (else
+        :meth:`control` calls it). True when the host stalled: more than ``t_c`` (and more than
+        one step) since the previous step (SIGSTOP, a frozen machine). Then the vehicle latches
+        the failsafe, drops the plans it held and rejects (STALE) every plan sent before
+        ``now``: what queued up during the stall is old, and hearing it now must not refresh the
+        detector's timers. The detector is updated at ``now`` before anything new is heard, so
+        it sees the silence: own fast channel failed (and the neighbours lost after a stall
+        longer than ``lost_after``); it recovers only with its hysteresis once fresh fast
+        messages flow. The failsafe is released when the own fault has cleared and no neighbour
+        is lost."""
+        if self._begun == k:
+            return False
+        if self._begun is None:
+            self._k = k - 1  # the first step (k > 0 for a restarted vehicle): no FUTURE rejects
+        self._begun = k
+        last, self._last_now = self._last_now, now
+        if last is None or now - last <= max(self.mission.detector.t_c, self.mission.dt) + 1e-9:
+            return False
+        self.stalls += 1
+        self._resumed_at = now
+        # the detector sees the stall's silence before anything new is heard (a fresh plan
+        # arriving before this step's update would otherwise hide it)
+        self.detector.update(now)
+        self._k = k - 1  # the receive checks compare against the step before this one
+        self._plans.clear()
+        self._stall_latched = True
+        self.controller.latch_failsafe()
+        return True
+
     def control(self, k: int, now: float, x: FloatArray, step_late_ms: float = 0.0) -> StepOutput:
         """Run step ``k`` at time ``now`` (s) from the measured state ``x`` (4,)."""
         if not np.all(np.isfinite(x)):
             raise ValueError(f"vehicle {self.vid}: non-finite state {x}")
+        self.begin_step(k, now)
         self._k = k
         m = self.mission
         det = self.detector.update(now)
@@ -137,6 +199,9 @@ class VehicleNode:
         decision = self.controller.step(x, situation)
         if self.controller.failsafe_latched and det.mode == VehicleMode.NORMAL:
             self.controller.release_failsafe()
+        if self._stall_latched and not det.own_fast_failed and not det.lost:
+            self._stall_latched = False
+            self.controller.release_failsafe()
         mode = VehicleMode.FAILSAFE if decision.problem == Problem.FAILSAFE else det.mode
         self._seq += 1
         plan = PlanMsg(
@@ -149,6 +214,7 @@ class VehicleNode:
             inputs=decision.inputs,
             mode=mode,
             rate_limited=decision.rate_limited,
+            degraded=decision.degraded,
         )
         self.sent += 1
         telemetry = TelemetryMsg(
@@ -178,6 +244,7 @@ class VehicleNode:
                 "received": self.received,
                 "rejected": sum(self.rejected.values()),
                 "lost_packets": sum(det.lost_packets.values()),
+                **({"stalls": self.stalls} if self.stalls else {}),
                 **{f"rejected_{reason}": n for reason, n in sorted(self.rejected.items())},
             },
         )

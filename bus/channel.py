@@ -2,13 +2,15 @@
 
 The transport delivers at once (or as fast as the network does); the channel characteristics
 are modelled here, at the receiver: each incoming plan goes through that channel's
-:class:`~bus.delay_line.DelayLine` (latency, jitter, loss) and becomes visible to the controller
-through :meth:`DualChannel.poll` once its release time (on the injected ``clock``) has passed.
+:class:`~bus.delay_line.DelayLine` (latency, jitter, loss, duplication, reordering) and becomes
+visible to the controller through :meth:`DualChannel.poll` once its release time (on the
+injected ``clock``) has passed.
 The slow channel's large latency is therefore just data; nothing sleeps.
 
 A failed channel behaves like broken hardware: nothing is sent on it, anything arriving on it is
-dropped, and whatever was still in flight in its delay line is lost when it fails. Every drop is
-counted in :meth:`DualChannel.stats`.
+dropped, and whatever was still in flight in its delay line (not yet released) is lost when it
+fails; what had arrived before the failure stays readable. Every drop is counted in
+:meth:`DualChannel.stats`.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bus.delay_line import DelayLine
+from bus.delay_line import DEFAULT_REORDER_DELAY, DelayLine
 from bus.keys import KeyBuilder
 from bus.messages import Channel, FaultAction, FaultCmd
+from bus.rx_cap import RxBudget
 from bus.transport import Subscription, Transport
 
 __all__ = ["ChannelParams", "ChannelStats", "DualChannel", "LinkCounters", "Received"]
@@ -35,24 +38,33 @@ _CHANNELS = (Channel.FAST, Channel.SLOW)
 
 @dataclass(frozen=True, slots=True)
 class ChannelParams:
-    """How one channel behaves at the receiver: ``latency`` s (fixed delay), ``jitter`` s
-    (extra uniform delay in ``[0, jitter]``), ``loss`` probability in ``[0, 1]`` per message."""
+    """How one channel behaves at the receiver (seeded, per channel; see
+    :class:`~bus.delay_line.DelayLine` for the exact model): ``latency`` s (fixed delay),
+    ``jitter`` s (extra uniform delay in ``[0, jitter]``), ``loss`` probability in ``[0, 1]`` per
+    message, ``duplicate`` probability that a surviving message is delivered twice, ``reorder``
+    probability that a delivered copy is released ``reorder_delay`` s after its FIFO slot, so
+    that later messages overtake it."""
 
     latency: float
     jitter: float = 0.0
     loss: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    reorder_delay: float = DEFAULT_REORDER_DELAY
 
     def __post_init__(self) -> None:
-        for name in ("latency", "jitter", "loss"):
+        for name in ("latency", "jitter", "loss", "duplicate", "reorder", "reorder_delay"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ValueError(f"{name} must be a number, got {value!r}")
-        for name in ("latency", "jitter"):
+        for name in ("latency", "jitter", "reorder_delay"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0 (seconds), got {value!r}")
-        if not 0.0 <= float(self.loss) <= 1.0:
-            raise ValueError(f"loss must be a probability in [0, 1], got {self.loss!r}")
+        for name in ("loss", "duplicate", "reorder"):
+            value = float(getattr(self, name))
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +85,9 @@ class LinkCounters:
     ``sent``: published; ``tx_dropped_fault``: not published because the channel was failed;
     ``rx_arrived``: delivered by the transport; ``rx_dropped_fault``: dropped on arrival or lost
     in flight because the channel was failed; ``rx_dropped_loss``: dropped by the loss model;
-    ``released``: returned by poll. ``rx_arrived - rx_dropped_fault - rx_dropped_loss -
+    ``released``: returned by poll; ``duplicated``: extra copies the duplication model injected;
+    ``reordered``: copies the reordering model postponed (a duplicated message's two copies are
+    drawn independently). ``rx_arrived + duplicated - rx_dropped_fault - rx_dropped_loss -
     released`` are still in flight.
     """
 
@@ -83,6 +97,8 @@ class LinkCounters:
     rx_dropped_fault: int = 0
     rx_dropped_loss: int = 0
     released: int = 0
+    duplicated: int = 0
+    reordered: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +123,7 @@ class _Counters:
     rx_dropped_loss: int = 0
     released: int = 0
 
-    def snapshot(self) -> LinkCounters:
+    def snapshot(self, line: DelayLine[tuple[int, bytes]]) -> LinkCounters:
         return LinkCounters(
             sent=self.sent,
             tx_dropped_fault=self.tx_dropped_fault,
@@ -115,6 +131,8 @@ class _Counters:
             rx_dropped_fault=self.rx_dropped_fault,
             rx_dropped_loss=self.rx_dropped_loss,
             released=self.released,
+            duplicated=line.duplicated,
+            reordered=line.reordered,
         )
 
 
@@ -155,12 +173,22 @@ class DualChannel:
         self._clock = clock
         self._own_keys = {ch: keys.plan(me, ch) for ch in _CHANNELS}  # validates `me`
         fast_rng, slow_rng = rng.spawn(2)
+        self._nominal = {Channel.FAST: fast, Channel.SLOW: slow}
         self._lock = threading.Lock()
         self._lines: dict[Channel, DelayLine[tuple[int, bytes]]] = {
-            Channel.FAST: DelayLine(fast.latency, fast.jitter, fast.loss, fast_rng),
-            Channel.SLOW: DelayLine(slow.latency, slow.jitter, slow.loss, slow_rng),
+            ch: DelayLine(
+                p.latency,
+                p.jitter,
+                p.loss,
+                ch_rng,
+                duplicate=p.duplicate,
+                reorder=p.reorder,
+                reorder_delay=p.reorder_delay,
+            )
+            for ch, p, ch_rng in ((Channel.FAST, fast, fast_rng), (Channel.SLOW, slow, slow_rng))
         }
         self._failed = {ch: False for ch in _CHANNELS}
+        self.rx_budget = RxBudget()  # flood cap per (sender, channel): bus/rx_cap.py
         self._counters = {ch: _Counters() for ch in _CHANNELS}
         self._rx_ignored = 0
         self._closed = False
@@ -214,18 +242,27 @@ class DualChannel:
             counters.rx_arrived += 1
             if self._failed[ch]:
                 counters.rx_dropped_fault += 1
-            elif not self._lines[ch].push((sender, bytes(payload)), now):
+                return
+            # flood cap (bus/rx_cap.py): clip oversize payloads, bound what one key holds
+            payload = self.rx_budget.clip(ch, bytes(payload))
+            if not self.rx_budget.admit(sender, ch, len(payload)):
+                return
+            before = len(self._lines[ch])
+            if not self._lines[ch].push((sender, payload), now):
                 counters.rx_dropped_loss += 1
+            self.rx_budget.added(sender, ch, len(payload), len(self._lines[ch]) - before)
 
     def poll(self) -> list[Received]:
         """Everything released by both channels up to ``clock()``, ordered by release time
-        (fast first on ties, FIFO within a channel)."""
+        (fast first on ties; within a channel in release order, push order on ties)."""
         now = self._clock()
         with self._lock:
             batches = []
             for ch in _CHANNELS:
                 due = self._lines[ch].pop_due_timed(now)
                 self._counters[ch].released += len(due)
+                for _, (sender, payload) in due:
+                    self.rx_budget.released(sender, ch, len(payload))
                 batches.append(
                     [Received(ch, sender, payload, t) for t, (sender, payload) in due],
                 )
@@ -247,23 +284,50 @@ class DualChannel:
     # -- faults --------------------------------------------------------------------------------
 
     def set_failed(self, channel: Channel, failed: bool) -> None:
-        """Fail or restore ``channel``. Failing it also loses whatever was in flight on it
-        (counted in ``rx_dropped_fault``)."""
+        """Fail or restore ``channel``. Failing it at ``clock()`` also loses whatever was still
+        in flight on it then (release time later than now; counted in ``rx_dropped_fault``);
+        what had already arrived (released, not yet polled) is still returned by :meth:`poll`."""
         ch = Channel(channel)
+        now = self._clock()
         with self._lock:
             self._failed[ch] = bool(failed)
             if failed:
-                self._counters[ch].rx_dropped_fault += len(self._lines[ch].clear())
+                dropped = self._lines[ch].drop_in_flight(now)
+                self._counters[ch].rx_dropped_fault += len(dropped)
+                self.rx_budget.reset(ch)
 
     def apply(self, cmd: FaultCmd) -> None:
-        """Carry out an orchestrator's channel command (fail, restore or degrade)."""
+        """Carry out an orchestrator's channel command: fail (:meth:`set_failed`), restore
+        (:meth:`restore`: up again, nominal parameters) or degrade (:meth:`degrade`)."""
         ch = Channel(cmd.channel)
         if cmd.action == FaultAction.FAIL:
             self.set_failed(ch, True)
         elif cmd.action == FaultAction.RESTORE:
-            self.set_failed(ch, False)
+            self.restore(ch)
         else:
-            self.degrade(ch, latency=cmd.latency, loss=cmd.loss)
+            self.degrade(
+                ch,
+                latency=cmd.latency,
+                loss=cmd.loss,
+                duplicate=cmd.duplicate,
+                reorder=cmd.reorder,
+            )
+
+    def restore(self, channel: Channel) -> None:
+        """Bring ``channel`` back up with its nominal parameters (those given at construction),
+        undoing any :meth:`degrade`."""
+        ch = Channel(channel)
+        p = self._nominal[ch]
+        with self._lock:
+            self._failed[ch] = False
+            self._lines[ch].set_params(
+                latency=p.latency,
+                jitter=p.jitter,
+                loss=p.loss,
+                duplicate=p.duplicate,
+                reorder=p.reorder,
+                reorder_delay=p.reorder_delay,
+            )
 
     def is_failed(self, channel: Channel) -> bool:
         with self._lock:
@@ -275,17 +339,36 @@ class DualChannel:
         latency: float | None = None,
         loss: float | None = None,
         jitter: float | None = None,
+        *,
+        duplicate: float | None = None,
+        reorder: float | None = None,
+        reorder_delay: float | None = None,
     ) -> None:
-        """Change ``channel``'s latency (s), loss probability and/or jitter (s) for messages
-        arriving from now on (None keeps a value). Raises ValueError naming a bad parameter."""
+        """Change ``channel``'s latency (s), loss probability, jitter (s), duplication and/or
+        reordering probability and reorder delay (s) for messages arriving from now on (None
+        keeps a value). Raises ValueError naming a bad parameter (and then changes nothing)."""
         with self._lock:
-            self._lines[Channel(channel)].set_params(latency=latency, jitter=jitter, loss=loss)
+            self._lines[Channel(channel)].set_params(
+                latency=latency,
+                jitter=jitter,
+                loss=loss,
+                duplicate=duplicate,
+                reorder=reorder,
+                reorder_delay=reorder_delay,
+            )
 
     def params(self, channel: Channel) -> ChannelParams:
         """Current parameters of ``channel``."""
         with self._lock:
             line = self._lines[Channel(channel)]
-            return ChannelParams(line.latency, line.jitter, line.loss)
+            return ChannelParams(
+                line.latency,
+                line.jitter,
+                line.loss,
+                duplicate=line.duplicate,
+                reorder=line.reorder,
+                reorder_delay=line.reorder_delay,
+            )
 
     # -- bookkeeping ---------------------------------------------------------------------------
 
@@ -293,8 +376,8 @@ class DualChannel:
         """A consistent snapshot of both channels' counters."""
         with self._lock:
             return ChannelStats(
-                fast=self._counters[Channel.FAST].snapshot(),
-                slow=self._counters[Channel.SLOW].snapshot(),
+                fast=self._counters[Channel.FAST].snapshot(self._lines[Channel.FAST]),
+                slow=self._counters[Channel.SLOW].snapshot(self._lines[Channel.SLOW]),
                 rx_ignored=self._rx_ignored,
             )
 

@@ -3,12 +3,12 @@ msgpack).
 
 Wire format (schema version 1): one msgpack map with short string keys. Every message carries
 ``"v": 1`` (schema version) and ``"k"`` (kind: ``"plan"``, ``"tele"``, ``"start"``, ``"stop"``,
-``"fault"``). Scalars are plain msgpack values (int, float64, bool, str, nil); enums travel as
-their string value; a numpy array travels as raw little-endian float64 ``bin`` plus an explicit
-shape field (a list of ints). Field keys per kind::
+``"fault"``, ``"hang"``). Scalars are plain msgpack values (int, float64, bool, str, nil); enums
+travel as their string value; a numpy array travels as raw little-endian float64 ``bin`` plus an
+explicit shape field (a list of ints). Field keys per kind::
 
     plan   s sender, b boot, q seq, n step, t sent_at [s], x/xs states + shape (H+1, 4),
-           u/us inputs + shape (H, 2), m mode, r rate_limited
+           u/us inputs + shape (H, 2), m mode, r rate_limited, g degraded
     tele   s sender, b boot, n step, t [s], x/xs state + shape (4,), a/as applied + shape (2,),
            m mode, fn faulty_neighbours, ln lost_neighbours, ia info_age {"<id>": age [steps]},
            ms solve_ms [ms], qs qp_status, fo fast_ok, so slow_ok, dm deadline_misses,
@@ -16,6 +16,7 @@ shape field (a list of ints). Field keys per kind::
     start  e epoch [s, wall clock], id run_id
     stop   r reason
     fault  i vehicle, ch channel, a action, lat latency [s] or nil, loss probability or nil
+    hang   i vehicle (a test fault: that vehicle's control loop blocks)
 
 Decoding treats every payload as untrusted: the size is checked before unpacking, the unpacker
 runs with tight container limits and no extension types, and then the exact field set, every
@@ -55,6 +56,7 @@ from bus.messages import (
     FaultAction,
     FaultCmd,
     FloatArray,
+    HangCmd,
     Message,
     PlanMsg,
     StartMsg,
@@ -81,7 +83,7 @@ MAX_INT = 2**53
 
 class RejectReason(StrEnum):
     """Why an incoming message was rejected: the single list shared by the codec and the
-    receiving node (which adds the last five after a message decoded cleanly)."""
+    receiving node (which adds the last six after a message decoded cleanly)."""
 
     OVERSIZE = "oversize"  # payload longer than limits.max_bytes
     MALFORMED = "malformed"  # not msgpack, trailing bytes, a value of the wrong type
@@ -96,6 +98,7 @@ class RejectReason(StrEnum):
     FUTURE = "future"  # from the receiver's future
     DUPLICATE = "duplicate"  # same (boot, seq) already seen
     OLD_BOOT = "old_boot"  # from a previous incarnation of the sender
+    BOOT_CONFLICT = "boot_conflict"  # another boot of a sender whose adopted boot still talks
 
 
 class DecodeError(Exception):
@@ -151,14 +154,16 @@ _KIND_TELE = "tele"
 _KIND_START = "start"
 _KIND_STOP = "stop"
 _KIND_FAULT = "fault"
+_KIND_HANG = "hang"
 
 _FIELDS: dict[str, frozenset[str]] = {
-    _KIND_PLAN: frozenset({"v", "k", "s", "b", "q", "n", "t", "x", "xs", "u", "us", "m", "r"}),
+    _KIND_PLAN: frozenset({"v", "k", "s", "b", "q", "n", "t", "x", "xs", "u", "us", "m", "r", "g"}),
     _KIND_TELE: frozenset({"v", "k", "s", "b", "n", "t", "x", "xs", "a", "as", "m", "fn", "ln"})
     | frozenset({"ia", "ms", "qs", "fo", "so", "dm", "qf", "sl", "c", "p", "fl"}),
     _KIND_START: frozenset({"v", "k", "e", "id"}),
     _KIND_STOP: frozenset({"v", "k", "r"}),
     _KIND_FAULT: frozenset({"v", "k", "i", "ch", "a", "lat", "loss"}),
+    _KIND_HANG: frozenset({"v", "k", "i"}),
 }
 _MAX_FIELDS = max(len(f) for f in _FIELDS.values())
 _ID_KEY_RE = re.compile(r"0|[1-9][0-9]{0,15}")
@@ -234,6 +239,7 @@ def encode(msg: Message) -> bytes:
             "us": us,
             "m": VehicleMode(msg.mode).value,
             "r": _bool(msg.rate_limited),
+            "g": _bool(msg.degraded),
         }
     elif isinstance(msg, TelemetryMsg):
         x, xs = _array(msg.state)
@@ -283,6 +289,8 @@ def encode(msg: Message) -> bytes:
             "lat": _opt_float(msg.latency),
             "loss": _opt_float(msg.loss),
         }
+    elif isinstance(msg, HangCmd):
+        wire = {"v": SCHEMA_VERSION, "k": _KIND_HANG, "i": _int(msg.vehicle)}
     else:
         raise TypeError(f"not a bus message: {type(msg).__name__}")
     try:
@@ -447,6 +455,7 @@ def _decode_plan(r: _Reader, limits: DecodeLimits) -> PlanMsg:
         inputs=inputs,
         mode=r.enum("m", VehicleMode),
         rate_limited=r.bool_("r"),
+        degraded=r.bool_("g"),
     )
 
 
@@ -508,12 +517,17 @@ def _decode_fault(r: _Reader, limits: DecodeLimits) -> FaultCmd:
     )
 
 
+def _decode_hang(r: _Reader, limits: DecodeLimits) -> HangCmd:
+    return HangCmd(vehicle=r.int_("i"))
+
+
 _DECODERS: dict[str, Callable[[_Reader, DecodeLimits], Message]] = {
     _KIND_PLAN: _decode_plan,
     _KIND_TELE: _decode_tele,
     _KIND_START: _decode_start,
     _KIND_STOP: _decode_stop,
     _KIND_FAULT: _decode_fault,
+    _KIND_HANG: _decode_hang,
 }
 
 

@@ -50,6 +50,9 @@ class PlanMsg:
     inputs: FloatArray  # shape (H, 2): ax, ay
     mode: VehicleMode = VehicleMode.NORMAL
     rate_limited: bool = False  # True when the plan obeys the input-rate bound (19f)
+    degraded: bool = False  # True when no solve produced this plan this step: the shifted last
+    # solved plan (the QP failed or overran), or braking; what the sender really flies, but not
+    # a fresh solution of its problem
 
     @property
     def horizon(self) -> int:
@@ -112,6 +115,18 @@ class FaultCmd:
     action: FaultAction
     latency: float | None = None  # s, for DEGRADE
     loss: float | None = None  # probability in [0, 1], for DEGRADE
+    # For DEGRADE (simulated runner; not carried by the v1 wire format of bus.codec yet):
+    duplicate: float | None = None  # probability in [0, 1] that a message is delivered twice
+    reorder: float | None = None  # probability in [0, 1] that a copy is postponed (reordered)
 
 
-Message = PlanMsg | TelemetryMsg | StartMsg | StopMsg | FaultCmd
+@dataclass(frozen=True, slots=True)
+class HangCmd:
+    """Orchestrator -> one vehicle: a process fault for tests (scenario action ``hang``). The
+    vehicle's control loop blocks (no more plans) until the process is told to stop, while its
+    process, Zenoh session and actuator keep running (the actuator's watchdog brakes)."""
+
+    vehicle: int
+
+
+Message = PlanMsg | TelemetryMsg | StartMsg | StopMsg | FaultCmd | HangCmd

@@ -23,35 +23,62 @@ accepted. ``allow_remote=True`` permits other hosts (``tcp``/``tls``/``quic``, i
 wildcard listen address) for a multi-machine fleet; multicast addresses are always rejected and
 multicast scouting stays off regardless. Shared memory is disabled (separate processes exchange
 small plans; SHM adds a pool per process and a ``/dev/shm`` footprint for no gain here).
+
+Security (optional, ``fleet live --secure``): Zenoh user/password authentication
+(``transport/auth/usrpwd``) and an access-control list (``access_control``), both part of the
+installed zenoh 1.x build. The router gets a dictionary file (``user:password`` lines) and the
+ACL; every client gets its own credentials. A session without credentials, or with a wrong
+password, is refused during the transport handshake (``zenoh.open`` times out), so it cannot
+even connect; the ACL (default deny) then limits each authenticated vehicle to what it needs:
+publishing only on its own plan and telemetry keys, subscribing only to its neighbours' plan
+keys and the control keys, announcing only its own liveliness token.
+:func:`fleet_access_control` builds the ACL, :func:`write_fleet_secrets` the files.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import json
+import os
 import random
 import re
+import secrets
 import socket
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import zenoh
 
 __all__ = [
+    "ACL_MESSAGES",
     "DEFAULT_CONNECT_TIMEOUT",
+    "MAX_MESSAGE_SIZE",
+    "ORCHESTRATOR_USER",
     "PORT_RANGE",
+    "Credentials",
+    "FleetSecrets",
     "client_config",
     "config_dict",
     "effective_settings",
+    "fleet_access_control",
     "free_port",
     "loopback_endpoint",
     "router_config",
+    "security_settings",
     "validate_endpoint",
+    "vehicle_user",
+    "write_fleet_secrets",
 ]
 
 PORT_RANGE = (20000, 32000)
 """Ports :func:`free_port` picks from: below the kernel's ephemeral range (32768-60999), so a
 port chosen here cannot collide with the source port of some outgoing connection."""
+
+MAX_MESSAGE_SIZE = 128 * 1024
+"""Bytes: the largest Zenoh message any fleet session accepts (twice the codec's payload cap,
+so a payload just over the cap still reaches the codec and is counted as OVERSIZE)."""
 
 DEFAULT_CONNECT_TIMEOUT = 10.0
 """Seconds a client keeps retrying to reach the router before ``zenoh.open`` fails."""
@@ -77,6 +104,10 @@ _BASE_SETTINGS: dict[str, Any] = {
     # hiccups exceed, losing samples when nothing is congested). While a link stays congested,
     # Zenoh drops further samples at once, so a stalled receiver costs one such wait.
     "transport/link/tx/queue/congestion_control/drop/wait_before_drop": 50_000,
+    # The largest message a session reassembles from fragments (Zenoh's default is 1 GiB).
+    # Every fleet message is far smaller (the codec caps payloads at 64 KiB); anything larger
+    # is dropped by Zenoh at the first hop (the router), before it is copied to any vehicle.
+    "transport/link/rx/max_message_size": MAX_MESSAGE_SIZE,
 }
 
 
@@ -133,6 +164,9 @@ def config_dict(
     connect: Sequence[str] = (),
     allow_remote: bool = False,
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+    auth: Credentials | None = None,
+    dictionary_file: str | os.PathLike[str] | None = None,
+    access_control: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The settings (``insert_json5`` path -> JSON value) a config of ``mode`` gets.
 
@@ -140,6 +174,12 @@ def config_dict(
     routers of a multi-machine fleet) or ``"client"`` (needs at least one ``connect`` endpoint
     and listens on nothing). Pure: no Zenoh object is created. Raises ValueError for an invalid
     mode or endpoint (see :func:`validate_endpoint`).
+
+    Security (see the module docstring): ``auth`` is the session's own user/password
+    (``transport/auth/usrpwd``); a router may also get ``dictionary_file`` (the credentials it
+    accepts; then it refuses any session without valid ones) and ``access_control`` (the
+    ``access_control`` block, e.g. from :func:`fleet_access_control`). A client takes only
+    ``auth``. None of them is set by default.
     """
     if mode not in _MODES:
         raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
@@ -170,6 +210,17 @@ def config_dict(
             "period_max_ms": 500,
             "period_increase_factor": 2,
         }
+        if dictionary_file is not None or access_control is not None:
+            raise ValueError("dictionary_file and access_control are router settings")
+    if auth is not None:
+        if not isinstance(auth, Credentials):
+            raise ValueError(f"auth must be Credentials, got {type(auth).__name__}")
+        settings["transport/auth/usrpwd/user"] = auth.user
+        settings["transport/auth/usrpwd/password"] = auth.password
+    if dictionary_file is not None:
+        settings["transport/auth/usrpwd/dictionary_file"] = os.fspath(dictionary_file)
+    if access_control is not None:
+        settings["access_control"] = dict(access_control)
     return settings
 
 
@@ -186,11 +237,23 @@ def router_config(
     *,
     connect: Sequence[str] = (),
     allow_remote: bool = False,
+    auth: Credentials | None = None,
+    dictionary_file: str | os.PathLike[str] | None = None,
+    access_control: Mapping[str, Any] | None = None,
 ) -> zenoh.Config:
     """Config of the fleet's router: listens on ``listen`` (``connect``: other routers, for a
-    multi-machine fleet), no scouting, no shared memory."""
+    multi-machine fleet), no scouting, no shared memory; optionally authentication and an ACL
+    (see :func:`config_dict`)."""
     return _build_config(
-        config_dict("router", listen=listen, connect=connect, allow_remote=allow_remote)
+        config_dict(
+            "router",
+            listen=listen,
+            connect=connect,
+            allow_remote=allow_remote,
+            auth=auth,
+            dictionary_file=dictionary_file,
+            access_control=access_control,
+        )
     )
 
 
@@ -199,13 +262,19 @@ def client_config(
     *,
     allow_remote: bool = False,
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+    auth: Credentials | None = None,
 ) -> zenoh.Config:
     """Config of a vehicle (or any other participant): a client connected to the router at
     ``connect``, listening on nothing, no scouting, no shared memory. ``zenoh.open`` retries for
-    up to ``connect_timeout`` seconds, then fails."""
+    up to ``connect_timeout`` seconds, then fails. ``auth``: the client's credentials, for a
+    router that requires them."""
     return _build_config(
         config_dict(
-            "client", connect=connect, allow_remote=allow_remote, connect_timeout=connect_timeout
+            "client",
+            connect=connect,
+            allow_remote=allow_remote,
+            connect_timeout=connect_timeout,
+            auth=auth,
         )
     )
 
@@ -249,3 +318,226 @@ def loopback_endpoint(port: int) -> str:
     if isinstance(port, bool) or not isinstance(port, int):
         raise ValueError(f"port must be an int, got {port!r}")
     return validate_endpoint(f"tcp/127.0.0.1:{port}")
+
+
+# ---------------------------------------------------------------------------------------------
+# security: credentials and the access-control list of ``fleet live --secure``
+
+ORCHESTRATOR_USER = "orchestrator"
+"""User name of the router's own credentials (the orchestrator hosts the router)."""
+
+ACL_MESSAGES = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "liveliness_query",
+    "declare_liveliness_subscriber",
+)
+"""The message kinds zenoh 1.x access control filters (``AclMessage``)."""
+
+_USER_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def vehicle_user(vehicle: int) -> str:
+    """The user name of vehicle ``vehicle``'s credentials: ``vehicle-<id>``."""
+    return f"vehicle-{int(vehicle)}"
+
+
+@dataclass(frozen=True, slots=True)
+class Credentials:
+    """A Zenoh user/password pair (``transport/auth/usrpwd``). ``repr`` hides the password."""
+
+    user: str
+    password: str
+
+    def __post_init__(self) -> None:
+        for name in ("user", "password"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or _USER_RE.fullmatch(value) is None:
+                raise ValueError(f"{name} must be 1-64 characters of [A-Za-z0-9_-]")
+
+    def __repr__(self) -> str:
+        return f"Credentials(user={self.user!r}, password=<hidden>)"
+
+    @classmethod
+    def generate(cls, user: str) -> Credentials:
+        """``user`` with a fresh random password (128 bits, hex)."""
+        return cls(user, secrets.token_hex(16))
+
+    def write(self, path: Path) -> None:
+        """Write as JSON to ``path``, readable by its owner only (mode 0600)."""
+        _write_private(path, json.dumps({"user": self.user, "password": self.password}) + "\n")
+
+    @classmethod
+    def read(cls, path: str | os.PathLike[str]) -> Credentials:
+        """Read a file written by :meth:`write`; ValueError if it is not one."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{os.fspath(path)}: not a credentials file: {exc}") from exc
+        if not isinstance(data, dict) or set(data) != {"user", "password"}:
+            raise ValueError(f"{os.fspath(path)}: expected {{user, password}}")
+        return cls(data["user"], data["password"])
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(path, 0o600)  # also when the file existed with wider permissions
+
+
+def fleet_access_control(namespace: str, neighbours: Mapping[int, Sequence[int]]) -> dict[str, Any]:
+    """The ``access_control`` block of a secure fleet (pure).
+
+    Default deny. For each vehicle ``i`` (user :func:`vehicle_user`) with neighbours
+    ``neighbours[i]``, under ``fleet/<namespace>/``:
+
+    * ingress ``put`` only on its own keys ``v/<i>/fast``, ``v/<i>/slow``, ``telemetry/<i>``;
+    * ingress ``liveliness_token`` only on ``alive/v/<i>``;
+    * ingress ``declare_subscriber`` only on its neighbours' plan keys and ``ctl/**``;
+      ``declare_liveliness_subscriber`` / ``liveliness_query`` only on ``alive/orchestrator``;
+    * egress ``put`` (samples delivered to it) only from its neighbours' plan keys and ``ctl/**``;
+    * egress declarations (``declare_subscriber``, ``declare_liveliness_subscriber``,
+      ``liveliness_token``, ``reply``) anywhere in the namespace: they carry key expressions,
+      never data, and its publishers need them to see their subscribers.
+
+    The orchestrator's own session lives in the router process and is not filtered. Nothing
+    outside ``fleet/<namespace>/`` is allowed to anyone.
+    """
+    prefix = f"fleet/{namespace}"
+    if not isinstance(namespace, str) or re.fullmatch(r"[A-Za-z0-9_-]+", namespace) is None:
+        raise ValueError(f"namespace must be [A-Za-z0-9_-], got {namespace!r}")
+    rules: list[dict[str, Any]] = [
+        {
+            "id": "declarations",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": [
+                "declare_subscriber",
+                "declare_liveliness_subscriber",
+                "liveliness_token",
+                "reply",
+            ],
+            "key_exprs": [f"{prefix}/**"],
+        }
+    ]
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for vid in sorted(neighbours):
+        nbs = sorted(int(j) for j in neighbours[vid])
+        own = [f"{prefix}/v/{vid}/fast", f"{prefix}/v/{vid}/slow", f"{prefix}/telemetry/{vid}"]
+        heard = [f"{prefix}/v/{j}/{ch}" for j in nbs for ch in ("fast", "slow")]
+        heard.append(f"{prefix}/ctl/**")
+        rid = f"v{vid}"
+        rules += [
+            {
+                "id": f"{rid}-publish",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": own,
+            },
+            {
+                "id": f"{rid}-token",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["liveliness_token"],
+                "key_exprs": [f"{prefix}/alive/v/{vid}"],
+            },
+            {
+                "id": f"{rid}-subscribe",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["declare_subscriber"],
+                "key_exprs": heard,
+            },
+            {
+                "id": f"{rid}-watch",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["declare_liveliness_subscriber", "liveliness_query"],
+                "key_exprs": [f"{prefix}/alive/orchestrator"],
+            },
+            {
+                "id": f"{rid}-receive",
+                "permission": "allow",
+                "flows": ["egress"],
+                "messages": ["put"],
+                "key_exprs": heard,
+            },
+        ]
+        subjects.append({"id": f"{rid}-user", "usernames": [vehicle_user(vid)]})
+        policies.append(
+            {
+                "id": f"{rid}-policy",
+                "rules": [
+                    "declarations",
+                    *(f"{rid}-{r}" for r in ("publish", "token", "subscribe", "watch", "receive")),
+                ],
+                "subjects": [f"{rid}-user"],
+            }
+        )
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+@dataclass(frozen=True, slots=True)
+class FleetSecrets:
+    """The files of a secure run (all mode 0600 in a 0700 folder)."""
+
+    folder: Path
+    dictionary_file: Path  # the router's ``user:password`` lines
+    router: Credentials  # the router's own credentials
+    vehicle_files: dict[int, Path]  # vehicle id -> its credentials file (JSON)
+    access_control: dict[str, Any]
+
+    def vehicle(self, vid: int) -> Credentials:
+        return Credentials.read(self.vehicle_files[vid])
+
+
+def write_fleet_secrets(
+    folder: Path, namespace: str, neighbours: Mapping[int, Sequence[int]]
+) -> FleetSecrets:
+    """Generate fresh credentials for the router and every vehicle of ``neighbours`` and write
+    them to ``folder`` (created 0700): ``credentials.txt`` (the router's dictionary),
+    ``vehicle-<id>.json`` (one per vehicle, passed to it with ``--credentials``) and
+    ``access_control.json`` (the ACL, for reading; the router gets it in its config)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+    router = Credentials.generate(ORCHESTRATOR_USER)
+    creds = {vid: Credentials.generate(vehicle_user(vid)) for vid in sorted(neighbours)}
+    dictionary = folder / "credentials.txt"
+    lines = [f"{c.user}:{c.password}" for c in (router, *creds.values())]
+    _write_private(dictionary, "\n".join(lines) + "\n")
+    files = {}
+    for vid, c in creds.items():
+        files[vid] = folder / f"{c.user}.json"
+        c.write(files[vid])
+    acl = fleet_access_control(namespace, neighbours)
+    _write_private(folder / "access_control.json", json.dumps(acl, indent=2) + "\n")
+    return FleetSecrets(folder, dictionary, router, files, acl)
+
+
+def security_settings(config: zenoh.Config) -> dict[str, Any]:
+    """The authentication and access-control settings of a built config, read back from it
+    (never the password): ``user``, ``password_set``, ``dictionary_file``, ``acl_enabled``,
+    ``acl_default``."""
+    usrpwd = json.loads(config.get_json("transport/auth/usrpwd"))
+    acl = json.loads(config.get_json("access_control"))
+    return {
+        "user": usrpwd.get("user"),
+        "password_set": usrpwd.get("password") is not None,
+        "dictionary_file": usrpwd.get("dictionary_file"),
+        "acl_enabled": bool(acl.get("enabled")),
+        "acl_default": acl.get("default_permission"),
+    }

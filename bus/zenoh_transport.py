@@ -43,7 +43,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -53,6 +53,7 @@ from bus.keys import is_valid_key, is_valid_key_expr, key_expr_matches
 from bus.transport import Handler, Transport
 from bus.zenoh_config import (
     DEFAULT_CONNECT_TIMEOUT,
+    Credentials,
     client_config,
     free_port,
     loopback_endpoint,
@@ -248,16 +249,23 @@ class ZenohTransport:
         allow_remote: bool = False,
         blocking_keys: Sequence[str] = (),
         attempts: int = 5,
+        security: Mapping[str, Any] | None = None,
     ) -> ZenohTransport:
         """A router session listening on ``listen``; if None, on ``tcp/127.0.0.1:<port>`` with a
         free port from :func:`bus.zenoh_config.free_port` (retried up to ``attempts`` times if
-        the port is taken in the meantime). Its endpoints are :attr:`listen_endpoints`."""
+        the port is taken in the meantime). Its endpoints are :attr:`listen_endpoints`.
+        ``security``: keyword arguments ``auth``, ``dictionary_file``, ``access_control`` of
+        :func:`bus.zenoh_config.router_config` (authentication and ACL; none by default)."""
+        extra = dict(security or {})
         if listen is not None:
-            config = router_config(listen, connect=connect, allow_remote=allow_remote)
+            config = router_config(listen, connect=connect, allow_remote=allow_remote, **extra)
             return cls(config, blocking_keys=blocking_keys)
         for attempt in range(attempts):
             config = router_config(
-                [loopback_endpoint(free_port())], connect=connect, allow_remote=allow_remote
+                [loopback_endpoint(free_port())],
+                connect=connect,
+                allow_remote=allow_remote,
+                **extra,
             )
             try:
                 return cls(config, blocking_keys=blocking_keys)
@@ -275,10 +283,14 @@ class ZenohTransport:
         allow_remote: bool = False,
         blocking_keys: Sequence[str] = (),
         connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+        auth: Credentials | None = None,
     ) -> ZenohTransport:
         """A client session connected to the router at ``connect`` (waits up to
-        ``connect_timeout`` s for it; raises ``zenoh.ZError`` if it cannot connect)."""
-        config = client_config(connect, allow_remote=allow_remote, connect_timeout=connect_timeout)
+        ``connect_timeout`` s for it; raises ``zenoh.ZError`` if it cannot connect, also when
+        the router requires credentials and ``auth`` is missing or wrong)."""
+        config = client_config(
+            connect, allow_remote=allow_remote, connect_timeout=connect_timeout, auth=auth
+        )
         return cls(config, blocking_keys=blocking_keys)
 
     @property

@@ -5,6 +5,7 @@
     fleet sim SCENARIO [--algorithm naive|reconfigurable] [--no-faults] [--seed N] [--out DIR]
     fleet compare SCENARIO [--out DIR]
     fleet check SCENARIO...
+    fleet campaign SCENARIO [--runs N] [--seed S] [--jobs J] [--out DIR] [--index I]
 
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
 it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
@@ -204,6 +205,12 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
         help="allow non-loopback endpoints (a fleet across machines); multicast stays off",
     )
     p.add_argument("--namespace", help="key namespace (default: a fresh random one)")
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="Zenoh user/password authentication and a per-vehicle access-control list "
+        "(credentials generated in <out>/secrets; needs the hosted router, not --connect)",
+    )
 
 
 def _run_live(args: argparse.Namespace, console: Console) -> int:
@@ -215,6 +222,9 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         return EXIT_INVALID
     if not args.speed > 0:
         _error(f"--speed must be > 0 (got {args.speed})")
+        return EXIT_INVALID
+    if args.secure and args.connect:
+        _error("--secure needs the orchestrator to host the router (not --connect)")
         return EXIT_INVALID
     scenario = _sim_variant(load_scenario(args.scenario), args)
     out = args.out if args.out is not None else Path("runs") / "live" / scenario.name
@@ -228,6 +238,8 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         namespace=args.namespace,
         log_dir=out / "logs",
         pid_file=out / "processes.json",
+        secure=args.secure,
+        secrets_dir=out / "secrets" if args.secure else None,
     )
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -268,6 +280,40 @@ def _run_router(args: argparse.Namespace, console: Console) -> int:
     return EXIT_OK
 
 
+# ---- campaign ---------------------------------------------------------------------------------
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
+    return value
+
+
+def _configure_campaign(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario TOML file with a [campaign] table")
+    p.add_argument("--runs", type=_positive, default=1000, help="number of draws (default 1000)")
+    p.add_argument("--seed", type=_seed, help="campaign seed (default: the scenario's seed)")
+    p.add_argument(
+        "--jobs", type=_positive, help="worker processes (default: one per CPU; 1 = in-process)"
+    )
+    p.add_argument("--out", type=Path, help="output folder (default: runs/campaign/<name>)")
+    p.add_argument(
+        "--index",
+        type=int,
+        help="re-fly only run INDEX of the campaign and write both runs' files into OUT/run-INDEX",
+    )
+
+
+def _run_campaign(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.campaign import cli_campaign
+
+    return cli_campaign(args, console)
+
+
 # ---- registry ---------------------------------------------------------------------------------
 
 COMMANDS: dict[str, Command] = {
@@ -288,6 +334,12 @@ COMMANDS: dict[str, Command] = {
             _run_live,
         ),
         Command("router", "host a standalone Zenoh router", _configure_router, _run_router),
+        Command(
+            "campaign",
+            "Monte Carlo safety campaign: random faults, delays, losses and manoeuvres, Alg. 1 vs 2",
+            _configure_campaign,
+            _run_campaign,
+        ),
     )
 }
 

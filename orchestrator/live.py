@@ -5,6 +5,22 @@ one), spawns the vehicles (exec, never fork after the session exists), waits unt
 vehicle announces itself, broadcasts the start epoch, plays the fault script, gathers telemetry,
 draws the dashboard, and stops everyone: a stop command first, then SIGTERM, then SIGKILL.
 It writes the same result files as ``fleet sim``, with ``mode`` "live".
+
+Process faults of the script (and the dashboard's ``k`` key): ``kill`` SIGKILLs the vehicle's
+process group through the supervisor, ``stop`` / ``cont`` send SIGSTOP / SIGCONT, ``hang`` sends
+the vehicle a :class:`bus.messages.HangCmd` (its control loop blocks; process, session and
+actuator stay alive), ``restart`` spawns a killed vehicle again with ``--initial-state`` /
+``--initial-step`` from its last telemetry (it coasts from there: the same zero-input drift the
+ground truth gives a dead vehicle). Every exit of a vehicle process during the run is logged at
+once and recorded (time, pid, return code, signal, last step) apart from the normal ends.
+
+Ground truth: the summary's distances come from the vehicles' telemetry, one row per vehicle
+and step (the newest boot wins). A step a vehicle did not report -- it is dead, or not yet
+restarted -- continues its last reported state with zero input (damped drift: a dead computer,
+motors off), never a frozen position.
+
+``FLEET_TEST_IGNORE_SIGTERM`` (tests of the shutdown escalation only): a comma-separated list of
+vehicle ids spawned with ``--ignore-sigterm``.
 """
 
 from __future__ import annotations
@@ -14,27 +30,39 @@ import os
 import queue
 import signal
 import sys
+import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 
 import numpy as np
 
+from agents.dynamics import discretize
 from bus.codec import DecodeError, decode, encode
 from bus.keys import KeyBuilder
-from bus.messages import Channel, FaultAction, FaultCmd, StartMsg, StopMsg, TelemetryMsg
+from bus.messages import (
+    Channel,
+    FaultAction,
+    FaultCmd,
+    HangCmd,
+    StartMsg,
+    StopMsg,
+    TelemetryMsg,
+)
+from bus.zenoh_config import FleetSecrets, write_fleet_secrets
 from bus.zenoh_transport import ZenohTransport
 from orchestrator.fleet_state import FleetState, ProcessState
-from orchestrator.scenario import FaultEvent, Scenario
+from orchestrator.scenario import FaultEvent, ProcessAction, ProcessFault, Scenario
 from orchestrator.sim import RunRecord
 from orchestrator.supervisor import ProcessSpec, Supervisor
 
 START_LEAD_S = 1.0  # wall s between the start broadcast and step 0
 READY_TIMEOUT_S = 60.0
+STUBBORN_ENV = "FLEET_TEST_IGNORE_SIGTERM"  # tests only: vehicle ids spawned --ignore-sigterm
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +77,8 @@ class LiveOptions:
     grace: float = 3.0  # s for vehicles to stop by themselves before SIGTERM
     log_dir: Path | None = None
     pid_file: Path | None = None  # kept up to date: {"orchestrator": pid, "vehicles": {id: pid}}
+    secure: bool = False  # Zenoh user/password auth + per-vehicle ACL (needs a hosted router)
+    secrets_dir: Path | None = None  # where --secure writes the credentials (default: a temp dir)
 
 
 class LiveError(RuntimeError):
@@ -77,13 +107,17 @@ class LiveRun:
         self.scenario = scenario
         self.opts = opts
         self.faults: list[FaultEvent] = list(scenario.faults) if fault_script else []
+        self.process_faults: list[ProcessFault] = (
+            list(scenario.process_faults) if fault_script else []
+        )
         self.on_tick = on_tick
         self.keys = KeyBuilder(opts.namespace or f"f{uuid.uuid4().hex[:10]}")
         self.state = FleetState.from_scenario(scenario)
         self.stop_requested = threading.Event()
         self.stop_reason = ""
         self.telemetry: list[TelemetryMsg] = []
-        self.exits: list[dict[str, object]] = []
+        self.exits: list[dict[str, object]] = []  # vehicle exits during the run (not normal)
+        self.ends: list[dict[str, object]] = []  # normal ends: after the last step, or stopped
         self.events: list[dict[str, object]] = []
         self.epoch: float | None = None
         self.rejected_telemetry = 0
@@ -91,9 +125,14 @@ class LiveRun:
         self._boots: dict[int, int] = {}
         self._supervisor = Supervisor(log_dir=opts.log_dir)
         self._transport: ZenohTransport | None = None
+        self._secrets: FleetSecrets | None = None
         self._endpoints: tuple[str, ...] = ()
         self._channel_down: dict[tuple[int, Channel], bool] = {}
-        self._last_state: dict[int, tuple[float, ...]] = {}
+        self._last_state: dict[int, tuple[int, tuple[float, ...]]] = {}  # vid -> (step, x)
+        self._stopped: set[int] = set()  # SIGSTOPped and not yet SIGCONTed
+        self._stubborn = {
+            int(v) for v in os.environ.get(STUBBORN_ENV, "").split(",") if v.strip().isdigit()
+        }
 
     # ------------------------------------------------------------------ time
     def now(self) -> float:
@@ -128,16 +167,56 @@ class LiveRun:
         self.set_channel(vid, channel, not self._channel_down.get((vid, channel), False), "key")
 
     def kill_or_restart(self, vid: int) -> None:
+        running = vid in self._supervisor.running()
+        self.process_fault(vid, ProcessAction.KILL if running else ProcessAction.RESTART, "key")
+
+    def process_fault(self, vid: int, action: ProcessAction, source: str) -> None:
+        """Carry out a process fault on vehicle ``vid`` now (``source``: "script" or "key")."""
+        assert self._transport is not None
         t = self.now()
-        if vid in self._supervisor.running():
+        running = vid in self._supervisor.running()
+        what = {
+            ProcessAction.KILL: "killed (SIGKILL)",
+            ProcessAction.STOP: "stopped (SIGSTOP)",
+            ProcessAction.CONT: "resumed (SIGCONT)",
+            ProcessAction.HANG: "control loop hung",
+            ProcessAction.RESTART: "restarted",
+        }[action]
+        done = True
+        if action == ProcessAction.RESTART:
+            if running:
+                done = False
+            else:
+                self._stopped.discard(vid)
+                self._spawn(vid, restart=True)
+                self.state.set_process(vid, ProcessState.RESTARTING, t)
+        elif not running:
+            done = False
+        elif action == ProcessAction.KILL:
             self._supervisor.kill(vid, signal.SIGKILL)
-            self.state.log(t, "inject", f"key: vehicle {vid} killed (SIGKILL)")
-            self.events.append({"t": round(t, 6), "kind": "kill", "vehicle": vid})
+            self._stopped.discard(vid)
+        elif action == ProcessAction.STOP:
+            self._supervisor.signal(vid, signal.SIGSTOP)
+            self._stopped.add(vid)
+        elif action == ProcessAction.CONT:
+            self._supervisor.signal(vid, signal.SIGCONT)
+            self._stopped.discard(vid)
         else:
-            self._spawn(vid, restart=True)
-            self.state.set_process(vid, ProcessState.RESTARTING, t)
-            self.state.log(t, "inject", f"key: vehicle {vid} restarted")
-            self.events.append({"t": round(t, 6), "kind": "restart", "vehicle": vid})
+            self._transport.publish(self.keys.fault(vid), encode(HangCmd(vid)))
+        if done:
+            self.state.log(t, "inject", f"{source}: vehicle {vid} {what}")
+        else:
+            state = "running" if running else "not running"
+            self.state.log(t, "inject", f"{source}: vehicle {vid} {state}: {action.value} skipped")
+        event: dict[str, object] = {
+            "t": round(t, 6),
+            "kind": action.value,
+            "vehicle": vid,
+            "source": source,
+        }
+        if not done:
+            event["skipped"] = True
+        self.events.append(event)
 
     def _spawn(self, vid: int, restart: bool = False) -> None:
         argv = [
@@ -158,18 +237,41 @@ class LiveRun:
         ]
         for ep in self._endpoints:
             argv += ["--connect", ep]
+        if self._secrets is not None:
+            argv += ["--credentials", str(self._secrets.vehicle_files[vid])]
         if self.opts.allow_remote:
             argv.append("--allow-remote")
         if restart and vid in self._last_state:
-            argv += ["--initial-state", *(repr(v) for v in self._last_state[vid])]
+            step, x = self._last_state[vid]
+            argv += ["--initial-state", *(repr(v) for v in x), "--initial-step", str(step)]
+        if vid in self._stubborn:
+            argv.append("--ignore-sigterm")
         self._supervisor.spawn(vid, ProcessSpec(f"vehicle-{vid}", argv))
         if self.opts.pid_file is not None:
             pids = {"orchestrator": os.getpid(), "vehicles": self._supervisor.running()}
             self.opts.pid_file.write_text(json.dumps(pids, sort_keys=True) + "\n")
 
+    def _security(self) -> dict[str, object] | None:
+        """--secure: fresh credentials for the router and every vehicle, and the fleet's ACL
+        (``bus.zenoh_config.write_fleet_secrets``); None otherwise."""
+        if not self.opts.secure:
+            return None
+        folder = self.opts.secrets_dir
+        if folder is None:
+            folder = Path(tempfile.mkdtemp(prefix="fleet-secrets-"))
+        neighbours = {vid: self.scenario.neighbours(vid) for vid in self.scenario.vehicle_ids}
+        self._secrets = write_fleet_secrets(folder, self.keys.namespace, neighbours)
+        return {
+            "auth": self._secrets.router,
+            "dictionary_file": self._secrets.dictionary_file,
+            "access_control": self._secrets.access_control,
+        }
+
     # ------------------------------------------------------------------ main
     def run(self) -> RunRecord:
         sc = self.scenario
+        if self.opts.secure and self.opts.connect:
+            raise LiveError("--secure needs the orchestrator to host the router (not --connect)")
         if self.opts.connect:
             transport = ZenohTransport.client(
                 self.opts.connect,
@@ -182,6 +284,7 @@ class LiveRun:
                 self.opts.listen or None,
                 allow_remote=self.opts.allow_remote,
                 blocking_keys=(self.keys.ctl_all(),),
+                security=self._security(),
             )
             self._endpoints = transport.listen_endpoints
         self._transport = transport
@@ -247,6 +350,7 @@ class LiveRun:
         assert self._transport is not None
         sc = self.scenario
         pending = sorted(self.faults, key=lambda ev: ev.at)
+        pending_process = sorted(self.process_faults, key=lambda ev: ev.at)
         last_step = sc.steps - 1
         done_at: float | None = None
         while not self.stop_requested.is_set():
@@ -275,8 +379,11 @@ class LiveRun:
                     self.set_channel(
                         ev.vehicle, ev.channel, ev.action == FaultAction.FAIL, "script"
                     )
+            while pending_process and pending_process[0].at <= t + 1e-9:
+                pev = pending_process.pop(0)
+                self.process_fault(pev.vehicle, pev.action, "script")
             for ex in self._supervisor.poll():
-                self._on_exit(ex.key, ex.returncode, t)
+                self._on_exit(ex.key, ex.returncode, self.now(), ex.pid)
             if self.on_tick is not None:
                 self.on_tick(self)
             finished = all(
@@ -310,23 +417,43 @@ class LiveRun:
                 self.rejected_telemetry += 1
                 continue
             self.telemetry.append(msg)
-            self._last_state[msg.sender] = tuple(float(v) for v in msg.state)
+            known = self._last_state.get(msg.sender)
+            if known is None or msg.step >= known[0]:  # a restart resumes at a later step
+                self._last_state[msg.sender] = (msg.step, tuple(float(v) for v in msg.state))
             self.state.on_telemetry(msg)
         while True:
             try:
                 vid, alive = self._inbox.alive.get_nowait()
             except queue.Empty:
                 break
+            t = self.now()
             if alive:
-                self.state.set_process(vid, ProcessState.RUNNING, self.now())
+                self.state.set_process(vid, ProcessState.RUNNING, t)
+            else:
+                self.state.log(t, "process", f"vehicle {vid} liveliness token gone")
+            self.events.append(
+                {"t": round(t, 6), "kind": "alive" if alive else "gone", "vehicle": vid}
+            )
 
-    def _on_exit(self, vid: int, code: int | None, t: float) -> None:
+    def _on_exit(self, vid: int, code: int | None, t: float, pid: int | None = None) -> None:
         killed = code is not None and code < 0
         state = ProcessState.KILLED if killed else ProcessState.EXITED
         detail = f"signal {-code}" if killed and code is not None else f"code {code}"
         self.state.set_process(vid, state, t, detail)
         self.state.log(t, "process", f"vehicle {vid} process ended ({detail})")
-        self.exits.append({"t": round(t, 6), "vehicle": vid, "returncode": code})
+        last = self._last_step(vid)
+        entry: dict[str, object] = {
+            "t": round(t, 6),
+            "vehicle": vid,
+            "pid": pid,
+            "returncode": code,
+            "signal": -code if killed and code is not None else None,
+            "last_step": last,
+        }
+        if code == 0 and last >= self.scenario.steps - 1:
+            self.ends.append({**entry, "ending": "finished"})  # flew to the end and left
+        else:
+            self.exits.append(entry)
 
     def _shutdown(self) -> None:
         transport = self._transport
@@ -335,10 +462,24 @@ class LiveRun:
             if transport is not None and not transport.closed:
                 transport.publish(self.keys.ctl("stop"), encode(StopMsg(self.stop_reason or "end")))
 
+        for vid in sorted(self._stopped):  # a stopped process could not obey the stop command
+            self._supervisor.signal(vid, signal.SIGCONT)
+        self._stopped.clear()
         report = self._supervisor.stop_all(
             grace=self.opts.grace, term_grace=2.0, before_term=before_term
         )
         self.stop_report = report
+        t_end = self.now()
+        for key, outcome in report.outcomes.items():
+            self.ends.append(
+                {
+                    "t": round(t_end, 6),
+                    "vehicle": key,
+                    "pid": outcome.pid,
+                    "returncode": outcome.returncode,
+                    "ending": outcome.ending.value,
+                }
+            )
         if transport is not None:
             transport.close()
 
@@ -347,8 +488,6 @@ class LiveRun:
         sc = self.scenario
         ids = sc.vehicle_ids
         steps = sc.steps
-        index = {v: n for n, v in enumerate(ids)}
-        positions = np.full((steps, len(ids), 2), np.nan)
         rows = sorted(
             (m for m in self.telemetry if 0 <= m.step < steps), key=lambda m: (m.step, m.sender)
         )
@@ -356,9 +495,11 @@ class LiveRun:
         latest: dict[tuple[int, int], TelemetryMsg] = {}
         for m in rows:
             latest[(m.sender, m.step)] = m
-        for (vid, step), m in latest.items():
-            positions[step, index[vid]] = m.state[:2]
-        positions = _forward_fill(positions)
+        model = discretize(sc.vehicle.damping, sc.timing.dt, sc.vehicle.u_max, sc.vehicle.v_max)
+        reported = {(vid, step): m.state for (vid, step), m in latest.items()}
+        # the run ends with the last step anyone reported (a stopped run ends early)
+        steps = 1 + max((step for _, step in reported), default=0)
+        positions = ground_truth(ids, steps, reported, model.A)
         telemetry = [latest[key] for key in sorted(latest, key=lambda kv: (kv[1], kv[0]))]
         record = RunRecord(
             sc,
@@ -388,20 +529,27 @@ class LiveRun:
         return record
 
 
-def _forward_fill(positions: np.ndarray) -> np.ndarray:
-    """Fill steps a vehicle did not report (dead, restarting) with its last known position,
-    and leading gaps with its first."""
-    out = positions.copy()
-    for n in range(out.shape[1]):
-        col = out[:, n]
-        valid = ~np.isnan(col[:, 0])
-        if not valid.any():
+def ground_truth(
+    ids: tuple[int, ...],
+    steps: int,
+    reported: Mapping[tuple[int, int], np.ndarray],
+    A: np.ndarray,
+) -> np.ndarray:
+    """Positions ``(steps, N, 2)`` from the reported states ``(vid, step) -> x (4,)``. A step a
+    vehicle did not report after one it did (it is dead, or not restarted yet) continues the
+    previous state with zero input, ``x+ = A x`` (damped drift: motors off); steps before its
+    first report hold that first state; a vehicle that never reported is NaN."""
+    out = np.full((steps, len(ids), 2), np.nan)
+    for n, vid in enumerate(ids):
+        first = next((k for k in range(steps) if (vid, k) in reported), None)
+        if first is None:
             continue
-        idx = np.where(valid, np.arange(col.shape[0]), 0)
-        np.maximum.accumulate(idx, out=idx)
-        first = int(np.argmax(valid))
-        idx[:first] = first
-        out[:, n] = col[idx]
+        x = np.asarray(reported[(vid, first)], dtype=np.float64)
+        out[:first, n] = x[:2]
+        for k in range(first, steps):
+            got = reported.get((vid, k))
+            x = np.asarray(got, dtype=np.float64) if got is not None else A @ x
+            out[k, n] = x[:2]
     return out
 
 

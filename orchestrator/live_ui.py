@@ -2,6 +2,15 @@
 
 Thin: the picture is :func:`orchestrator.dashboard.render` (pure), the key meaning is
 :class:`orchestrator.keyboard.KeyMapper` (pure); this module only wires them to a terminal.
+Without the dashboard, process and injection events are printed as they happen
+(``event: t=... s ...``) besides the progress line of every second.
+
+The summary gets the live-only sections: ``process_exits`` (every vehicle exit during the run
+that was not a normal end: time, pid, return code, signal, last step), ``process_ends`` (how
+each process ended: ``finished`` after its last step, or ``exited`` / ``terminated`` /
+``killed`` by the shutdown escalation), ``events`` (the orchestrator's injections and process
+events, with their times), ``vehicles`` (per vehicle: boots seen, last step and the counters of
+its last telemetry), ``stop_reason`` and ``telemetry_rejected``.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ from rich.live import Live
 
 from bus.messages import Channel
 from orchestrator.dashboard import render, render_progress_line
+from orchestrator.fleet_state import Event
 from orchestrator.keyboard import KeyMapper, KeyReader
 from orchestrator.live import LiveOptions, LiveRun, install_signal_handlers
 from orchestrator.results import write_run
@@ -31,6 +41,7 @@ def run_live(
     interactive = not opts.headless and sys.stdin.isatty() and console.is_terminal
     mapper = KeyMapper(scenario.vehicle_ids)
     last_draw = [0.0]
+    printed: list[Event | None] = [None]  # the newest event line printed (headless)
     live: Live | None = None
     reader: KeyReader | None = None
 
@@ -48,6 +59,8 @@ def run_live(
                     run.toggle_channel(action.vehicle, Channel.SLOW)
                 elif action.vehicle is not None and action.kind == "kill_restart":
                     run.kill_or_restart(action.vehicle)
+        if live is None:
+            _print_new_events(run, printed)
         now = time.monotonic()
         if now - last_draw[0] < (1.0 / REFRESH_HZ if live is not None else 1.0):
             return
@@ -79,6 +92,50 @@ def run_live(
         restore()
     summary = write_run(record, out)
     summary["process_exits"] = run.exits
+    summary["process_ends"] = sorted(run.ends, key=lambda e: (str(e["vehicle"]), str(e["t"])))
+    summary["events"] = run.events
+    summary["vehicles"] = _vehicles(run)
+    if run.process_faults:
+        summary["process_faults"] = [ev.to_dict() for ev in run.process_faults]
     summary["stop_reason"] = run.stop_reason or "end of scenario"
     summary["telemetry_rejected"] = run.rejected_telemetry
     return run, summary
+
+
+_PRINTED_KINDS = ("process", "inject")
+
+
+def _print_new_events(run: LiveRun, printed: list[Event | None]) -> None:
+    """Print the process and injection events logged since the last call (headless)."""
+    fresh: list[Event] = []
+    for ev in reversed(run.state.events):
+        if ev is printed[0]:
+            break
+        fresh.append(ev)
+    if not fresh:
+        return
+    printed[0] = fresh[0]
+    for ev in reversed(fresh):
+        if ev.kind in _PRINTED_KINDS:
+            print(f"event: {ev.format()}", flush=True)
+
+
+def _vehicles(run: LiveRun) -> dict[str, dict[str, Any]]:
+    """Per vehicle: the boots seen in order, its last step and its last row's counters."""
+    out: dict[str, dict[str, Any]] = {}
+    for vid in run.scenario.vehicle_ids:
+        boots: list[int] = []
+        last = None
+        for m in run.telemetry:
+            if m.sender != vid:
+                continue
+            if m.boot not in boots:
+                boots.append(m.boot)
+            if last is None or m.step >= last.step:
+                last = m
+        out[str(vid)] = {
+            "boots": boots,
+            "last_step": None if last is None else last.step,
+            "counters": {} if last is None else dict(sorted(last.counters.items())),
+        }
+    return out

@@ -109,7 +109,7 @@ def summarize(record: RunRecord) -> dict[str, Any]:
         "scenario": scenario.name,
         "mode": record.mode,
         "algorithm": scenario.algorithm.value,
-        "faults": bool(scenario.faults),
+        "faults": bool(scenario.faults or scenario.process_faults),
         "seed": scenario.seed,
         "dt": _num(scenario.timing.dt),
         "steps": scenario.steps,

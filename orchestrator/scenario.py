@@ -30,12 +30,15 @@ from bus.messages import Channel, FaultAction, FaultCmd
 __all__ = [
     "TIME_EPS",
     "Algorithm",
+    "Campaign",
     "Channel",
     "Channels",
     "FaultAction",
     "FaultEvent",
     "Formation",
     "Link",
+    "ProcessAction",
+    "ProcessFault",
     "Reconfiguration",
     "Safety",
     "Scenario",
@@ -212,6 +215,8 @@ class FaultEvent:
     action: FaultAction
     latency: float | None = None  # s, >= 0, only for DEGRADE
     loss: float | None = None  # probability in [0, 1), only for DEGRADE
+    duplicate: float | None = None  # probability in [0, 1], only for DEGRADE
+    reorder: float | None = None  # probability in [0, 1], only for DEGRADE
 
     def to_command(self) -> FaultCmd:
         """The bus message that carries this event to its vehicle."""
@@ -221,7 +226,80 @@ class FaultEvent:
             action=self.action,
             latency=self.latency,
             loss=self.loss,
+            duplicate=self.duplicate,
+            reorder=self.reorder,
         )
+
+
+class ProcessAction(StrEnum):
+    """Process faults of the fault script (``[[faults]]`` entries without a channel)."""
+
+    KILL = "kill"  # SIGKILL the vehicle's process (sim: it stops, its plant coasts, no input)
+    STOP = "stop"  # SIGSTOP it (sim: it is silent, its actuator's watchdog brakes)
+    CONT = "cont"  # SIGCONT a stopped vehicle (it resumes: stall rule, failsafe first)
+    HANG = "hang"  # its control loop blocks, process and session alive (watchdog brakes)
+    RESTART = "restart"  # spawn a killed vehicle again, from its coasted state, new boot
+
+
+@dataclass(frozen=True, slots=True)
+class ProcessFault:
+    """One process-fault entry of the fault script: at ``at`` (s) do ``action`` to ``vehicle``."""
+
+    at: float  # s, in [0, duration]
+    vehicle: int
+    action: ProcessAction
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"at": self.at, "vehicle": self.vehicle, "action": self.action.value}
+
+
+@dataclass(frozen=True, slots=True)
+class Campaign:
+    """The optional ``[campaign]`` table: ranges of a Monte Carlo safety campaign
+    (``fleet campaign``, :mod:`orchestrator.campaign`).
+
+    Every range is a closed interval ``(low, high)`` with ``low <= high``; each run draws a value
+    uniformly from it (integers uniformly among the integers in it). ``None`` means "not drawn":
+    the scenario's own value is kept. Each run replaces the fault script with fast-channel
+    failures of ``faulty_count`` distinct vehicles drawn from ``faulty``, each failing at its own
+    time drawn from ``fault_time`` (never restored). When ``command_time`` is set, each run's
+    formation schedule is ``formations[0]`` followed, from the drawn command time, by
+    ``formations[0]`` scaled and rotated about its slots' centroid (later formations of the
+    file are not flown).
+    """
+
+    fault_time: tuple[float, float]  # s, within [0, timing.duration]
+    faulty: tuple[int, ...]  # candidate vehicle ids, sorted, non-empty (file: "any" = all)
+    faulty_count: tuple[int, int] = (1, 1)  # vehicles per run, 0 <= low <= high <= len(faulty)
+    delay_steps: tuple[int, int] | None = None  # slow-channel delay d, steps, 1..max_age
+    fast_loss: tuple[float, float] | None = None  # probability per message, [0, 1)
+    slow_loss: tuple[float, float] | None = None  # probability per message, [0, 1)
+    formation_scale: tuple[float, float] | None = None  # factor > 0 on formations[0]
+    formation_rotation: tuple[float, float] | None = None  # degrees (counter-clockwise)
+    command_time: tuple[float, float] | None = None  # s, (0, duration]; with scale/rotation
+
+    OPTIONAL_RANGES = (
+        "delay_steps",
+        "fast_loss",
+        "slow_loss",
+        "formation_scale",
+        "formation_rotation",
+        "command_time",
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The table in the file's layout (``faulty`` as the list of ids; unset ranges left
+        out), so that parsing it gives this campaign back."""
+        out: dict[str, Any] = {
+            "fault_time": list(self.fault_time),
+            "faulty": list(self.faulty),
+            "faulty_count": list(self.faulty_count),
+        }
+        for key in self.OPTIONAL_RANGES:
+            value = getattr(self, key)
+            if value is not None:
+                out[key] = list(value)
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,7 +308,9 @@ class Scenario:
 
     ``vehicles`` is sorted by id; ``links`` keeps the file order (each normalised ``i < j``);
     ``formations`` is strictly increasing in ``at`` with the first at 0; ``faults`` is sorted by
-    ``at`` (stable, so events at the same time keep their file order).
+    ``at`` (stable, so events at the same time keep their file order). ``process_faults`` holds
+    the ``[[faults]]`` entries with a process action (kill, stop, cont, hang, restart), sorted
+    the same way.
     """
 
     name: str
@@ -248,6 +328,8 @@ class Scenario:
     links: tuple[Link, ...]
     formations: tuple[Formation, ...]
     faults: tuple[FaultEvent, ...] = ()
+    campaign: Campaign | None = None  # the optional [campaign] table (fleet campaign only)
+    process_faults: tuple[ProcessFault, ...] = ()  # [[faults]] with a process action, by at
 
     # ---- graph ------------------------------------------------------------------------------
 
@@ -332,7 +414,7 @@ class Scenario:
 
     def without_faults(self) -> Scenario:
         """The same scenario with an empty fault script."""
-        return replace(self, faults=())
+        return replace(self, faults=(), process_faults=())
 
     def with_seed(self, seed: int) -> Scenario:
         """The same scenario with another random seed (an int >= 0)."""
@@ -357,7 +439,15 @@ class Scenario:
                 entry["latency"] = event.latency
             if event.loss is not None:
                 entry["loss"] = event.loss
+            if event.duplicate is not None:
+                entry["duplicate"] = event.duplicate
+            if event.reorder is not None:
+                entry["reorder"] = event.reorder
             faults.append(entry)
+        if self.process_faults:  # one script in time order (stable: channel entries first)
+            faults = sorted(
+                [*faults, *(ev.to_dict() for ev in self.process_faults)], key=lambda e: e["at"]
+            )
         return {
             "name": self.name,
             "description": self.description,
@@ -383,6 +473,7 @@ class Scenario:
                 for f in self.formations
             ],
             "faults": faults,
+            **({} if self.campaign is None else {"campaign": self.campaign.to_dict()}),
         }
 
 
@@ -590,7 +681,7 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
             "links",
             "formations",
         ),
-        optional=("description", "seed", "algorithm", "faults"),
+        optional=("description", "seed", "algorithm", "faults", "campaign"),
     )
 
     name = _str(top["name"], "name")
@@ -616,6 +707,12 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
     links = _parse_links(top["links"], ids)
     formations = _parse_formations(top["formations"], ids)
     faults = _parse_faults(top["faults"], ids, timing) if top.has("faults") else ()
+    process_faults = _parse_process_faults(top["faults"], ids, timing) if top.has("faults") else ()
+    campaign = (
+        _parse_campaign(top["campaign"], ids, timing, safety, reconfiguration, formations)
+        if top.has("campaign")
+        else None
+    )
 
     return Scenario(
         name=name,
@@ -633,6 +730,8 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
         links=links,
         formations=formations,
         faults=faults,
+        campaign=campaign,
+        process_faults=process_faults,
     )
 
 
@@ -842,12 +941,16 @@ def _parse_formations(raw: Any, ids: set[int]) -> tuple[Formation, ...]:
     return tuple(formations)
 
 
+_DEGRADE_KEYS = ("latency", "loss", "duplicate", "reorder")
+"""Keys of a ``[[faults]]`` entry that only a ``degrade`` action takes."""
+
+
 def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, ...]:
     events: list[FaultEvent] = []
     for index, entry in enumerate(_array_of_tables(raw, "faults")):
-        t = _Table(
-            entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), ("latency", "loss")
-        )
+        if _process_action(entry, f"faults[{index}]") is not None:
+            continue  # a process fault: _parse_process_faults
+        t = _Table(entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), _DEGRADE_KEYS)
         at = _float(t["at"], t.p("at"))
         if not 0.0 <= at <= timing.duration:
             _fail(
@@ -860,17 +963,251 @@ def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, 
         channel = _enum(t["channel"], t.p("channel"), Channel)
         action = _enum(t["action"], t.p("action"), FaultAction)
         if action is not FaultAction.DEGRADE:
-            for key in ("latency", "loss"):
+            for key in _DEGRADE_KEYS:
                 if t.has(key):
                     _fail(t.p(key), f'only allowed with action = "degrade" (got action "{action}")')
-        elif not t.has("latency") and not t.has("loss"):
-            _fail(t.path, 'action "degrade" needs latency and/or loss (got neither)')
+        elif not any(t.has(key) for key in _DEGRADE_KEYS):
+            _fail(
+                t.path,
+                'action "degrade" needs at least one of latency, loss, duplicate, reorder'
+                " (got none)",
+            )
         latency = _float(t["latency"], t.p("latency"), ge=0) if t.has("latency") else None
         loss = _float(t["loss"], t.p("loss"), ge=0, lt=1) if t.has("loss") else None
+        duplicate, reorder = (
+            _float(t[key], t.p(key), ge=0, le=1) if t.has(key) else None
+            for key in ("duplicate", "reorder")
+        )
         events.append(
             FaultEvent(
-                at=at, vehicle=vid, channel=channel, action=action, latency=latency, loss=loss
+                at=at,
+                vehicle=vid,
+                channel=channel,
+                action=action,
+                latency=latency,
+                loss=loss,
+                duplicate=duplicate,
+                reorder=reorder,
             )
         )
     events.sort(key=lambda e: e.at)
     return tuple(events)
+
+
+def _process_action(entry: Mapping[Any, Any], path: str) -> ProcessAction | None:
+    """The process action of a ``[[faults]]`` entry, None for a channel action (or a non-string
+    one, which the channel parser reports); an unknown action string fails here, listing both
+    kinds."""
+    action = entry.get("action")
+    if not isinstance(action, str) or action in FaultAction._value2member_map_:
+        return None
+    if action in ProcessAction._value2member_map_:
+        return ProcessAction(action)
+    choices = ", ".join(f'"{a.value}"' for a in (*FaultAction, *ProcessAction))
+    _fail(_join(path, "action"), f"must be one of: {choices} (got {action!r})")
+
+
+# What each process action needs the vehicle to be, and what it makes of it.
+_PROCESS_RULES: dict[ProcessAction, tuple[frozenset[str], str]] = {
+    ProcessAction.KILL: (frozenset({"alive", "stopped", "hung"}), "dead"),
+    ProcessAction.STOP: (frozenset({"alive", "hung"}), "stopped"),
+    ProcessAction.CONT: (frozenset({"stopped"}), "resumed"),
+    ProcessAction.HANG: (frozenset({"alive"}), "hung"),
+    ProcessAction.RESTART: (frozenset({"dead"}), "alive"),
+}
+
+
+def _parse_process_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[ProcessFault, ...]:
+    """The process-fault entries of ``[[faults]]`` (no ``channel``), sorted by ``at``, checked
+    in time order against what each vehicle is then: ``kill`` a running, stopped or hung one,
+    ``stop`` a running or hung one, ``cont`` a stopped one, ``hang`` a running one,
+    ``restart`` a killed one."""
+    found: list[tuple[int, ProcessFault]] = []
+    for index, entry in enumerate(_array_of_tables(raw, "faults")):
+        path = f"faults[{index}]"
+        action = _process_action(entry, path)
+        if action is None:
+            continue
+        if "channel" in entry:
+            _fail(
+                _join(path, "channel"),
+                f'not allowed with action = "{action}" (a process fault has no channel)',
+            )
+        t = _Table(entry, path, ("at", "vehicle", "action"))
+        at = _float(t["at"], t.p("at"))
+        if not 0.0 <= at <= timing.duration:
+            _fail(
+                t.p("at"),
+                f"must be in [0, timing.duration = {_fmt(timing.duration)}] (got {t['at']!r})",
+            )
+        vid = _int(t["vehicle"], t.p("vehicle"))
+        if vid not in ids:
+            _fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+        found.append((index, ProcessFault(at=at, vehicle=vid, action=action)))
+    found.sort(key=lambda item: item[1].at)
+    state = dict.fromkeys(ids, "alive")
+    before_stop: dict[int, str] = {}
+    for index, ev in found:
+        allowed, after = _PROCESS_RULES[ev.action]
+        now = state[ev.vehicle]
+        if now not in allowed:
+            _fail(
+                f"faults[{index}].action",
+                f'"{ev.action}" needs vehicle {ev.vehicle} {" or ".join(sorted(allowed))} at'
+                f" t = {_fmt(ev.at)} s, but it is {now} then",
+            )
+        if ev.action is ProcessAction.STOP:
+            before_stop[ev.vehicle] = now
+        state[ev.vehicle] = before_stop.pop(ev.vehicle) if after == "resumed" else after
+    return tuple(ev for _, ev in found)
+
+
+# ---- [campaign] -----------------------------------------------------------------------------
+
+CAMPAIGN_SPACING_TOL = 1e-6
+"""m: tolerance of the check that the most shrunk commanded formation keeps ``d_min``."""
+
+
+def _float_range(
+    raw: Any,
+    path: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+) -> tuple[float, float]:
+    if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
+        _fail(path, f"must be a range [low, high] of two numbers (got {_describe(raw)})")
+    low = _float(raw[0], f"{path}[0]", gt=gt, ge=ge, lt=lt, le=le)
+    high = _float(raw[1], f"{path}[1]", gt=gt, ge=ge, lt=lt, le=le)
+    if low > high:
+        _fail(path, f"low must be <= high (got {list(raw)!r})")
+    return (low, high)
+
+
+def _int_range(
+    raw: Any, path: str, *, ge: int | None = None, le: int | None = None
+) -> tuple[int, int]:
+    if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
+        _fail(path, f"must be a range [low, high] of two integers (got {_describe(raw)})")
+    low = _int(raw[0], f"{path}[0]", ge=ge, le=le)
+    high = _int(raw[1], f"{path}[1]", ge=ge, le=le)
+    if low > high:
+        _fail(path, f"low must be <= high (got {list(raw)!r})")
+    return (low, high)
+
+
+def _parse_campaign(
+    raw: Any,
+    ids: set[int],
+    timing: Timing,
+    safety: Safety,
+    reconfiguration: Reconfiguration,
+    formations: tuple[Formation, ...],
+) -> Campaign:
+    t = _Table(
+        raw,
+        "campaign",
+        ("fault_time",),
+        ("faulty", "faulty_count", *Campaign.OPTIONAL_RANGES),
+    )
+    fault_time = _float_range(t["fault_time"], t.p("fault_time"), ge=0, le=timing.duration)
+
+    faulty: tuple[int, ...] = tuple(sorted(ids))
+    if t.has("faulty"):
+        value = t["faulty"]
+        path = t.p("faulty")
+        if isinstance(value, str):
+            if value != "any":
+                _fail(path, f'must be "any" or a list of vehicle ids (got {value!r})')
+        elif isinstance(value, Sequence) and value:
+            chosen: list[int] = []
+            for index, item in enumerate(value):
+                vid = _int(item, f"{path}[{index}]")
+                if vid not in ids:
+                    _fail(f"{path}[{index}]", f"vehicle {vid} is not defined")
+                if vid in chosen:
+                    _fail(f"{path}[{index}]", f"duplicate vehicle id {vid}")
+                chosen.append(vid)
+            faulty = tuple(sorted(chosen))
+        else:
+            _fail(
+                path, f'must be "any" or a non-empty list of vehicle ids (got {_describe(value)})'
+            )
+
+    faulty_count = (
+        _int_range(t["faulty_count"], t.p("faulty_count"), ge=0, le=len(faulty))
+        if t.has("faulty_count")
+        else (1, 1)
+    )
+
+    delay_steps = None
+    if t.has("delay_steps"):
+        delay_steps = _int_range(t["delay_steps"], t.p("delay_steps"), ge=1)
+        if delay_steps[1] > reconfiguration.max_age:
+            _fail(
+                t.p("delay_steps") + "[1]",
+                f"must be <= reconfiguration.max_age = {reconfiguration.max_age}: a plan older"
+                " than max_age is never used, so the slow channel would carry nothing usable"
+                f" (got {delay_steps[1]})",
+            )
+
+    def probability(key: str) -> tuple[float, float] | None:
+        return _float_range(t[key], t.p(key), ge=0, lt=1) if t.has(key) else None
+
+    fast_loss = probability("fast_loss")
+    slow_loss = probability("slow_loss")
+
+    formation_scale = None
+    if t.has("formation_scale"):
+        formation_scale = _float_range(t["formation_scale"], t.p("formation_scale"), gt=0)
+        slots = formations[0].slots
+        closest: tuple[float, int, int] | None = None
+        for a_index, (a, pa) in enumerate(slots):
+            for b, pb in slots[a_index + 1 :]:
+                d = math.hypot(pa[0] - pb[0], pa[1] - pb[1])
+                if closest is None or d < closest[0]:
+                    closest = (d, a, b)
+        if closest is not None:
+            spacing = closest[0] * formation_scale[0]
+            if spacing < safety.d_min - CAMPAIGN_SPACING_TOL:
+                _fail(
+                    t.p("formation_scale") + "[0]",
+                    f"commands vehicles {closest[1]} and {closest[2]} to {spacing:.6g} m apart"
+                    f" (formations[0] spacing {closest[0]:.6g} m times {_fmt(formation_scale[0])}),"
+                    f" closer than safety.d_min = {_fmt(safety.d_min)} m: such a formation cannot"
+                    " be flown safely",
+                )
+    formation_rotation = (
+        _float_range(t["formation_rotation"], t.p("formation_rotation"), ge=-180, le=180)
+        if t.has("formation_rotation")
+        else None
+    )
+    command_time = (
+        _float_range(t["command_time"], t.p("command_time"), gt=0, le=timing.duration)
+        if t.has("command_time")
+        else None
+    )
+    changes = formation_scale is not None or formation_rotation is not None
+    if changes and command_time is None:
+        _fail(
+            t.p("command_time"),
+            "missing: formation_scale and formation_rotation need a command time",
+        )
+    if command_time is not None and not changes:
+        _fail(
+            t.p("command_time"),
+            "needs formation_scale and/or formation_rotation (the command would change nothing)",
+        )
+    return Campaign(
+        fault_time=fault_time,
+        faulty=faulty,
+        faulty_count=faulty_count,
+        delay_steps=delay_steps,
+        fast_loss=fast_loss,
+        slow_loss=slow_loss,
+        formation_scale=formation_scale,
+        formation_rotation=formation_rotation,
+        command_time=command_time,
+    )

@@ -6,6 +6,15 @@ every vehicle takes the payloads its channels release by ``t_k``; then every veh
 plans are published and every plant integrates its applied input over ``[t_k, t_k+1)``.
 The vehicle code is exactly the live code; only the transport (in-memory) and the clock
 (simulated) differ.
+
+Process faults of the script (``Scenario.process_faults``), from their first step on: ``kill``
+-- the vehicle stops (no control, no plans, no telemetry) and its plant coasts with zero input
+(a dead computer: motors off); ``restart`` -- a new node with a new boot (and fresh channels)
+starts from that coasted state; ``hang`` -- the node stops for good while its actuator runs
+(:class:`agents.actuator.Actuator`: the held plan for one step, then braking), with a watchdog
+telemetry row per step; ``stop`` / ``cont`` -- the same as a hang for the interval (what the
+live actuator integrates on resume), then the node runs again and its receive queue delivers
+what queued up meanwhile (the node's stall rule handles it: failsafe first).
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from agents.actuator import Actuator, watchdog_row
 from agents.mission import channel_params, mission_for
 from agents.vehicle import StepOutput, VehicleNode
 from bus.channel import DualChannel
@@ -24,7 +34,7 @@ from bus.codec import encode
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus
 from bus.messages import Channel, TelemetryMsg
-from orchestrator.scenario import Scenario
+from orchestrator.scenario import ProcessAction, Scenario
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -79,6 +89,13 @@ def run_sim(
     times = np.arange(steps + 1, dtype=np.float64) * dt
     record = RunRecord(scenario, "sim", ids, times, positions)
     pending = list(scenario.faults)
+    # process faults: what each vehicle's process is, its actuator, its last telemetry row
+    process = dict.fromkeys(ids, "alive")  # alive | dead | hung | stopped
+    actuators = {vid: Actuator(nodes[vid].mission.model) for vid in ids}
+    last_rows: dict[int, TelemetryMsg] = {}
+    retired: list[tuple[DualChannel, VehicleNode]] = []  # incarnations ended by a restart
+    before_stop: dict[int, str] = {}
+    pending_process = list(scenario.process_faults)
     for k in range(steps):
         now = k * dt
         while pending and scenario.first_step_at(pending[0].at) <= k:
@@ -87,17 +104,76 @@ def run_sim(
             record.events.append(
                 {"t": now, "kind": f"{ev.action.value}_{ev.channel.value}", "vehicle": ev.vehicle}
             )
+        while pending_process and scenario.first_step_at(pending_process[0].at) <= k:
+            pev = pending_process.pop(0)
+            vid = pev.vehicle
+            if pev.action == ProcessAction.KILL:
+                process[vid] = "dead"
+                channels[vid].close()
+            elif pev.action == ProcessAction.STOP:
+                before_stop[vid] = process[vid]
+                process[vid] = "stopped"
+            elif pev.action == ProcessAction.CONT:
+                process[vid] = before_stop.pop(vid, "alive")
+            elif pev.action == ProcessAction.HANG:
+                process[vid] = "hung"
+            elif pev.action == ProcessAction.RESTART:
+                retired.append((channels[vid], nodes[vid]))
+                mission = nodes[vid].mission
+                channels[vid] = DualChannel(
+                    bus.transport(),
+                    keys,
+                    vid,
+                    mission.neighbours,
+                    fast,
+                    slow,
+                    clock,
+                    root.spawn(1)[0],
+                )
+                nodes[vid] = VehicleNode(mission, boot=1000 * (len(retired) + 1) + vid, start=now)
+                actuators[vid] = Actuator(mission.model)
+                last_rows.pop(vid, None)
+                process[vid] = "alive"
+            record.events.append({"t": now, "kind": pev.action.value, "vehicle": vid})
+        running = [vid for vid in ids if process[vid] == "alive"]
         for n, vid in enumerate(ids):
             positions[k, n] = states[vid][:2]
-            for rx in channels[vid].poll():
-                nodes[vid].on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
-        outputs = [nodes[vid].control(k, now, states[vid]) for vid in ids]
-        for vid, out in zip(ids, outputs, strict=True):
+            if process[vid] == "alive":
+                nodes[vid].begin_step(k, now)
+                for rx in channels[vid].poll():
+                    nodes[vid].on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
+        outputs = [nodes[vid].control(k, now, states[vid]) for vid in running]
+        for vid, out in zip(running, outputs, strict=True):
             channels[vid].send(encode(out.plan))
             model = nodes[vid].mission.model
+            actuators[vid].command(k, out.decision.inputs)
             states[vid] = model.step(states[vid], out.decision.applied)
             record.telemetry.append(out.telemetry)
             record.problems.append(out.decision.problem.value)
+            last_rows[vid] = out.telemetry
+        for vid in ids:
+            model = nodes[vid].mission.model
+            if process[vid] == "dead":
+                states[vid] = model.A @ states[vid]  # motors off: it coasts
+            elif process[vid] in ("hung", "stopped"):
+                act = actuators[vid]
+                u, source = act.input_for(k, states[vid])
+                row = watchdog_row(
+                    last_rows.get(vid),
+                    vid=vid,
+                    boot=nodes[vid].boot,
+                    k=k,
+                    t=now,
+                    x=states[vid],
+                    u=u,
+                    source=source,
+                    actuator=act,
+                    deadline_misses=act.watchdog_steps,
+                )
+                last_rows[vid] = row
+                record.telemetry.append(row)
+                record.problems.append(row.problem)
+                states[vid] = model.step(states[vid], u)
         if on_step is not None:
             on_step(k, outputs)
     for n, vid in enumerate(ids):
@@ -105,14 +181,14 @@ def run_sim(
 
     sent = received = rejected = 0
     by_reason: dict[str, int] = {}
-    for vid in ids:
-        st = channels[vid].stats()
+    for ch, node in [*retired, *((channels[vid], nodes[vid]) for vid in ids)]:
+        st = ch.stats()
         sent += st[Channel.FAST].sent + st[Channel.SLOW].sent
-        received += nodes[vid].received
-        for reason, count in nodes[vid].rejected.items():
+        received += node.received
+        for reason, count in node.rejected.items():
             by_reason[reason] = by_reason.get(reason, 0) + count
             rejected += count
-        channels[vid].close()
+        ch.close()
     record.messages = {"sent": sent, "received": received, "rejected": rejected}
     record.rejected_by_reason = dict(sorted(by_reason.items()))
     record.wall_s = time.perf_counter() - wall0

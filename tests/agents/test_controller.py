@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agents.controller import Controller, HeldPlan, Problem, Situation
+from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
 from orchestrator.scenario import load_scenario
 
@@ -74,35 +76,114 @@ def test_reconfigured_inputs_obey_the_rate_limit(mission: Mission) -> None:
         prev = d
 
 
-def test_a_failed_solve_follows_the_shifted_plan_then_brakes(mission: Mission) -> None:
+def test_a_failed_solve_follows_the_shifted_plan_then_the_failsafe(mission: Mission) -> None:
     ctl = Controller(mission.controller)
+    H = mission.controller.horizon
     x = mission.initial_state()
     plans = {2: hover_plan(mission, (10, 0), 0), 3: hover_plan(mission, (5, 8.66), 0)}
     first = ctl.step(x, situation(mission, 1, plans))
     # neighbour 2 now sits on top of us: the hard executed-step row cannot hold
     crash = {2: hover_plan(mission, (float(x[0]) + 0.5, float(x[1])), 1), 3: plans[3]}
-    x1 = mission.model.step(x, first.applied)
-    d = ctl.step(x1, situation(mission, 2, crash))
-    assert d.problem == Problem.FALLBACK and ctl.qp_failures == 1
+    xs = mission.model.step(x, first.applied)
+    d = ctl.step(xs, situation(mission, 2, crash))
+    assert d.problem == Problem.FALLBACK and ctl.qp_failures == 1 and d.degraded
+    assert d.rejected is not None and not d.rejected.ok  # kept for diagnostics only
     np.testing.assert_allclose(d.inputs[:-1], first.inputs[1:])
-    # after H failed steps the previous plan has run out: pure braking
-    xs = x1
-    for k in range(3, 3 + mission.controller.horizon + 1):
+    # the last solved plan (made at k = 1) lasts H - 1 more steps: k = 2 .. H
+    for k in range(3, H + 1):
         xs = mission.model.step(xs, d.applied)
         d = ctl.step(xs, situation(mission, k, crash))
-    assert d.problem == Problem.FALLBACK
-    v = xs[2:]
-    assert np.all(np.sign(d.applied) == -np.sign(v)) or np.allclose(v, 0, atol=1e-6)
+        assert d.problem == Problem.FALLBACK, k
+        np.testing.assert_allclose(d.inputs[: H - k + 1], first.inputs[k - 1 :])
+    # it has run out: the failsafe QP, not latched; no input can hold the executed-step row, so
+    # that row is relaxed and the QP retreats from the obstacle instead of braking blindly
+    obstacle = crash[2].states[0, :2]
+    gaps = []
+    for k in range(H + 1, H + 16):
+        xs = mission.model.step(xs, d.applied)
+        d = ctl.step(xs, situation(mission, k, crash))
+        assert d.problem == Problem.FAILSAFE and d.degraded and not d.latched, k
+        assert d.status == "solved:retreat", k
+        assert not ctl.failsafe_latched
+        gaps.append(float(np.linalg.norm(xs[:2] - obstacle)))
+    assert gaps[-1] > gaps[0] + 0.5 and all(b > a for a, b in itertools.pairwise(gaps[5:]))
+    # the obstacle goes: the very next step solves the normal problem again
+    xs = mission.model.step(xs, d.applied)
+    d = ctl.step(xs, situation(mission, H + 16, plans))
+    assert d.problem == Problem.P1 and d.status == "solved" and not d.degraded
 
 
 def test_all_neighbours_lost_latches_the_failsafe(mission: Mission) -> None:
     ctl = Controller(mission.controller)
     x = mission.initial_state()
+    x[2:] = [1.0, -0.5]
     plans = {2: hover_plan(mission, (10, 0), 0), 3: hover_plan(mission, (5, 8.66), 0)}
-    d = ctl.step(x, situation(mission, 3, plans, lost=frozenset({2, 3})))
-    assert d.problem == Problem.FAILSAFE and ctl.failsafe_latched
-    d = ctl.step(mission.model.step(x, d.applied), situation(mission, 4, plans))
-    assert d.problem == Problem.FAILSAFE  # latched until released
+    every = frozenset({2, 3})
+    d = ctl.step(x, situation(mission, 3, plans, faulty=every, lost=every))
+    assert d.problem == Problem.FAILSAFE and ctl.failsafe_latched and d.latched
+    # the vehicle that lost everyone brakes: the contract its neighbours' tubes rely on
+    assert d.status == "braking"
+    np.testing.assert_allclose(d.applied, braking_input(mission.model, x[2:]))
+    x = mission.model.step(x, d.applied)
+    d = ctl.step(x, situation(mission, 4, plans, faulty=every))
+    assert d.problem == Problem.FAILSAFE and d.latched  # latched until the detector is normal
+    x = mission.model.step(x, d.applied)
+    d = ctl.step(x, situation(mission, 5, plans))
+    assert d.problem == Problem.P1 and not ctl.failsafe_latched
+
+
+def test_a_neighbour_of_a_lost_vehicle_latches_the_failsafe_qp(mission: Mission) -> None:
+    ctl = Controller(mission.controller)
+    x = mission.initial_state()
+    x[2:] = [0.8, 0.4]
+    plans = {2: hover_plan(mission, (10, 0), 0), 3: hover_plan(mission, (5, 8.66), 20)}
+    lost = frozenset({2})
+    d = ctl.step(x, situation(mission, 21, plans, faulty=lost, lost=lost))
+    assert d.problem == Problem.FAILSAFE and d.latched and d.status == "solved"
+    assert not d.rate_limited  # only a lost neighbour: nobody predicts us from a stale plan
+    assert not d.degraded
+    # it comes to rest near where braking would stop, and stays latched while 2 is lost
+    for k in range(22, 70):
+        x = mission.model.step(x, d.applied)
+        d = ctl.step(x, situation(mission, k, plans, faulty=lost, lost=lost))
+        assert d.problem == Problem.FAILSAFE and d.status == "solved", k
+    assert np.hypot(*x[2:]) < 1e-2
+    # 2 is heard again (slow channel, age 5) but still in V_F (the detector's hysteresis)
+    heard = {2: hover_plan(mission, (10, 0), 65), 3: plans[3]}
+    x = mission.model.step(x, d.applied)
+    d = ctl.step(x, situation(mission, 70, heard, faulty=lost))
+    assert d.problem == Problem.FAILSAFE and d.latched and d.status == "solved"
+    assert d.rate_limited  # 2 may now be predicting us from a stale plan: 19f applies
+    x = mission.model.step(x, d.applied)
+    d = ctl.step(x, situation(mission, 71, heard))
+    assert d.problem == Problem.P1 and not d.latched
+
+
+def test_the_failsafe_keeps_clear_of_the_bounded_tube_of_a_lost_neighbour(
+    mission: Mission,
+) -> None:
+    """The lost tube stops growing: the executed-step margin is the same at any later age."""
+    ctl = Controller(mission.controller)
+    x = mission.initial_state()
+    far = (float(x[0]) - 30.0, float(x[1]))
+    lost = frozenset({2})
+    margins = []
+    for age in (30, 60, 120):
+        plans = {2: hover_plan(mission, far, 0), 3: hover_plan(mission, (5, 8.66), age - 1)}
+        terms = ctl._terms(x, situation(mission, age, plans, lost=lost), lost, ())
+        margins.append(terms[0].margins.copy())
+        assert np.allclose(terms[0].predicted[:, :2], far, atol=1e-9)  # centred, at rest
+    np.testing.assert_allclose(margins[0], margins[1])
+    np.testing.assert_allclose(margins[1], margins[2])
+    assert 3.0 < margins[0][0] < 8.0  # about 4.8 m per axis: full range 1.7 s, then braking
+
+
+def test_naive_latches_only_when_everyone_is_lost(mission: Mission) -> None:
+    ctl = Controller(mission.controller.__class__(**{**_fields(mission), "algorithm": "naive"}))
+    x = mission.initial_state()
+    plans = {2: hover_plan(mission, (10, 0), 0), 3: hover_plan(mission, (5, 8.66), 0)}
+    d = ctl.step(x, situation(mission, 3, plans, faulty=frozenset({2}), lost=frozenset({2})))
+    assert d.problem == Problem.P1 and not ctl.failsafe_latched
 
 
 def test_non_finite_plans_never_leave_the_controller(mission: Mission) -> None:

@@ -245,9 +245,12 @@ def test_sequence_gap_duplicate_and_new_boot() -> None:
     assert det.heard(1, FAST, boot=5, seq=10, now=0.1) == HeardResult(True, False, 0)
     assert det.heard(1, FAST, boot=5, seq=11, now=0.2) == HeardResult(True, False, 0)
     assert det.heard(1, FAST, boot=5, seq=15, now=0.3) == HeardResult(True, False, 3)
-    # duplicate and reordered samples: counted, not accepted, timer not refreshed
+    # a duplicate (seen) and a late, reordered one (never seen, older than the newest): both
+    # counted, separately; neither accepted; the timer is not refreshed
     assert det.heard(1, FAST, boot=5, seq=15, now=0.4) == HeardResult(False, True, 0)
-    assert det.heard(1, FAST, boot=5, seq=12, now=0.45) == HeardResult(False, True, 0)
+    assert det.heard(1, FAST, boot=5, seq=12, now=0.45) == HeardResult(False, False, 0, late=True)
+    assert det.heard(1, FAST, boot=5, seq=12, now=0.46) == HeardResult(False, True, 0)  # now seen
+    assert det.heard(1, FAST, boot=5, seq=10, now=0.47) == HeardResult(False, True, 0)
     assert det.last_heard(1, FAST) == pytest.approx(0.3)
     # the slow channel is tracked separately
     assert det.heard(1, SLOW, boot=5, seq=12, now=0.5) == HeardResult(True, False, 0)
@@ -257,10 +260,10 @@ def test_sequence_gap_duplicate_and_new_boot() -> None:
     assert r == HeardResult(True, False, 0, new_boot=True)
     assert det.heard(1, FAST, boot=6, seq=3, now=0.8).gap == 1
     s = det.update(0.8)
-    assert s.lost_packets[(1, FAST)] == 4
+    assert s.lost_packets[(1, FAST)] == 3  # 13, 14 of boot 5 (12 came late) and 2 of boot 6
     assert s.lost_packets[(1, SLOW)] == 1
     assert s.lost_packets[(2, FAST)] == 0
-    assert s.duplicates == 2
+    assert (s.duplicates, s.late) == (3, 1)
 
 
 def test_duplicates_do_not_keep_a_silent_link_alive() -> None:

@@ -3,6 +3,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Iterator
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from bus.channel import ChannelParams, ChannelStats, DualChannel, LinkCounters, Received
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus, InMemoryTransport
-from bus.messages import Channel
+from bus.messages import Channel, FaultAction, FaultCmd
 from bus.transport import Handler
 
 FAST = Channel.FAST
@@ -74,6 +75,11 @@ def summary(received: list[Received]) -> list[tuple[Channel, int, bytes, float]]
         ({"latency": 0.1, "jitter": -0.1}, "jitter"),
         ({"latency": 0.1, "loss": 1.5}, "loss"),
         ({"latency": 0.1, "loss": math.nan}, "loss"),
+        ({"latency": 0.1, "duplicate": 1.5}, "duplicate"),
+        ({"latency": 0.1, "duplicate": -0.1}, "duplicate"),
+        ({"latency": 0.1, "reorder": math.nan}, "reorder"),
+        ({"latency": 0.1, "reorder_delay": -0.1}, "reorder_delay"),
+        ({"latency": 0.1, "reorder_delay": math.inf}, "reorder_delay"),
     ],
 )
 def test_channel_params_validate(kwargs: dict[str, float], name: str) -> None:
@@ -229,6 +235,18 @@ def test_failing_loses_what_is_in_flight_and_restore_resumes(fleet: Fleet) -> No
     assert [(r.channel, r.payload) for r in fleet.v[2].poll()] == [(FAST, b"late"), (SLOW, b"late")]
 
 
+def test_failing_keeps_what_had_already_arrived(fleet: Fleet) -> None:
+    """A message released before the failure had arrived: polled after it, not lost. Only what
+    is still in flight (release time later than the failure) is lost."""
+    fleet.v[1].send(b"arrived")  # fast: released at once; slow: in flight for 0.75 s
+    fleet.clock.t += 0.1
+    fleet.v[2].set_failed(FAST, True)
+    fleet.v[2].set_failed(SLOW, True)
+    assert summary(fleet.v[2].poll()) == [(FAST, 1, b"arrived", 10.0)]
+    s = fleet.v[2].stats()
+    assert (s.fast.rx_dropped_fault, s.slow.rx_dropped_fault) == (0, 1)
+
+
 def test_failed_flags_are_per_channel_and_per_vehicle(fleet: Fleet) -> None:
     fleet.v[1].set_failed(SLOW, True)
     assert fleet.v[1].is_failed(SLOW)
@@ -312,6 +330,47 @@ def test_degrade_validates(fleet: Fleet) -> None:
     assert fleet.v[1].params(FAST) == ChannelParams(0.0)
 
 
+def test_duplicates_and_reordering_are_data_and_counted() -> None:
+    f = Fleet(ChannelParams(0.0, duplicate=0.2, reorder=0.2), ChannelParams(0.75), seed=4)
+    assert f.v[2].params(FAST) == ChannelParams(0.0, duplicate=0.2, reorder=0.2)
+    assert f.v[2].params(FAST).reorder_delay == 0.15
+    got: list[Received] = []
+    for i in range(200):
+        f.clock.t = 10.0 + 0.1 * i
+        f.v[1].send(i.to_bytes(2, "big"))
+        got.extend(r for r in f.v[2].poll() if r.channel is FAST)
+    f.clock.t = 100.0
+    got.extend(r for r in f.v[2].poll() if r.channel is FAST)
+    c = f.v[2].stats().fast
+    seqs = [int.from_bytes(r.payload, "big") for r in got]
+    assert c.rx_arrived == 200
+    assert len(seqs) == c.released == 200 + c.duplicated
+    assert len(seqs) - len(set(seqs)) == c.duplicated > 0
+    assert c.reordered > 0
+    overtaken = sum(1 for a, b in pairwise(seqs) if b < a)
+    assert 0 < overtaken <= c.reordered
+    assert f.v[2].stats().slow.duplicated == f.v[2].stats().slow.reordered == 0
+    f.close()
+
+
+def test_degrade_sets_duplication_and_restore_brings_back_nominal(fleet: Fleet) -> None:
+    fleet.v[2].degrade(FAST, latency=0.5, loss=0.1, duplicate=1.0, reorder=0.3)
+    assert fleet.v[2].params(FAST) == ChannelParams(0.5, loss=0.1, duplicate=1.0, reorder=0.3)
+    with pytest.raises(ValueError, match="reorder"):
+        fleet.v[2].degrade(FAST, latency=0.0, reorder=2.0)
+    assert fleet.v[2].params(FAST).latency == 0.5  # nothing changed
+    fleet.v[2].apply(FaultCmd(2, FAST, FaultAction.FAIL))
+    fleet.v[2].apply(FaultCmd(2, FAST, FaultAction.RESTORE))
+    assert fleet.v[2].params(FAST) == ChannelParams(latency=0.0)
+    assert not fleet.v[2].is_failed(FAST)
+    fleet.v[2].apply(FaultCmd(2, SLOW, FaultAction.DEGRADE, duplicate=1.0))
+    assert fleet.v[2].params(SLOW) == ChannelParams(0.75, duplicate=1.0)
+    fleet.v[1].send(b"x")
+    fleet.clock.t += 1.0
+    assert [r.channel for r in fleet.v[2].poll()] == [FAST, SLOW, SLOW]
+    assert fleet.v[2].stats().slow.duplicated == 1
+
+
 # -- stats and lifecycle -----------------------------------------------------------------------
 
 
@@ -331,7 +390,8 @@ def test_stats_are_immutable_snapshots(fleet: Fleet) -> None:
 
 
 def test_counters_balance(fleet: Fleet) -> None:
-    fleet.v[2].degrade(FAST, latency=0.3, loss=0.3)
+    fleet.v[2].degrade(FAST, latency=0.3, loss=0.3, duplicate=0.2, reorder=0.2)
+    fleet.v[2].degrade(SLOW, duplicate=0.3, reorder=0.5)
     for i in range(50):
         fleet.clock.t = 10.0 + 0.1 * i
         fleet.v[1].send(bytes([i]))
@@ -343,9 +403,10 @@ def test_counters_balance(fleet: Fleet) -> None:
     for ch in (FAST, SLOW):
         c = fleet.v[2].stats()[ch]
         assert c.rx_arrived == 50
-        assert c.rx_arrived == c.rx_dropped_fault + c.rx_dropped_loss + c.released + fleet.v[
-            2
-        ].pending(ch)
+        in_flight = fleet.v[2].pending(ch)
+        assert c.rx_arrived + c.duplicated == (
+            c.rx_dropped_fault + c.rx_dropped_loss + c.released + in_flight
+        )
     assert fleet.v[2].stats().slow.rx_dropped_fault > 0
     assert fleet.v[2].stats().fast.rx_dropped_loss > 0
 

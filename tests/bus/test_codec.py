@@ -66,6 +66,7 @@ def plans(draw: st.DrawFn, max_horizon: int = 12) -> PlanMsg:
         inputs=draw(float_arrays((h, 2))),
         mode=draw(st.sampled_from(VehicleMode)),
         rate_limited=draw(st.booleans()),
+        degraded=draw(st.booleans()),
     )
 
 
@@ -314,7 +315,7 @@ def test_wire_format_is_pinned() -> None:
     }
     plan = sample_plan(3)
     w = wire(plan)
-    assert set(w) == {"v", "k", "s", "b", "q", "n", "t", "x", "xs", "u", "us", "m", "r"}
+    assert set(w) == {"v", "k", "s", "b", "q", "n", "t", "x", "xs", "u", "us", "m", "r", "g"}
     assert (w["v"], w["k"], w["s"], w["b"], w["q"], w["n"], w["t"]) == (
         1,
         "plan",
@@ -501,6 +502,7 @@ RESERVED = {
     RejectReason.FUTURE,
     RejectReason.DUPLICATE,
     RejectReason.OLD_BOOT,
+    RejectReason.BOOT_CONFLICT,
 }
 
 
@@ -528,6 +530,7 @@ def test_every_decode_reason_is_exercised() -> None:
         "future",
         "duplicate",
         "old_boot",
+        "boot_conflict",
     }
 
 

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -107,6 +108,25 @@ def test_clear_returns_items() -> None:
     assert line.pop_due(100.0) == []
 
 
+def test_drop_in_flight_keeps_what_is_due() -> None:
+    line: DelayLine[int] = DelayLine(0.0, reorder=0.5, rng=np.random.default_rng(2))
+    for i in range(20):
+        line.push(i, 0.1 * i)
+    due = [i for r, i in sorted((r, i) for r, i in _peek(line)) if r <= 1.0]
+    dropped = line.drop_in_flight(1.0)
+    assert sorted(dropped) == dropped and not set(dropped) & set(due)
+    assert line.pop_due(math.inf) == due
+    assert len(due) + len(dropped) == 20
+
+
+def _peek(line: DelayLine[int]) -> list[tuple[float, int]]:
+    """(release, item) of everything queued, without changing the line."""
+    copy: DelayLine[int] = DelayLine(0.0)
+    copy._fifo = line._fifo.copy()
+    copy._late = list(line._late)
+    return copy.pop_due_timed(math.inf)
+
+
 def test_loss_one_drops_everything_and_loss_zero_nothing() -> None:
     lossy: DelayLine[int] = DelayLine(0.0, loss=1.0, rng=np.random.default_rng(1))
     assert not any(lossy.push(i, 0.0) for i in range(100))
@@ -209,3 +229,152 @@ def test_different_seeds_give_different_loss_patterns() -> None:
 
     assert pattern(42) == pattern(42)
     assert pattern(42) != pattern(43)
+
+
+# -- duplication and reordering ----------------------------------------------------------------
+
+probabilities = st.sampled_from([0.0, 0.1, 0.5, 1.0])
+
+
+@given(
+    latency=delays,
+    jitter=st.sampled_from([0.0, 0.05, 0.5]),
+    duplicate=probabilities,
+    reorder=probabilities,
+    reorder_delay=st.sampled_from([0.0, 0.15, 1.0]),
+    pushes=st.lists(st.tuples(times, st.booleans()), max_size=60),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_keeps_order_except_for_copies_selected_for_reordering(
+    latency: float,
+    jitter: float,
+    duplicate: float,
+    reorder: float,
+    reorder_delay: float,
+    pushes: list[tuple[float, bool]],
+    seed: int,
+) -> None:
+    """The invariant with duplication and reordering: each item i has one FIFO slot s_i
+    (non-decreasing in push order, never before push time + latency, never after the latest
+    push + latency + jitter so far); each of its copies (2 if duplicated) is released at s_i,
+    or at exactly s_i + reorder_delay if it was selected for reordering; nothing else changes
+    (copies not selected come out in push order); pop order is release order; the counters
+    count exactly the injected copies and the selected ones; nothing is lost."""
+    line: DelayLine[int] = DelayLine(
+        latency,
+        jitter,
+        0.0,
+        np.random.default_rng(seed),
+        duplicate=duplicate,
+        reorder=reorder,
+        reorder_delay=reorder_delay,
+    )
+    push_times = sorted(t for t, _ in pushes)
+    copies: list[int] = []
+    selected: list[int] = []
+    released: list[tuple[float, int]] = []
+    for i, (now, (_, poll)) in enumerate(zip(push_times, pushes, strict=True)):
+        dup0, ro0 = line.duplicated, line.reordered
+        assert line.push(i, now)
+        copies.append(1 + line.duplicated - dup0)
+        selected.append(line.reordered - ro0)
+        assert copies[-1] in (1, 2) and 0 <= selected[-1] <= copies[-1]
+        if poll:
+            batch = line.pop_due_timed(now)
+            assert all(release <= now for release, _ in batch)
+            released.extend(batch)
+    released.extend(line.pop_due_timed(math.inf))
+    assert len(line) == 0
+    assert [r for r, _ in released] == sorted(r for r, _ in released)
+    assert line.duplicated == sum(c - 1 for c in copies)
+    assert line.reordered == sum(selected)
+    if duplicate == 0.0:
+        assert line.duplicated == 0
+    if reorder == 0.0:
+        assert line.reordered == 0
+    by_item: dict[int, list[float]] = {}
+    for release, item in released:
+        by_item.setdefault(item, []).append(release)
+    assert sorted(by_item) == list(range(len(push_times)))
+    slots: list[float] = []
+    for i, t in enumerate(push_times):
+        rs = sorted(by_item[i])
+        assert len(rs) == copies[i]
+        in_order = copies[i] - selected[i]
+        slot = rs[0] if in_order else rs[0] - reorder_delay
+        for n, r in enumerate(rs):
+            expected = slot if n < in_order else slot + reorder_delay
+            assert r == pytest.approx(expected, abs=1e-9)
+        assert slot >= t + latency - 1e-9
+        assert slot <= max(push_times[j] + latency + jitter for j in range(i + 1)) + 1e-9
+        slots.append(slot)
+    assert all(b >= a - 1e-9 for a, b in pairwise(slots))
+    fifo_items = [
+        item
+        for release, item in released
+        if selected[item] < copies[item] and release == pytest.approx(slots[item], abs=1e-9)
+    ]
+    assert fifo_items == sorted(fifo_items)
+
+
+def test_reordered_message_is_overtaken_and_others_keep_their_slots() -> None:
+    line: DelayLine[str] = DelayLine(0.0, reorder=1.0, reorder_delay=0.15)
+    line.push("late", 0.0)
+    line.set_params(reorder=0.0)
+    line.push("next", 0.1)
+    line.push("after", 0.2)
+    assert line.next_release() == 0.1
+    assert line.pop_due_timed(0.1) == [(0.1, "next")]
+    assert line.pop_due_timed(0.2) == [(0.15, "late"), (0.2, "after")]
+    assert line.reordered == 1 and line.duplicated == 0
+
+
+def test_duplicate_one_delivers_every_message_twice() -> None:
+    line: DelayLine[int] = DelayLine(0.5, duplicate=1.0, rng=np.random.default_rng(0))
+    for i in range(3):
+        assert line.push(i, float(i))
+    assert len(line) == 6
+    assert line.duplicated == 3
+    assert line.pop_due(10.0) == [0, 0, 1, 1, 2, 2]
+
+
+def test_clear_returns_every_copy_in_push_order() -> None:
+    line: DelayLine[int] = DelayLine(0.0, duplicate=1.0, reorder=0.5, rng=np.random.default_rng(5))
+    for i in range(20):
+        line.push(i, 0.0)
+    assert line.clear() == [i for i in range(20) for _ in range(2)]
+    assert len(line) == 0 and line.next_release() is None
+
+
+def test_duplication_and_reordering_rates_match_probabilities() -> None:
+    line: DelayLine[int] = DelayLine(0.0, duplicate=0.1, reorder=0.1, rng=np.random.default_rng(7))
+    for i in range(10_000):
+        line.push(i, i * 0.1)
+    assert 880 <= line.duplicated <= 1120  # 1000 expected, sd 30
+    copies = 10_000 + line.duplicated
+    assert abs(line.reordered - 0.1 * copies) <= 4 * math.sqrt(0.09 * copies)
+
+
+def test_zero_duplicate_and_reorder_draw_nothing_extra() -> None:
+    """Lines without duplication/reordering draw exactly the samples they always did, so seeded
+    runs of existing scenarios are unchanged."""
+    plain: DelayLine[int] = DelayLine(0.1, jitter=0.2, loss=0.3, rng=np.random.default_rng(11))
+    explicit: DelayLine[int] = DelayLine(
+        0.1, jitter=0.2, loss=0.3, rng=np.random.default_rng(11), duplicate=0.0, reorder=0.0
+    )
+    for i in range(200):
+        assert plain.push(i, i * 0.05) == explicit.push(i, i * 0.05)
+    assert plain.pop_due_timed(math.inf) == explicit.pop_due_timed(math.inf)
+
+
+@pytest.mark.parametrize("name", ["duplicate", "reorder", "reorder_delay"])
+@pytest.mark.parametrize("value", [-0.1, math.nan, True, 1.5])
+def test_bad_duplication_and_reordering_parameters_raise(name: str, value: float) -> None:
+    if name == "reorder_delay" and value == 1.5:
+        return  # a valid delay
+    with pytest.raises(ValueError, match=name):
+        DelayLine(0.1, **{name: value})  # type: ignore[arg-type]
+    line: DelayLine[int] = DelayLine(0.1)
+    with pytest.raises(ValueError, match=name):
+        line.set_params(**{name: value})  # type: ignore[arg-type]
+    assert (line.duplicate, line.reorder, line.reorder_delay) == (0.0, 0.0, 0.15)

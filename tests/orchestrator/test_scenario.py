@@ -320,8 +320,8 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "unknown-top-key",
         edited((("colour",), "red")),
         "colour",
-        "unknown key (expected one of: algorithm, channels, description, faults, formations,"
-        " links, name, reconfiguration, safety, seed, target, timing, vehicle, vehicles,"
+        "unknown key (expected one of: algorithm, campaign, channels, description, faults,"
+        " formations, links, name, reconfiguration, safety, seed, target, timing, vehicle, vehicles,"
         " weights)",
     ),
     (
@@ -334,7 +334,8 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "unknown-fault-key",
         edited((("faults", 0, "when"), 1.0)),
         "faults[0].when",
-        "unknown key (expected one of: action, at, channel, latency, loss, vehicle)",
+        "unknown key (expected one of: action, at, channel, duplicate, latency, loss, reorder,"
+        " vehicle)",
     ),
     (
         "unknown-link-key",
@@ -449,7 +450,8 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "unknown-action",
         edited((("faults", 0, "action"), "break")),
         "faults[0].action",
-        'must be one of: "fail", "restore", "degrade" (got \'break\')',
+        'must be one of: "fail", "restore", "degrade", "kill", "stop", "cont", "hang", "restart"'
+        " (got 'break')",
     ),
     (
         "vehicle-id-float",
@@ -725,7 +727,7 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "degrade-without-parameters",
         edited((("faults", 2, "latency"), DELETE), (("faults", 2, "loss"), DELETE)),
         "faults[2]",
-        'action "degrade" needs latency and/or loss (got neither)',
+        'action "degrade" needs at least one of latency, loss, duplicate, reorder (got none)',
     ),
     (
         "fail-with-latency",

@@ -6,8 +6,11 @@ import dataclasses
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from agents.dynamics import discretize
+from agents.tube import latch_offset, lost_reach
 from bus.messages import VehicleMode
 from orchestrator.metrics import detections, detector_series, distance_stats
 from orchestrator.scenario import Scenario, load_scenario
@@ -100,7 +103,8 @@ def test_lost_neighbour_is_declared_lost_and_brakes_and_nobody_collides(
     lost: tuple[Scenario, RunRecord],
 ) -> None:
     sc, record = lost
-    assert min_distance(record) >= sc.safety.d_min
+    stats = distance_stats(record.ids, record.positions, sc.safety.d_min)
+    assert stats.min_distance >= sc.safety.d_min and stats.steps_below_d_min == 0
     fault_at = sc.faults[0].at
     silent = 3
     lost_after = sc.reconfiguration.lost_after
@@ -118,3 +122,52 @@ def test_lost_neighbour_is_declared_lost_and_brakes_and_nobody_collides(
     assert all(m == VehicleMode.FAILSAFE for m in modes[first:])
     final = [row for row in record.telemetry if row.sender == silent][-1]
     assert abs(final.state[2]) < 1e-3 and abs(final.state[3]) < 1e-3
+
+
+def test_lost_neighbour_survivors_latch_the_failsafe_and_come_to_rest(
+    lost: tuple[Scenario, RunRecord],
+) -> None:
+    """Issue 4: the neighbours of the lost vehicle latch the failsafe QP as soon as they declare
+    it lost, keep clear of its bounded tube and come to rest close to where they were (with the
+    unbounded full-range tube they fled 7-9 m and 91 of their 120 QPs each fell back)."""
+    sc, record = lost
+    silent, dt = 3, sc.timing.dt
+    survivors = [v for v in sc.vehicle_ids if v != silent]
+    for vid in survivors:
+        rows = [
+            (row, p)
+            for row, p in zip(record.telemetry, record.problems, strict=True)
+            if row.sender == vid
+        ]
+        declared = next(i for i, (row, _) in enumerate(rows) if silent in row.lost_neighbours)
+        assert rows[declared - 1][1] != "failsafe"
+        assert all(p == "failsafe" and r.mode == VehicleMode.FAILSAFE for r, p in rows[declared:])
+        # the failsafe QP solved every step: no fallback, no braking for want of a solution
+        assert sum(p == "fallback" for _, p in rows) == 0, vid
+        assert all(r.qp_status == "solved" for r, _ in rows), vid
+        final = rows[-1][0]
+        assert np.hypot(*final.state[2:]) < 0.01, vid  # at rest
+        two_s_ago = rows[-1 - round(2.0 / dt)][0]
+        assert np.linalg.norm(final.state[:2] - two_s_ago.state[:2]) < 0.05, vid
+        start = np.asarray(sc.vehicle_init(vid).position)
+        assert np.linalg.norm(final.state[:2] - start) < 2.5, vid  # a short retreat, no flight
+
+
+def test_lost_neighbour_latched_within_the_bound_its_neighbours_assume(
+    lost: tuple[Scenario, RunRecord],
+) -> None:
+    """The silent vehicle latched by m + latch_offset (m: the stamp of its last plan the others
+    hold) and never left the bounded tube (agents/tube.py: lost_reach) they kept clear of."""
+    sc, record = lost
+    silent = 3
+    own = [row for row in record.telemetry if row.sender == silent]
+    latched_at = next(row.step for row in own if row.mode == VehicleMode.FAILSAFE)
+    model = discretize(sc.vehicle.damping, sc.timing.dt, sc.vehicle.u_max, sc.vehicle.v_max)
+    offset = latch_offset(sc.reconfiguration.lost_after, sc.timing.dt)
+    for vid in sc.neighbours(silent):
+        row = next(r for r in record.telemetry if r.sender == vid and silent in r.lost_neighbours)
+        m = row.step - row.info_age[silent]
+        assert latched_at <= m + offset, vid
+        lo, hi = lost_reach(model, own[m].state, offset, len(own) - m)
+        true = np.array([r.state[:2] for r in own[m:]])
+        assert np.all(true >= lo[: len(true)] - 1e-9) and np.all(true <= hi[: len(true)] + 1e-9)

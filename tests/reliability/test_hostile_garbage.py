@@ -1,0 +1,178 @@
+"""Garbage during a live run (issue 4): random byte strings and mutated real plans published on
+every vehicle's fast and slow keys while ``paper_triangle`` flies live (no faults).
+
+A test client joins the orchestrator's router (``--listen`` on a known port, ``--namespace``
+known), captures a few real plans from the fleet, and publishes, on each of the 6 plan keys,
+N random byte strings (0-64 KiB) and N guaranteed-invalid mutations of the real plans (bit
+flips, truncation, appended bytes, splices), interleaved, from t >= 1 s and done well before the
+end (a slow-channel payload is only decoded 0.45 s after it arrives). Every payload's reject
+reason is computed before it is sent with the vehicles' own decoder, and every vehicle
+subscribes to its two neighbours' keys, so the fleet must reject exactly ``2 x 12 N`` payloads,
+by reason. Asserted: the run completes, no vehicle crashed, every vehicle ran every step,
+``messages.rejected`` and ``messages.rejected_by_reason`` in summary.json equal the expectation
+exactly, no false detection, and deadline misses within a few of a baseline run's.
+N = 1000 in the normal suite, 10,000 in the long test (on a 60 s variant of the scenario).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.integration.procs import ProcessTracker
+from tests.reliability.test_hostile_support import (
+    DEADLINE_SLACK,
+    SCENARIO_PATH,
+    Barrage,
+    Fleet,
+    FleetClock,
+    attacker,
+    baseline_run,
+    capture_plans,
+    check_completed,
+    check_own_messages,
+    check_rejects_capped,
+    false_detections,
+    finish,
+    garbage,
+    late_ms,
+    mutate,
+    paced,
+    start_fleet,
+    tracker,  # noqa: F401  (fixture)
+    )
+
+pytestmark = pytest.mark.integration
+
+START_AT = 1.2  # s of fleet time: publish only once every vehicle is flying
+END_MARGIN = 2.5  # s before the end of the scenario: stop publishing by then
+LONG_S = 100.0  # s: the long test's scenario (120,000 payloads at 1,500/s take 80 s)
+
+
+def barrage(fleet: Fleet, n: int, seed: int, rate: float, until: float) -> Barrage:
+    """Publish n random + n mutated payloads on every plan key of ``fleet`` (interleaved,
+    keys round robin) at ``rate`` payloads/s, starting when the fleet is at START_AT s; fails
+    if the fleet reaches ``until`` s before everything is out."""
+    rng = np.random.default_rng(seed)
+    clock = FleetClock(fleet)
+    session = attacker(fleet)
+    result = Barrage()
+    try:
+        clock.sync(START_AT)
+        real = capture_plans(session, fleet, 16, timeout=10.0)
+        keys = fleet.plan_keys()
+        jobs = [(vid, key, i % 2 == 0) for i in range(2 * n) for vid, key in keys]
+        assert result.expected is not None and result.kinds is not None
+        t0 = time.monotonic()
+        for vid, key, random_bytes in paced(jobs, rate):
+            if random_bytes:
+                payload, reason = garbage(rng)
+                result.kinds["random"] += 1
+            else:
+                payload, kind, reason = mutate(real[int(rng.integers(0, len(real)))], rng)
+                result.kinds[kind] += 1
+            session.publish(key, payload)
+            result.published += 1
+            result.bytes_published += len(payload)
+            subscribers = fleet.subscribers(vid)
+            result.delivered += subscribers
+            result.expected[reason] += subscribers
+            if result.published % 500 == 0:
+                assert clock.now() < until, (
+                    f"fleet at t={clock.now():.1f} s with {result.published}/{len(jobs)} published:"
+                    " the machine is too slow for this rate"
+                )
+        result.seconds = time.monotonic() - t0
+        assert clock.now() < until
+    finally:
+        session.close()
+    return result
+
+
+def _report(name: str, b: Barrage, summary: dict[str, object], base: dict[str, object]) -> None:
+    msgs = summary["messages"]
+    assert isinstance(msgs, dict)
+    print(
+        f"\n[{name}] published {b.published:,} payloads ({b.bytes_published / 2**20:.1f} MiB) in"
+        f" {b.seconds:.1f} s = {b.published / max(b.seconds, 1e-9):,.0f}/s; kinds {dict(b.kinds or {})}"
+        f"\n[{name}] expected rejects {b.delivered:,} {dict(sorted((b.expected or {}).items()))}"
+        f"\n[{name}] summary rejected {msgs['rejected']:,} {msgs['rejected_by_reason']};"
+        f" fleet's own plans: sent {msgs['sent']} accepted {msgs['received']} (baseline"
+        f" {base['messages']['sent']} / {base['messages']['received']})"  # type: ignore[index]
+        f"\n[{name}] deadline misses {summary['deadline_misses']} (baseline"
+        f" {base['deadline_misses']}), solve p50/p99 {summary['solve_ms']} (baseline"
+        f" {base['solve_ms']})"
+    )
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return baseline_run(tmp_path_factory.mktemp("baseline") / "run")
+
+
+def test_garbage_rejected_exactly(
+    tracker: ProcessTracker,  # noqa: F811
+    tmp_path: Path,
+    baseline: dict[str, object],
+) -> None:
+    fleet = start_fleet(tracker, tmp_path / "run")
+    until = fleet.scenario.timing.duration - END_MARGIN
+    b = barrage(fleet, n=1000, seed=4, rate=3000.0, until=until)
+    summary = finish(fleet)
+    _report("garbage N=1000", b, summary, baseline)
+    rows = check_completed(fleet, summary)
+    print(
+        f"[garbage N=1000] step lateness p50/p99 {late_ms(rows)} ms (baseline"
+        f" {baseline['late_ms']})"
+    )
+    msgs = summary["messages"]
+    assert isinstance(msgs, dict)
+    assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * 1000
+    # rejected by reason exactly, or (if the flood cap had to drop some on arrival: a slow key
+    # holds 0.45 s of this barrage, ~3 MiB, against its 8 MiB budget) rejected + dropped exactly
+    check_rejects_capped(summary, b.expected or Counter())
+    assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK  # type: ignore[call-overload]
+    check_own_messages(summary, baseline)
+
+
+def _long_scenario(tmp_path: Path, duration: float) -> Path:
+    text = SCENARIO_PATH.read_text().replace("duration = 12.0", f"duration = {duration}")
+    assert f"duration = {duration}" in text
+    path = tmp_path / "paper_triangle_long.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.long
+def test_garbage_rejected_exactly_long(
+    tracker: ProcessTracker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    n = 10_000
+    path = _long_scenario(tmp_path, LONG_S)
+    base_tracker = ProcessTracker()
+    try:
+        base = start_fleet(base_tracker, tmp_path / "baseline", scenario_path=path)
+        base_summary = finish(base)
+        check_completed(base, base_summary)
+    finally:
+        base_tracker.cleanup()
+    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=path)
+    b = barrage(fleet, n=n, seed=5, rate=1500.0, until=LONG_S - END_MARGIN)
+    summary = finish(fleet)
+    _report("garbage N=10000", b, summary, base_summary)
+    rows = check_completed(fleet, summary, detections=True)
+    print(
+        f"[garbage N=10000] detections {len(false_detections(rows))} rows"
+        f" {dict(Counter((v, w) for v, _, w in false_detections(rows)))}"
+    )
+    assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * n
+    check_rejects_capped(summary, b.expected or Counter())
+    misses, base_misses = int(summary["deadline_misses"]), int(base_summary["deadline_misses"])  # type: ignore[call-overload]
+    assert misses <= base_misses + 2 * DEADLINE_SLACK
+    check_own_messages(summary, base_summary)

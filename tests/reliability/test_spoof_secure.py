@@ -1,0 +1,257 @@
+"""Spoofing (issue 4), at the transport: ``fleet live --secure`` turns on Zenoh user/password
+authentication and a per-vehicle access-control list (``bus/zenoh_config.py``).
+
+* the fleet flies exactly as without it (every step, no detection, 0 rejects);
+* a session without credentials, with a wrong password or with an unknown user cannot even
+  open (refused in the transport handshake): it gets no sample of the fleet's keys;
+* an insider (a session with vehicle 1's own credentials) gets only what vehicle 1 may read
+  (its neighbours' plans and the control keys; no telemetry), and what it publishes on vehicle
+  2's keys never reaches anyone (dropped by the router's ACL), while what it publishes on its
+  own key does (positive control: rejected exactly by both neighbours);
+* the credentials live in ``<out>/secrets`` (folder 0700, files 0600), never on a command line.
+"""
+
+from __future__ import annotations
+
+import stat
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+import bus.zenoh_config as zc
+from bus.messages import Channel
+from bus.zenoh_transport import ZenohTransport
+from tests.integration.procs import REPO, ProcessTracker, proc_cmdline
+from tests.reliability.test_hostile_support import (
+    SCENARIO_PATH,
+    FleetClock,
+    attacker,
+    check_completed,
+    check_rejects,
+    finish,
+    garbage,
+    start_fleet,
+    tracker,  # noqa: F401  (fixture)
+    vehicle_counters,
+)
+
+NEIGHBOURS = {1: (2, 3), 2: (1, 3), 3: (1, 2)}
+
+
+# -- configs (no process) ----------------------------------------------------------------------
+
+
+def test_secure_configs_stay_loopback_and_carry_the_secrets(tmp_path: Path) -> None:
+    secrets = zc.write_fleet_secrets(tmp_path / "secrets", "ns1", NEIGHBOURS)
+    assert stat.S_IMODE(secrets.folder.stat().st_mode) == 0o700
+    for f in [secrets.dictionary_file, *secrets.vehicle_files.values()]:
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    lines = secrets.dictionary_file.read_text().split()
+    assert sorted(line.split(":")[0] for line in lines) == [
+        "orchestrator", "vehicle-1", "vehicle-2", "vehicle-3",
+    ]  # fmt: skip
+    v2 = secrets.vehicle(2)
+    assert v2.user == "vehicle-2" and v2.password not in repr(v2)
+    router = zc.router_config(
+        [zc.loopback_endpoint(21001)],
+        auth=secrets.router,
+        dictionary_file=secrets.dictionary_file,
+        access_control=secrets.access_control,
+    )
+    client = zc.client_config([zc.loopback_endpoint(21001)], auth=secrets.vehicle(1))
+    for config in (router, client):
+        eff = zc.effective_settings(config)
+        assert eff["scouting/multicast/enabled"] is False
+        assert all(e.startswith("tcp/127.0.0.1:") for e in eff["listen/endpoints"])
+        assert all(e.startswith("tcp/127.0.0.1:") for e in eff["connect/endpoints"])
+    assert zc.security_settings(router) == {
+        "user": "orchestrator",
+        "password_set": True,
+        "dictionary_file": str(secrets.dictionary_file),
+        "acl_enabled": True,
+        "acl_default": "deny",
+    }
+    assert zc.security_settings(client)["user"] == "vehicle-1"
+    plain = zc.client_config([zc.loopback_endpoint(21001)])
+    assert zc.security_settings(plain)["password_set"] is False
+    assert zc.security_settings(plain)["acl_enabled"] is False
+    with pytest.raises(ValueError):
+        zc.config_dict("client", connect=["tcp/127.0.0.1:1"], access_control={})
+
+
+def test_acl_gives_each_vehicle_its_own_keys_only() -> None:
+    acl = zc.fleet_access_control("ns1", NEIGHBOURS)
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert rules["v2-publish"]["key_exprs"] == [
+        "fleet/ns1/v/2/fast", "fleet/ns1/v/2/slow", "fleet/ns1/telemetry/2",
+    ]  # fmt: skip
+    assert rules["v2-publish"]["flows"] == ["ingress"]
+    assert rules["v2-token"]["key_exprs"] == ["fleet/ns1/alive/v/2"]
+    assert set(rules["v2-receive"]["key_exprs"]) == {
+        "fleet/ns1/v/1/fast", "fleet/ns1/v/1/slow", "fleet/ns1/v/3/fast", "fleet/ns1/v/3/slow",
+        "fleet/ns1/ctl/**",
+    }  # fmt: skip
+    for rule in acl["rules"]:
+        assert set(rule["messages"]) <= set(zc.ACL_MESSAGES)
+        assert all(k.startswith("fleet/ns1/") for k in rule["key_exprs"])
+    assert [s["usernames"] for s in acl["subjects"]] == [
+        ["vehicle-1"],
+        ["vehicle-2"],
+        ["vehicle-3"],
+    ]
+
+
+def test_secure_with_connect_is_refused() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "live", str(SCENARIO_PATH), "--secure",
+         "--connect", "tcp/127.0.0.1:21001", "--headless"],
+        cwd=REPO, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "--secure" in proc.stderr
+
+
+# -- live ------------------------------------------------------------------------------------
+
+
+class KeyLog:
+    """Counts samples per key (a subscription handler)."""
+
+    def __init__(self) -> None:
+        self.keys: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def __call__(self, key: str, _payload: bytes) -> None:
+        with self._lock:
+            self.keys[key] += 1
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.keys)
+
+
+def _refused(endpoint: str, auth: zc.Credentials | None) -> tuple[bool, str, int]:
+    """Try to open a client session; (refused, error, samples seen if it did open)."""
+    try:
+        session = ZenohTransport.client([endpoint], auth=auth, connect_timeout=3.0)
+    except zenoh.ZError as exc:
+        return True, str(exc).split(" at ")[0], 0
+    log = KeyLog()
+    try:
+        session.subscribe("**", log)
+        time.sleep(2.0)
+    finally:
+        session.close()
+    return False, "", sum(log.snapshot().values())
+
+
+@pytest.mark.integration
+def test_secure_fleet_refuses_strangers_and_confines_insiders(
+    tracker: ProcessTracker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "run"
+    path = tmp_path / "paper_triangle_20s.toml"
+    path.write_text(SCENARIO_PATH.read_text().replace("duration = 12.0", "duration = 20.0"))
+    fleet = start_fleet(tracker, out, "--secure", scenario_path=path)
+    secrets_dir = out / "secrets"
+    clock = FleetClock(fleet)
+    clock.sync(1.5)
+    creds = {vid: zc.Credentials.read(secrets_dir / f"vehicle-{vid}.json") for vid in (1, 2, 3)}
+    # never on a command line
+    for pid in fleet.vehicles().values():
+        cmdline = " ".join(proc_cmdline(pid))
+        assert "--credentials" in cmdline
+        assert all(c.password not in cmdline for c in creds.values())
+    # an insider with vehicle 1's credentials
+    insider = attacker(fleet, auth=creds[1])
+    reads = KeyLog()
+    rng = np.random.default_rng(3)
+    expected: Counter[str] = Counter()
+    forged_on_2 = own_on_1 = 0
+    try:
+        insider.subscribe(f"fleet/{fleet.namespace}/**", reads)
+        for key_vid in (2, 3):
+            insider.subscribe(fleet.keys.plan(key_vid, Channel.FAST), reads)
+        insider.subscribe(fleet.keys.telemetry_all(), reads)
+        for _ in range(200):
+            for ch in (Channel.FAST, Channel.SLOW):
+                payload, _ = garbage(rng, 4096)
+                insider.publish(fleet.keys.plan(2, ch), payload)  # not its key: ACL drops
+                forged_on_2 += 1
+                payload, reason = garbage(rng, 4096)
+                insider.publish(fleet.keys.plan(1, ch), payload)  # its own key: delivered
+                own_on_1 += 1
+                expected[reason] += 2  # vehicles 2 and 3 hear vehicle 1
+            time.sleep(0.005)
+        time.sleep(1.0)
+        assert clock.now() < fleet.scenario.timing.duration - 1.5
+        seen = reads.snapshot()
+    finally:
+        insider.close()
+    # strangers, in parallel, while the fleet still flies
+    strangers = {
+        "no credentials": None,
+        "wrong password": zc.Credentials("vehicle-1", "0" * 32),
+        "unknown user": zc.Credentials("mallory", creds[1].password),
+    }
+    refused: dict[str, tuple[bool, str, int]] = {}
+
+    def attempt(name: str, auth: zc.Credentials | None) -> None:
+        refused[name] = _refused(fleet.endpoint, auth)
+
+    threads = [threading.Thread(target=attempt, args=item) for item in strangers.items()]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=30.0)
+    assert clock.now() < fleet.scenario.timing.duration, "the strangers came after the run"
+    summary = finish(fleet)
+    check_completed(fleet, summary)
+    counters = vehicle_counters(summary)
+    print(
+        f"\n[secure] strangers: {refused}"
+        f"\n[secure] insider (vehicle 1's credentials) received per key: {seen}"
+        f"\n[secure] insider published {forged_on_2} on vehicle 2's keys (ACL) and {own_on_1}"
+        f" on its own; fleet rejected {summary['messages']['rejected_by_reason']}"
+        f" (vehicle 1: {counters[1].get('rejected')}, 2: {counters[2].get('rejected')},"
+        f" 3: {counters[3].get('rejected')}); deadline misses {summary['deadline_misses']}"
+    )
+    for name, (was_refused, _err, samples) in refused.items():
+        assert was_refused, f"{name}: the session opened (and saw {samples} samples)"
+    # what the insider read: its neighbours' plans and the control keys (plus, locally, what it
+    # published itself: Zenoh delivers to the publishing session's own subscriptions)
+    permitted = {fleet.keys.plan(j, ch) for j in (1, 2, 3) for ch in Channel}
+    permitted |= {fleet.keys.ctl("start"), fleet.keys.ctl("stop")}
+    assert set(seen) <= permitted, seen
+    assert not any("/telemetry/" in k for k in seen), seen
+    assert seen.get(fleet.keys.plan(3, Channel.FAST), 0) > 0  # positive control: it can read
+    # nothing it forged on vehicle 2's keys reached a vehicle; its own key's garbage did
+    check_rejects(summary, expected)
+    assert sum(expected.values()) == 2 * own_on_1
+    assert counters[1].get("rejected_malformed", 0) == 0  # vehicle 1 hears 2 and 3 only
+
+
+@pytest.mark.integration
+def test_secure_fleet_flies_like_an_open_one(
+    tracker: ProcessTracker,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    fleet = start_fleet(tracker, tmp_path / "run", "--secure")
+    summary = finish(fleet)
+    rows = check_completed(fleet, summary)
+    check_rejects(summary, {})
+    counts: dict[str, Any] = summary["messages"]
+    print(
+        f"\n[secure] clean run: {len(rows)} telemetry rows, messages {counts},"
+        f" deadline misses {summary['deadline_misses']}, solve {summary['solve_ms']}"
+    )

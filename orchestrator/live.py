@@ -25,6 +25,7 @@ vehicle ids spawned with ``--ignore-sigterm``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import queue
@@ -249,7 +250,9 @@ class LiveRun:
         self._supervisor.spawn(vid, ProcessSpec(f"vehicle-{vid}", argv))
         if self.opts.pid_file is not None:
             pids = {"orchestrator": os.getpid(), "vehicles": self._supervisor.running()}
-            self.opts.pid_file.write_text(json.dumps(pids, sort_keys=True) + "\n")
+            tmp = self.opts.pid_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps(pids, sort_keys=True) + "\n")
+            os.replace(tmp, self.opts.pid_file)  # readers never see a half-written file
 
     def _security(self) -> dict[str, object] | None:
         """--secure: fresh credentials for the router and every vehicle, and the fleet's ACL
@@ -484,6 +487,14 @@ class LiveRun:
             transport.close()
 
     # ------------------------------------------------------------------ result
+    def _scenario_as_flown(self) -> Scenario:
+        """The scenario plus the channel faults injected from the keyboard."""
+        extra = _key_faults(self.events)
+        if not extra:
+            return self.scenario
+        faults = tuple(sorted((*self.scenario.faults, *extra), key=lambda ev: ev.at))
+        return dataclasses.replace(self.scenario, faults=faults)
+
     def _record(self) -> RunRecord:
         sc = self.scenario
         ids = sc.vehicle_ids
@@ -502,7 +513,7 @@ class LiveRun:
         positions = ground_truth(ids, steps, reported, model.A)
         telemetry = [latest[key] for key in sorted(latest, key=lambda kv: (kv[1], kv[0]))]
         record = RunRecord(
-            sc,
+            self._scenario_as_flown(),
             "live",
             ids,
             np.arange(steps, dtype=np.float64) * sc.timing.dt,
@@ -527,6 +538,22 @@ class LiveRun:
         record.rejected_by_reason = dict(sorted(by_reason.items()))
         record.events = [*self.events, *({"kind": "exit", **e} for e in self.exits)]
         return record
+
+
+def _key_faults(events: list[dict[str, object]]) -> list[FaultEvent]:
+    """Channel faults injected from the keyboard, as fault-script entries (so that the run's
+    detections are measured for them exactly as for scripted ones)."""
+    out = []
+    for ev in events:
+        kind = str(ev.get("kind", ""))
+        if ev.get("source") != "key" or "_" not in kind:
+            continue
+        action, _, channel = kind.partition("_")
+        if action in ("fail", "restore") and channel in ("fast", "slow"):
+            t, vid = ev["t"], ev["vehicle"]
+            assert isinstance(t, int | float) and isinstance(vid, int)
+            out.append(FaultEvent(float(t), vid, Channel(channel), FaultAction(action)))
+    return out
 
 
 def ground_truth(

@@ -171,6 +171,11 @@ def test_dashboard_key_fails_fast_channel_and_q_quits(
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "live"
     assert summary["stop_reason"] == "quit key"
+    # the key-injected fault is measured like a scripted one
+    found = {
+        (d["vehicle"], d["suspect"]) for d in summary["detections"] if d["latency_s"] is not None
+    }
+    assert {(2, 2), (1, 2), (3, 2)} <= found
     print(
         f"\n[interactive] key '2' at dashboard t~{t_key}, min_distance"
         f" {summary['min_distance']}, detections {summary['detections']},"

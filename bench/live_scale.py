@@ -109,9 +109,22 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
     py = sys.executable
     t0 = time.monotonic()
     fleet = subprocess.Popen(
-        [py, "-m", "orchestrator", "live", str(path), "--headless", "--out", str(out),
-         "--listen", endpoint],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            py,
+            "-m",
+            "orchestrator",
+            "live",
+            str(path),
+            "--headless",
+            "--out",
+            str(out),
+            "--listen",
+            endpoint,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     helpers: list[subprocess.Popen[bytes]] = []
     ready_s = float("nan")
@@ -126,12 +139,34 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
         window = max(5.0, duration - 5.0)
         key = "bench/ping"
         helpers = [
-            subprocess.Popen([py, "-m", "bench.timing_loop", str(sc.timing.dt), str(window),
-                              str(workdir / f"loop_{n}.json")], cwd=ROOT),
-            subprocess.Popen([py, "-m", "bench.zenoh_ping", "sub", endpoint, key, str(window),
-                              str(workdir / f"ping_{n}.json")], cwd=ROOT),
-            subprocess.Popen([py, "-m", "bench.zenoh_ping", "pub", endpoint, key, "10",
-                              str(window - 1.0)], cwd=ROOT),
+            subprocess.Popen(
+                [
+                    py,
+                    "-m",
+                    "bench.timing_loop",
+                    str(sc.timing.dt),
+                    str(window),
+                    str(workdir / f"loop_{n}.json"),
+                ],
+                cwd=ROOT,
+            ),
+            subprocess.Popen(
+                [
+                    py,
+                    "-m",
+                    "bench.zenoh_ping",
+                    "sub",
+                    endpoint,
+                    key,
+                    str(window),
+                    str(workdir / f"ping_{n}.json"),
+                ],
+                cwd=ROOT,
+            ),
+            subprocess.Popen(
+                [py, "-m", "bench.zenoh_ping", "pub", endpoint, key, "10", str(window - 1.0)],
+                cwd=ROOT,
+            ),
         ]
         pids_file = out / "processes.json"
         while fleet.poll() is None:
@@ -167,7 +202,10 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
         for line in f:
             solve_total += json.loads(line)["solve_ms"] / 1e3
     return ScaleResult(
-        n=n, duration=duration, ready_s=ready_s, summary=summary,
+        n=n,
+        duration=duration,
+        ready_s=ready_s,
+        summary=summary,
         baseline=json.loads((workdir / f"loop_{n}.json").read_text()),
         ping=json.loads((workdir / f"ping_{n}.json").read_text()),
         cpu_vehicle_s=sum(cpu.get(p, 0.0) for p in vehicle_pids) / n,
@@ -179,11 +217,25 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
 
 
 def scale_table(results: list[ScaleResult]) -> Table:
-    t = Table(title="3. Fleet scale, live: dt = 0.1 s, grid formation, fault 10-30 s", title_justify="left")
-    for col in ("vehicles", "steps", "deadline misses (fleet)", "bare loop misses",
-                "fast latency p50/p99 ms", "raw zenoh p50/p99 ms", "solve p50/p99 ms",
-                "CPU per vehicle %", "of which solve %", "orchestrator CPU %",
-                "RSS per vehicle MB", "ready s", "min dist m"):
+    t = Table(
+        title="3. Fleet scale, live: dt = 0.1 s, grid formation, fault 10-30 s",
+        title_justify="left",
+    )
+    for col in (
+        "vehicles",
+        "steps",
+        "deadline misses (fleet)",
+        "bare loop misses",
+        "fast latency p50/p99 ms",
+        "raw zenoh p50/p99 ms",
+        "solve p50/p99 ms",
+        "CPU per vehicle %",
+        "of which solve %",
+        "orchestrator CPU %",
+        "RSS per vehicle MB",
+        "ready s",
+        "min dist m",
+    ):
         t.add_column(col, justify="right")
     for r in results:
         s = r.summary
@@ -192,14 +244,19 @@ def scale_table(results: list[ScaleResult]) -> Table:
         assert isinstance(lat, dict) and isinstance(solve, dict)
         dur = r.duration
         t.add_row(
-            str(r.n), str(s.get("steps")), str(s.get("deadline_misses")),
+            str(r.n),
+            str(s.get("steps")),
+            str(s.get("deadline_misses")),
             f"{r.baseline['misses']} (p99 late {r.baseline['late_ms_p99']:.1f} ms)",
             f"{lat.get('p50', 0):.2f} / {lat.get('p99', 0):.2f}",
             f"{r.ping.get('p50_ms') or 0:.2f} / {r.ping.get('p99_ms') or 0:.2f}",
             f"{solve.get('p50', 0):.2f} / {solve.get('p99', 0):.2f}",
-            f"{100 * r.cpu_vehicle_s / dur:.1f}", f"{100 * r.solve_s / dur:.1f}",
-            f"{100 * r.cpu_orchestrator_s / dur:.1f}", f"{r.rss_vehicle_mb:.0f}",
-            f"{r.ready_s:.1f}", f"{s.get('min_distance')}",
+            f"{100 * r.cpu_vehicle_s / dur:.1f}",
+            f"{100 * r.solve_s / dur:.1f}",
+            f"{100 * r.cpu_orchestrator_s / dur:.1f}",
+            f"{r.rss_vehicle_mb:.0f}",
+            f"{r.ready_s:.1f}",
+            f"{s.get('min_distance')}",
         )
     return t
 

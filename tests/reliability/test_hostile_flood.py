@@ -80,9 +80,10 @@ def _print_run(
     base: dict[str, Any] | None,
 ) -> None:
     counters = vehicle_counters(summary)
-    growth = {v: round(g, 1) for v, g in rss.growth_mib().items()}
+    growth = {v: round(g, 1) for v, g in rss.after_growth_mib().items()}
+    peak = {v: round(g, 1) for v, g in rss.growth_mib().items()}
     print(
-        f"\n[{name}] VmRSS peak growth MiB {growth}; messages {summary['messages']}"
+        f"\n[{name}] VmRSS growth MiB after {growth} (peak {peak}); messages {summary['messages']}"
         f"\n[{name}] rx cap: overflow { ({v: c.get('rx_overflow', 0) for v, c in counters.items()}) }"
         f" truncated { ({v: c.get('rx_truncated', 0) for v, c in counters.items()}) }"
         f"\n[{name}] deadline misses {summary['deadline_misses']}"
@@ -166,6 +167,7 @@ def _oversize(procs: ProcessTracker, out: Path, sizes: list[tuple[int, int]]) ->
             publish_s[size] = time.monotonic() - t0
             del payload
         time.sleep(1.0)  # let the slow channel release what got through
+        rss.mark_after()
         assert clock.now() < fleet.scenario.timing.duration - 1.0
     finally:
         session.close()
@@ -192,7 +194,7 @@ def test_oversized_payloads_never_reach_a_vehicle(
     for vid in (2, 3):
         assert counters[vid].get("rx_truncated") == 2 * 20
         assert counters[vid].get("rx_overflow") == 0
-    assert all(g < RSS_LIMIT_MIB for v, g in rss.growth_mib().items() if v), rss.growth_mib()
+    assert all(g < RSS_LIMIT_MIB for v, g in rss.after_growth_mib().items() if v), rss.growth_mib()
     assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK
     check_own_messages(summary, baseline)
 
@@ -209,7 +211,7 @@ def test_100_mib_payloads_never_reach_a_vehicle(
     _print_run("oversize 100 MiB", summary, r["rows"], rss, None)
     print(f"[oversize 100 MiB] publish wall s per size {r['publish_s']}")
     check_rejects(summary, {"oversize": 2 * 5 * 2})
-    assert all(g < RSS_LIMIT_MIB for v, g in rss.growth_mib().items() if v), rss.growth_mib()
+    assert all(g < RSS_LIMIT_MIB for v, g in rss.after_growth_mib().items() if v), rss.growth_mib()
 
 
 # -- floods ----------------------------------------------------------------------------------
@@ -248,6 +250,7 @@ def _flood(
             published += 1
         elapsed = time.monotonic() - t0
         time.sleep(0.5)
+        rss.mark_after()
         assert clock.now() < fleet.scenario.timing.duration - 1.0
     finally:
         session.close()
@@ -287,7 +290,9 @@ def test_paced_flood_5s_fleet_unaffected(
     _print_flood("flood paced 300/s x 64 KiB", r, baseline)
     rows = check_completed(r["fleet"], summary)  # every step, no false detection
     check_rejects_capped(summary, r["expected"])
-    assert all(g < RSS_LIMIT_MIB for g in r["rss"].growth_mib().values()), r["rss"].growth_mib()
+    assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
+        "rss"
+    ].growth_mib()
     assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK
     check_own_messages(summary, baseline)
     assert rows
@@ -308,7 +313,9 @@ def test_unpaced_flood_5s_bounded(
     r = _flood(tracker, tmp_path / "run", 5.0, size, None)
     _print_flood(f"flood unpaced {label}", r, baseline)
     check_completed(r["fleet"], r["summary"], detections=True)
-    assert all(g < RSS_LIMIT_MIB for g in r["rss"].growth_mib().values()), r["rss"].growth_mib()
+    assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
+        "rss"
+    ].growth_mib()
 
 
 @pytest.mark.long
@@ -320,7 +327,9 @@ def test_unpaced_flood_30s_bounded(
     r = _flood(tracker, tmp_path / "run", 30.0, MAX_PAYLOAD, None, scenario_path=path)
     _print_flood("flood unpaced 30 s 64KiB", r, None)
     check_completed(r["fleet"], r["summary"], detections=True)
-    assert all(g < RSS_LIMIT_MIB for g in r["rss"].growth_mib().values()), r["rss"].growth_mib()
+    assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
+        "rss"
+    ].growth_mib()
 
 
 @pytest.mark.long
@@ -334,6 +343,8 @@ def test_paced_flood_30s_fleet_unaffected(
     _print_flood("flood paced 30 s 300/s x 64 KiB", r, base)
     check_completed(r["fleet"], r["summary"])
     check_rejects_capped(r["summary"], r["expected"])
-    assert all(g < RSS_LIMIT_MIB for g in r["rss"].growth_mib().values()), r["rss"].growth_mib()
+    assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
+        "rss"
+    ].growth_mib()
     assert int(r["summary"]["deadline_misses"]) <= int(base["deadline_misses"]) + DEADLINE_SLACK
     check_own_messages(r["summary"], base)

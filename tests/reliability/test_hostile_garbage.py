@@ -45,7 +45,7 @@ from tests.reliability.test_hostile_support import (
     paced,
     start_fleet,
     tracker,  # noqa: F401  (fixture)
-    )
+)
 
 pytestmark = pytest.mark.integration
 

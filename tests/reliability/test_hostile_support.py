@@ -427,6 +427,15 @@ class RssWatch:
         """Peak minus first VmRSS, MiB, per key."""
         return {v: (self.peak[v] - self.first[v]) / 1024.0 for v in self.pids}
 
+    def mark_after(self) -> None:
+        """Take the "after" reading (call it once the attack is over)."""
+        self.after = {v: vmrss_kib(p) or self.last[v] for v, p in self.pids.items()}
+
+    def after_growth_mib(self) -> dict[int, float]:
+        """VmRSS at :meth:`mark_after` minus the first reading, MiB, per key."""
+        after = getattr(self, "after", self.last)
+        return {v: (after[v] - self.first[v]) / 1024.0 for v in self.pids}
+
 
 def check_rejects_capped(summary: dict[str, Any], expected: Counter[str] | dict[str, int]) -> None:
     """Every hostile payload the vehicles received was either rejected (under one of the

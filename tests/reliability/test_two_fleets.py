@@ -173,11 +173,12 @@ def _two_fleets(procs: ProcessTracker, tmp_path: Path, duration: float) -> None:
     assert seen_a > 0 and seen_b > 0  # the monitors did see their own fleet
 
 
-def test_two_fleets_one_minute(
+def test_two_fleets_side_by_side(
     tracker: ProcessTracker,  # noqa: F811
     tmp_path: Path,
 ) -> None:
-    _two_fleets(tracker, tmp_path, 50.0)
+    """20 s in the normal suite (the suite's budget); several minutes in the long variant."""
+    _two_fleets(tracker, tmp_path, 20.0)
 
 
 @pytest.mark.long

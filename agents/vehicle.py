@@ -116,6 +116,9 @@ class VehicleNode:
         if self._k - msg.step > self.mission.scenario.reconfiguration.max_age:
             self.reject(RejectReason.STALE)
             return False
+        if self._seq_jumps_ahead(sender, msg):
+            self.reject(RejectReason.FUTURE)  # a seq too far ahead of its step: forged
+            return False
         heard = self.detector.heard(sender, channel, msg.boot, msg.seq, now)
         if heard.duplicate:
             self.reject(RejectReason.DUPLICATE)
@@ -138,6 +141,18 @@ class VehicleNode:
         if held is None or (msg.step > held.step and msg.seq > held.seq):
             self._plans[(sender, channel)] = msg
         return True
+
+    def _seq_jumps_ahead(self, sender: int, msg: PlanMsg) -> bool:
+        """A sender publishes one plan per step it runs, so within a boot ``seq - step`` never
+        increases (a stall skips steps, not seqs). A plan breaking that carries a seq no real
+        plan of this boot has: accepting it would make every later real plan look old."""
+        for ch in Channel:
+            held = self._plans.get((sender, ch))
+            if held is not None and held.boot == msg.boot and (
+                msg.seq - msg.step > held.seq - held.step
+            ):
+                return True
+        return False
 
     def _freshest(self, j: int, k: int) -> HeldPlan | None:
         best: PlanMsg | None = None

@@ -238,15 +238,15 @@ def test_all_violations_counted_by_reason_in_telemetry() -> None:
 
 def test_boundaries_still_accepted() -> None:
     # the largest allowed magnitudes, the oldest and newest allowed steps
-    node = make_node()
     ok = [
         plan(seq=1, step=K + 1),
         plan(seq=2, step=K - MAX_AGE + 1),
         plan(seq=3, states=np.full((H + 1, 4), 1e6), step=K + 1),
     ]
-    for p in ok:
+    for p in ok:  # each on its own node: together they are no real sender's sequence
+        node = make_node()
         node.on_payload(Channel.SLOW, SENDER, encode(p), K * DT)
-    assert node.rejected == {}, node.rejected
+        assert node.rejected == {}, (p.seq, node.rejected)
 
 
 # -- nothing non-finite reaches the solver ----------------------------------------------------

@@ -176,19 +176,19 @@ def test_a_stall_latches_the_failsafe_and_rejects_what_queued_up() -> None:
     dt = sc.timing.dt
     x = m.initial_state()
     x[2:] = 0.0
-    seq = 0
+    base = 100  # a real sender's seq runs one per step: seq - step stays constant
     for k in range(5):  # normal steps, plans from both neighbours
         for j in m.neighbours:
-            seq += 1
-            node.on_plan(Channel.FAST, j, _plan(sc, j, seq, k - 1, (k - 1) * dt), k * dt)
+            node.on_plan(Channel.FAST, j, _plan(sc, j, base + k - 1, k - 1, (k - 1) * dt), k * dt)
         out = node.control(k, k * dt, x)
     assert out.telemetry.mode == VehicleMode.NORMAL
     k = 35  # the host stalled 3 s
     assert node.begin_step(k, k * dt) and node.stalls == 1
     for j in m.neighbours:  # the queue: plans sent during the stall, and one fresh plan
         for old in range(20, k):
-            seq += 1
-            assert not node.on_plan(Channel.FAST, j, _plan(sc, j, seq, old, old * dt), k * dt)
+            assert not node.on_plan(
+                Channel.FAST, j, _plan(sc, j, base + old, old, old * dt), k * dt
+            )
     out = node.control(k, k * dt, x)
     assert out.decision.problem.value == "failsafe" and out.telemetry.mode == VehicleMode.FAILSAFE
     assert out.telemetry.info_age == {}  # the plans held before the stall were dropped
@@ -198,8 +198,8 @@ def test_a_stall_latches_the_failsafe_and_rejects_what_queued_up() -> None:
     normal_at = None
     for k in range(36, 50):
         for j in m.neighbours:
-            seq += 1
-            node.on_plan(Channel.FAST, j, _plan(sc, j, seq, k - 1, (k - 1) * dt + 1e-3), k * dt)
+            fresh = _plan(sc, j, base + k - 1, k - 1, (k - 1) * dt + 1e-3)
+            node.on_plan(Channel.FAST, j, fresh, k * dt)
         out = node.control(k, k * dt, x)
         assert all(a <= sc.reconfiguration.max_age for a in out.telemetry.info_age.values())
         if out.telemetry.mode == VehicleMode.NORMAL:

@@ -283,3 +283,15 @@ def test_replay_onto_a_failed_fast_key_known_limitation() -> None:
         f" (d_min {SCENARIO.safety.d_min} m)"
     )
     assert d_replay >= SCENARIO.safety.d_min
+
+
+def test_a_forged_seq_far_ahead_cannot_block_the_real_plans() -> None:
+    """Within a boot ``seq - step`` never increases; a plan with the live boot and a huge seq
+    is rejected instead of making every later real plan look like a replay."""
+    node = node_at(20)
+    assert feed(node, plan(1, 21), 2.1)
+    assert not feed(node, plan(2**53 - 1, 22), 2.2)  # forged: live boot, seq far ahead
+    assert node.rejected == Counter({"future": 1})
+    for s in range(2, 6):  # the real plans keep being accepted
+        assert feed(node, plan(s, 20 + s), 2.0 + s * DT)
+    assert node._plans[(2, Channel.FAST)].seq == 5

@@ -8,6 +8,7 @@ fails decoding or the receiver's own checks is counted by reason and dropped.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -110,7 +111,7 @@ class VehicleNode:
         if self._resumed_at is not None and msg.sent_at < self._resumed_at:
             self.reject(RejectReason.STALE)  # sent before our last stall ended: queued, old
             return False
-        if msg.step > self._k + 1:
+        if msg.step > self._clock_step(now) + 1:
             self.reject(RejectReason.FUTURE)
             return False
         if self._k - msg.step > self.mission.scenario.reconfiguration.max_age:
@@ -142,14 +143,24 @@ class VehicleNode:
             self._plans[(sender, channel)] = msg
         return True
 
+    def _clock_step(self, now: float) -> int:
+        """The step the receive time ``now`` (s) falls in, or the last step this node ran if
+        that is later. A plan of a later step than this one plus one (the clock skew allowed
+        between machines) cannot have been sent yet. Judged by the clock, not only by the last
+        step run, so that a receiver whose control loop runs a step late (a scheduling hiccup)
+        does not reject its neighbours' on-time plans."""
+        return max(self._k, math.floor(now / self.mission.dt + 1e-6))
+
     def _seq_jumps_ahead(self, sender: int, msg: PlanMsg) -> bool:
         """A sender publishes one plan per step it runs, so within a boot ``seq - step`` never
         increases (a stall skips steps, not seqs). A plan breaking that carries a seq no real
         plan of this boot has: accepting it would make every later real plan look old."""
         for ch in Channel:
             held = self._plans.get((sender, ch))
-            if held is not None and held.boot == msg.boot and (
-                msg.seq - msg.step > held.seq - held.step
+            if (
+                held is not None
+                and held.boot == msg.boot
+                and (msg.seq - msg.step > held.seq - held.step)
             ):
                 return True
         return False

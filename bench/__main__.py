@@ -18,6 +18,7 @@ from bench.controller import (
 )
 from bench.machine import machine_info
 from bench.sim_throughput import paper_cases, run_sim_bench, sim_table
+from bench.solvers import run_solver_bench, solver_table, verdict_lines
 
 GAP_LIMIT = 1e-6  # the objective gap PIQP vs the reference that counts as agreement
 
@@ -56,6 +57,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     cases = run_sim_bench(paper_cases(), runs=args.runs)
     console.print(sim_table(cases))
+
+    solver_results = run_solver_bench(args.quick)
+    console.print(solver_table(solver_results))
+    for line in verdict_lines(solver_results):
+        console.print(f"  {line}")
     console.print(f"\ntotal benchmark wall time: {time.perf_counter() - t0:.1f} s")
     return 0
 

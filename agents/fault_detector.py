@@ -14,6 +14,12 @@ Rules (see DESIGN.md section 6):
   It is fast-silent too (``lost_after > t_c``), so it is also in ``V_F``. It is found again as soon
   as anything is heard from it on either channel; it stays in ``V_F`` until its fast link
   satisfies the hysteresis below.
+- A neighbour whose process is reported gone (:meth:`FaultDetector.departed`: its session
+  ended, e.g. its liveliness token was withdrawn when the OS closed its socket after a kill) is
+  lost and in ``V_F`` at the next update, without waiting for any timer: plans still in flight
+  on the slow channel were sent before it died and say nothing about it now. It is found again
+  only by :meth:`FaultDetector.arrived` (its token is back) or by a message of a new boot (it
+  restarted); then the rules above apply again from that time.
 - Hysteresis: a neighbour in ``V_F`` (all of them while I am own-faulty) leaves only once fast
   messages from it have spanned ``recovery_hold`` without a gap longer than ``t_c``: the *run*
   starts at the first fast message after a gap ``> t_c`` and qualifies when
@@ -145,6 +151,7 @@ class _Link:
     run_start: float  # first fast message of the current unbroken fast run
     in_vf: bool = False
     lost: bool = False
+    departed_at: float | None = None  # s, when its process was reported gone (None: present)
 
 
 @dataclass(slots=True)
@@ -247,6 +254,21 @@ class FaultDetector:
 
     # -- inputs ----------------------------------------------------------------------------
 
+    def departed(self, neighbour: int, now: float) -> None:
+        """``neighbour``'s process was reported gone at ``now`` (s): lost at the next update."""
+        link = self._link(neighbour)
+        if link.departed_at is None:
+            link.departed_at = now
+
+    def arrived(self, neighbour: int, now: float) -> None:
+        """``neighbour``'s process is reported present (again) at ``now`` (s). Its timers
+        restart at ``now`` (a grace period, as at construction), so it is found at the next
+        update and recovers from ``V_F`` only by the hysteresis."""
+        link = self._link(neighbour)
+        if link.departed_at is not None:
+            link.departed_at = None
+            link.last_slow = max(link.last_slow, now)
+
     def heard(
         self, neighbour: int, channel: Channel, boot: int, seq: int, now: float
     ) -> HeardResult:
@@ -261,6 +283,8 @@ class FaultDetector:
             track.boot = boot
             track.seq = track.first = seq
             track.seen = 1
+            if new_boot:
+                link.departed_at = None  # it restarted: present again
         elif seq <= track.seq:
             offset = track.seq - seq
             bit = 1 << offset if offset < SEQ_WINDOW else 0
@@ -330,7 +354,7 @@ class FaultDetector:
         changed = own != self._own
         for n in self._order:
             link = links[n]
-            if own:
+            if own or link.departed_at is not None:
                 in_vf = True
             elif link.in_vf:
                 in_vf = not qualifying[n]
@@ -344,7 +368,9 @@ class FaultDetector:
                 else:
                     events.append(DetectorEvent("neighbour_recovered", n, now, None))
             last_any = link.last_fast if link.last_fast > link.last_slow else link.last_slow
-            is_lost = now - last_any > lost_after
+            is_lost = now - last_any > lost_after or link.departed_at is not None
+            if link.departed_at is not None:
+                last_any = min(last_any, link.departed_at)
             if is_lost != link.lost:
                 link.lost = is_lost
                 changed = True

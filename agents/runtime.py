@@ -176,12 +176,18 @@ def run_vehicle(opts: VehicleOptions) -> int:
                 stop.set("orchestrator gone", EXIT_ORPHANED)
 
         transport.subscribe_liveliness(keys.alive_orchestrator(), on_orchestrator)
+        presence: queue.SimpleQueue[tuple[str, bool, float]] = queue.SimpleQueue()
+        transport.subscribe_liveliness(
+            keys.alive_vehicles(), lambda key, alive: presence.put((key, alive, clock()))
+        )
         token = transport.declare_liveliness(keys.alive(opts.vehicle))
         start = _wait_for_start(control, stop, opts)
         if start is None:
             return stop.code if stop.event.is_set() else EXIT_NO_START
         epoch[0] = start.epoch
-        vehicle = _Vehicle(opts, scenario, mission, transport, channel, control, stop, keys)
+        vehicle = _Vehicle(
+            opts, scenario, mission, transport, channel, control, stop, keys, presence
+        )
         vehicle.epoch = start.epoch
         vehicle.clock = clock
         return vehicle.run()
@@ -226,6 +232,7 @@ class _Vehicle:
     control: queue.SimpleQueue[bytes]
     stop: _Stop
     keys: KeyBuilder
+    presence: queue.SimpleQueue[tuple[str, bool, float]]  # (alive key, present, clock time s)
     epoch: float = 0.0  # wall-clock time of step 0
     clock: Callable[[], float] = time.time
     # shared between the two threads, under `cond`
@@ -352,6 +359,19 @@ class _Vehicle:
             elif isinstance(msg, HangCmd) and msg.vehicle == me:
                 self.hang.set()
 
+    def _drain_presence(self, node: VehicleNode) -> None:
+        """Hand the liveliness changes of the other vehicles to the node (tokens withdrawn
+        when a process dies: its neighbours declare it lost at once, see
+        :meth:`VehicleNode.on_presence`)."""
+        while True:
+            try:
+                key, alive, at = self.presence.get_nowait()
+            except queue.Empty:
+                return
+            vid = self.keys.parse_alive_key(key)
+            if vid is not None and vid != self.opts.vehicle:
+                node.on_presence(vid, alive, at)
+
     # ------------------------------------------------------------------ control loop
 
     def _next_measurement(self, after: int | None) -> tuple[int, FloatArray] | None:
@@ -382,6 +402,7 @@ class _Vehicle:
             t_k = k * dt
             late = time.time() - (self.epoch + k * self.period)
             node.begin_step(k, t_k)
+            self._drain_presence(node)
             for rx in self.channel.poll():
                 node.on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
             node.deadline_misses = self.actuator.watchdog_steps

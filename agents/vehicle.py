@@ -71,6 +71,19 @@ class VehicleNode:
     def reject(self, reason: RejectReason) -> None:
         self.rejected[reason.value] += 1
 
+    def on_presence(self, neighbour: int, present: bool, now: float) -> None:
+        """The transport reports at ``now`` (s) that ``neighbour``'s process is present or gone
+        (live: its liveliness token appeared or was withdrawn; the router withdraws it at once
+        when the OS closes the socket of a killed process, with no lease to wait for). A gone
+        neighbour is lost at the next step (see :meth:`FaultDetector.departed`). Reports about
+        vehicles that are not neighbours are ignored."""
+        if neighbour not in self.mission.neighbours:
+            return
+        if present:
+            self.detector.arrived(neighbour, now)
+        else:
+            self.detector.departed(neighbour, now)
+
     def on_payload(self, channel: Channel, sender: int, payload: bytes, now: float) -> bool:
         """Take one received payload from ``sender``'s ``channel`` key. True when accepted."""
         try:

@@ -34,8 +34,10 @@ Liveliness
     :meth:`ZenohTransport.declare_liveliness` announces a key while the token (or the session)
     lives; :meth:`ZenohTransport.subscribe_liveliness` reports ``(key, alive)`` changes,
     including tokens that already exist when it subscribes. A token disappears at once when it
-    is undeclared or its session closes, and after the session lease (10 s by default) when the
-    process dies without closing.
+    is undeclared or its session closes, also when the process is killed (the OS closes its
+    socket and the router withdraws the token: measured 4 ms after ``kill -9`` on loopback);
+    only a session that stops answering with its socket still open (a frozen host, a cut link)
+    is dropped after the lease (10 s by default).
 """
 
 from __future__ import annotations

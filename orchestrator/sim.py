@@ -56,6 +56,14 @@ class RunRecord:
     events: list[dict[str, object]] = field(default_factory=list)
 
 
+def _report_presence(nodes: dict[int, VehicleNode], vid: int, *, present: bool, now: float) -> None:
+    """What the live transport's liveliness tokens tell the other vehicles when the process
+    of ``vid`` dies (withdrawn at once: its socket closes) or starts again."""
+    for other, node in nodes.items():
+        if other != vid:
+            node.on_presence(vid, present, now)
+
+
 def run_sim(
     scenario: Scenario, on_step: Callable[[int, list[StepOutput]], None] | None = None
 ) -> RunRecord:
@@ -110,6 +118,7 @@ def run_sim(
             if pev.action == ProcessAction.KILL:
                 process[vid] = "dead"
                 channels[vid].close()
+                _report_presence(nodes, vid, present=False, now=now)  # its token is withdrawn
             elif pev.action == ProcessAction.STOP:
                 before_stop[vid] = process[vid]
                 process[vid] = "stopped"
@@ -134,6 +143,7 @@ def run_sim(
                 actuators[vid] = Actuator(mission.model)
                 last_rows.pop(vid, None)
                 process[vid] = "alive"
+                _report_presence(nodes, vid, present=True, now=now)  # its new token appears
             record.events.append({"t": now, "kind": pev.action.value, "vehicle": vid})
         running = [vid for vid in ids if process[vid] == "alive"]
         for n, vid in enumerate(ids):

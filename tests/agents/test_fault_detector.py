@@ -240,6 +240,39 @@ def test_lost_after_silence_on_both_channels_and_found_on_any() -> None:
     assert s.lost == frozenset() and s.faulty == {2}
 
 
+def test_a_departed_neighbour_is_lost_at_the_next_update_whatever_is_in_flight() -> None:
+    det = make()
+    feed(det, [1, 2, 3], 0.0, 2.0)
+    feed(det, [1, 2, 3], 0.0, 2.0, channel=SLOW)
+    det.departed(2, now=2.02)  # its process died: token withdrawn
+    s = det.update(2.05)  # long before t_c of silence
+    assert s.lost == {2} and s.faulty == {2} and s.mode is VehicleMode.LOST_NEIGHBOUR
+    assert kinds(s.events) == [("neighbour_fault", 2), ("lost", 2)]
+    assert s.events[1].silent_since == pytest.approx(1.9)  # its last message, before the death
+    # its plans still in flight on the slow channel do not find it again
+    feed(det, [2], 2.0, 2.5, channel=SLOW, seq0=21)
+    feed(det, [1, 3], 2.0, 4.0, seq0=21)
+    assert det.update(2.5).lost == {2}
+    # it restarts: a new boot finds it; V_F only after the hysteresis on its fast link
+    det.heard(2, FAST, boot=8, seq=1, now=2.6)
+    s = det.update(2.6)
+    assert s.lost == frozenset() and s.faulty == {2} and kinds(s.events) == [("found", 2)]
+
+
+def test_an_arrived_token_finds_a_departed_neighbour_with_a_fresh_grace_period() -> None:
+    det = make()
+    feed(det, [1, 2, 3], 0.0, 1.0)
+    feed(det, [1, 2], 1.0, 2.0, seq0=11)
+    det.departed(3, now=1.0)
+    det.departed(3, now=1.2)  # a second report keeps the first time
+    assert det.update(1.3).lost == {3}
+    det.arrived(3, now=1.4)
+    s = det.update(1.4)
+    assert s.lost == frozenset() and s.faulty == {3}  # fast link still unproven
+    det.arrived(1, now=1.5)  # a present neighbour: nothing changes
+    assert det.update(1.5).events == ()
+
+
 def test_sequence_gap_duplicate_and_new_boot() -> None:
     det = make()
     assert det.heard(1, FAST, boot=5, seq=10, now=0.1) == HeardResult(True, False, 0)

@@ -32,6 +32,7 @@ from tests.reliability.test_process_faults_tools import (
     SCENARIOS,
     event,
     first_in_vf,
+    first_lost,
     module_tracker,  # noqa: F401  (fixture)
     rows_of,
     start_live,
@@ -172,18 +173,23 @@ def test_kill_neighbours_detect_within_tc_plus_a_step(kill_restart: KillRestart)
     sc = _scenario("process_kill_restart.toml")
     t_c, dt = sc.channels.t_c, sc.timing.dt
     t_kill = event(r.summary, "kill", 2)["t"]
-    latencies = {}
+    latencies, lost = {}, {}
     for j in (1, 3):
-        det = first_in_vf(r.rows, j, 2, t_kill)
-        latencies[j] = det["t"] - t_kill
+        latencies[j] = first_in_vf(r.rows, j, 2, t_kill)["t"] - t_kill
+        lost[j] = first_lost(r.rows, j, 2, t_kill)["t"] - t_kill
     print(
         f"\n[kill] t_kill={t_kill:.3f} s; V_F latency of the neighbours (s): "
         + ", ".join(f"{j}: {lat:.3f}" for j, lat in latencies.items())
-        + f" (bound t_c + dt = {t_c + dt:.2f} s)"
+        + "; declared lost after (s): "
+        + ", ".join(f"{j}: {lat:.3f}" for j, lat in lost.items())
+        + f" (bound t_c + dt = {t_c + dt:.2f} s; lost_after {sc.reconfiguration.lost_after} s unused:"
+        " the token is withdrawn with the socket)"
     )
     # bound t_c + dt; one extra step allowed for the delivery of the victim's last plan on a
     # loaded host (its last plan may leave just before the kill and arrive late)
     assert all(0.0 <= lat <= t_c + 2 * dt + EPS for lat in latencies.values()), latencies
+    # lost by the token, independent of any lease or timer: the same bound
+    assert all(0.0 <= lat <= t_c + 2 * dt + EPS for lat in lost.values()), lost
 
 
 def test_kill_survivors_stay_apart_and_the_exit_is_recorded(kill_restart: KillRestart) -> None:

@@ -239,6 +239,13 @@ def _detect_step(record: RunRecord, observer: int, suspect: int, after: int) -> 
     raise AssertionError(f"{observer} never detects {suspect}")
 
 
+def _lost_step(record: RunRecord, observer: int, suspect: int, after: int) -> int:
+    for m in _rows(record, observer):
+        if m.step >= after and suspect in m.lost_neighbours:
+            return int(m.step)
+    raise AssertionError(f"{observer} never declares {suspect} lost")
+
+
 def test_sim_kill_coasts_the_dead_vehicle_and_the_neighbours_detect_it() -> None:
     sc = _with((4.0, 2, "kill"))
     record = run_sim(sc)
@@ -255,6 +262,8 @@ def test_sim_kill_coasts_the_dead_vehicle_and_the_neighbours_detect_it() -> None
     for j in (1, 3):
         lat = (_detect_step(record, j, 2, k_kill) - k_kill) * dt
         assert lat <= t_c + dt + EPS, (j, lat)
+        # its token is withdrawn with its socket: lost at the first step after the kill
+        assert _lost_step(record, j, 2, k_kill) == k_kill, j
     s = summarize(record)
     assert s["min_distance_pairs"]["1-3"] >= sc.safety.d_min
     assert summarize(run_sim(sc)) == s  # deterministic
@@ -264,15 +273,10 @@ def test_sim_kill_coasts_the_dead_vehicle_and_the_neighbours_detect_it() -> None
     )
 
 
-@pytest.mark.xfail(
-    reason="marginal case of the lost-neighbour handling (agents/controller.py, in progress),"
-    " not of the kill: a vehicle lost 0.5 s into the closing manoeuvre squeezes the two"
-    " survivors (3.88 m with the controller of 08:00, 4.000001 m with that of 08:25; both"
-    " channels of vehicle 2 failing at 2.5 s gives the same figure). Drop this marker once the"
-    " controller keeps a margin here.",
-    strict=False,
-)
 def test_sim_kill_during_the_closing_manoeuvre_keeps_the_survivors_apart() -> None:
+    """A vehicle killed 0.5 s into the closing manoeuvre: its neighbours see its token go and
+    treat it as lost at once (full-range tube), instead of as a rate-limited faulty neighbour for
+    ``lost_after`` (which once squeezed the survivors to 4.000001 m)."""
     sc = _with((2.5, 2, "kill"))
     s = summarize(run_sim(sc))
     print(f"\n[sim kill at 2.5 s] survivors 1-3 {s['min_distance_pairs']['1-3']} m")

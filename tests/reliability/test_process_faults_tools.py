@@ -94,6 +94,16 @@ def event(s: dict[str, Any], kind: str, vehicle: int) -> dict[str, Any]:
     raise AssertionError(f"no {kind} event for vehicle {vehicle} in {s['events']}")
 
 
+def first_lost(
+    rows: list[dict[str, Any]], observer: int, suspect: int, after: float
+) -> dict[str, Any]:
+    """``observer``'s first row at ``t >= after`` with ``suspect`` among its lost neighbours."""
+    for r in rows_of(rows, observer):
+        if r["t"] >= after - 1e-9 and suspect in r["lost_neighbours"]:
+            return r
+    raise AssertionError(f"vehicle {observer} never declared {suspect} lost after t={after}")
+
+
 def first_in_vf(
     rows: list[dict[str, Any]], observer: int, suspect: int, after: float
 ) -> dict[str, Any]:

@@ -20,6 +20,9 @@ Rules (see DESIGN.md section 6):
   on the slow channel were sent before it died and say nothing about it now. It is found again
   only by :meth:`FaultDetector.arrived` (its token is back) or by a message of a new boot (it
   restarted); then the rules above apply again from that time.
+- Only a *fresh* fast message (its content no older than ``t_c``, see :meth:`FaultDetector.heard`)
+  refreshes the fast timer: a fast link that delivers only old information has failed as a fast
+  link, whether it is slow or a replay.
 - Hysteresis: a neighbour in ``V_F`` (all of them while I am own-faulty) leaves only once fast
   messages from it have spanned ``recovery_hold`` without a gap longer than ``t_c``: the *run*
   starts at the first fast message after a gap ``> t_c`` and qualifies when
@@ -270,9 +273,22 @@ class FaultDetector:
             link.last_slow = max(link.last_slow, now)
 
     def heard(
-        self, neighbour: int, channel: Channel, boot: int, seq: int, now: float
+        self,
+        neighbour: int,
+        channel: Channel,
+        boot: int,
+        seq: int,
+        now: float,
+        *,
+        fresh: bool = True,
     ) -> HeardResult:
-        """Record a message from ``neighbour`` on ``channel`` received at ``now``."""
+        """Record a message from ``neighbour`` on ``channel`` received at ``now``.
+
+        ``fresh=False`` for a fast message whose content is older than ``t_c`` (the caller
+        judges that from its step stamp): its seq is tracked (duplicates, gaps) but it is no
+        evidence that the fast link works, so the fast timer is not refreshed. Old plans
+        replayed onto a failed fast key, or a fast link slower than ``t_c``, then cannot hide
+        the failure."""
         link = self._link(neighbour)
         key = (neighbour, channel)
         track = self._seq[key]
@@ -307,10 +323,11 @@ class FaultDetector:
                 self._lost_packets[key] += gap
                 self._lost_packets_view = None
         if channel is Channel.FAST:
-            if now - link.last_fast > self._params.t_c + _EPS:
-                link.run_start = now  # the previous run broke: a new one starts here
-            if now > link.last_fast:
-                link.last_fast = now
+            if fresh:
+                if now - link.last_fast > self._params.t_c + _EPS:
+                    link.run_start = now  # the previous run broke: a new one starts here
+                if now > link.last_fast:
+                    link.last_fast = now
         elif now > link.last_slow:
             link.last_slow = now
         return HeardResult(accepted=True, duplicate=False, gap=gap, new_boot=new_boot)

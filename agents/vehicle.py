@@ -133,7 +133,11 @@ class VehicleNode:
         if self._seq_jumps_ahead(sender, msg):
             self.reject(RejectReason.FUTURE)  # a seq too far ahead of its step: forged
             return False
-        heard = self.detector.heard(sender, channel, msg.boot, msg.seq, now)
+        # a fast plan whose step lies more than t_c back is no evidence of a working fast link
+        fresh = channel is Channel.SLOW or (
+            now - msg.step * self.mission.dt <= self.mission.detector.t_c + 1e-9
+        )
+        heard = self.detector.heard(sender, channel, msg.boot, msg.seq, now, fresh=fresh)
         if heard.duplicate:
             self.reject(RejectReason.DUPLICATE)
             return False

@@ -159,6 +159,7 @@ class AlarmCounts:
     link: dict[tuple[int, int], int] = field(default_factory=dict)
     own: dict[int, int] = field(default_factory=dict)
     first_abnormal: float | None = None  # s, first step any detector left NORMAL
+    own_recoveries: int = 0  # own-fault recoveries of all vehicles
 
     def on_step(self, k: int, outputs: Sequence[StepOutput], captured: Captured) -> None:
         """An ``on_step`` for :func:`run_instrumented`."""
@@ -175,6 +176,8 @@ class AlarmCounts:
                     self.link[key] = self.link.get(key, 0) + 1
                 elif ev.kind == "own_fault":
                     self.own[vid] = self.own.get(vid, 0) + 1
+                elif ev.kind == "own_recovered":
+                    self.own_recoveries += 1
 
     @property
     def link_total(self) -> int:

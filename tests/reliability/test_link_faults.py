@@ -550,6 +550,7 @@ class DelayPoint:
     ages: dict[int, int] = field(default_factory=dict)  # info age before the fault -> count
     max_detection: float = 0.0  # s, after the step the fault took effect
     undetected: int = 0
+    recovered_runs: int = 0  # runs in which some vehicle's own fast fault cleared
 
     @property
     def typical_age(self) -> int:
@@ -582,6 +583,7 @@ def delay_point(paper: Scenario, d: int, seeds: Sequence[int]) -> DelayPoint:
         point.min_distance = min(point.min_distance, min_distance(record))
         first = alarms.first_abnormal
         point.startup_alarm_runs += first is not None and first < effective - 1e-9
+        point.recovered_runs += alarms.own_recoveries > 0
         for row in record.telemetry:
             if row.t < effective - 1e-9:
                 for age in row.info_age.values():
@@ -608,6 +610,7 @@ def report_delay(points: Sequence[DelayPoint], t_c: float) -> None:
             "runs with an alarm at start",
             "max detection after the fault step s",
             "undetected",
+            "runs with a recovery",
         ],
         [
             [
@@ -620,6 +623,7 @@ def report_delay(points: Sequence[DelayPoint], t_c: float) -> None:
                 pt.startup_alarm_runs,
                 f"{pt.max_detection:.2f}",
                 pt.undetected,
+                pt.recovered_runs,
             ]
             for pt in points
         ],
@@ -630,16 +634,23 @@ def check_delay(pt: DelayPoint, scenario: Scenario) -> None:
     dt = scenario.timing.dt
     m = losses_to_alarm(dt, scenario.channels.t_c)
     assert pt.runs_below == 0
+    # the age a vehicle works with is the freshest of the two channels
+    assert pt.typical_age == min(1 + pt.d, scenario.slow_delay_steps)
+    if pt.d > m:
+        # a fast plan arrives older than t_c: no evidence of a working fast link (the detector's
+        # freshness rule). Every vehicle's own fast channel counts as failed from the first
+        # timeout after the grace period and never recovers; the injected failure then changes
+        # nothing the detectors could see, so there is no detection of it to time.
+        assert pt.startup_alarm_runs == pt.runs
+        assert pt.recovered_runs == 0
+        return
     assert pt.undetected == 0
     # the neighbours' last fast message from the failed vehicle left one step before the fault
     # step and arrives d steps late; m + 1 steps of silence after it trigger: m + d steps after
     # the fault step (the failed vehicle itself: m steps, what it had in flight is lost)
     assert pt.max_detection <= (m + pt.d) * dt + 1e-9
-    # the age a vehicle works with is the freshest of the two channels
-    assert pt.typical_age == min(1 + pt.d, scenario.slow_delay_steps)
-    # the grace period counts every neighbour as heard at t = 0: a first message later than the
-    # timer (d > m added steps) raises an alarm at start in every run; otherwise none
-    assert pt.startup_alarm_runs == (pt.runs if pt.d > m else 0)
+    # the grace period counts every neighbour as heard at t = 0: no alarm at start
+    assert pt.startup_alarm_runs == 0
 
 
 def test_delay_sweep(paper: Scenario) -> None:

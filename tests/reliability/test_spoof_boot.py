@@ -174,11 +174,15 @@ def wrong_sender_forger(k: int, real: dict[int, PlanMsg]) -> list[tuple[Channel,
 
 
 def fly_with_forger(
-    scenario: Scenario, forger: Forger, until: int
+    scenario: Scenario,
+    forger: Forger,
+    until: int,
+    faulty: dict[tuple[int, int], frozenset[int]] | None = None,
 ) -> tuple[np.ndarray, dict[int, Counter[str]], int]:
     """``orchestrator.sim.run_sim``'s loop (same order, same seeds) plus a forger that
     publishes on vehicle 2's keys after every step < ``until``. Returns the positions, each
-    node's rejects and the number of forged messages published."""
+    node's rejects and the number of forged messages published; fills ``faulty`` (if given)
+    with each vehicle's ``V_F`` per ``(step, vehicle)``."""
     dt, ids = scenario.timing.dt, scenario.vehicle_ids
     keys = KeyBuilder(f"sim{scenario.seed}")
     bus = InMemoryBus()
@@ -208,6 +212,8 @@ def fly_with_forger(
             for rx in channels[vid].poll():
                 nodes[vid].on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
         outputs = {vid: nodes[vid].control(k, now[0], states[vid]) for vid in ids}
+        if faulty is not None:
+            faulty.update({(k, v): o.detector.faulty for v, o in outputs.items()})
         for vid in ids:
             channels[vid].send(encode(outputs[vid].plan))
             states[vid] = nodes[vid].mission.model.step(states[vid], outputs[vid].decision.applied)
@@ -265,23 +271,31 @@ def test_forger_changes_nothing_in_closed_loop(
     )
 
 
-def test_replay_onto_a_failed_fast_key_known_limitation() -> None:
-    """KNOWN GAP (measured, not fixed here): while vehicle 2's fast channel is failed, its real
-    fast messages never reach anyone, so a replay of its own (authentic) plans of 3 steps ago on
-    its fast key carries seqs never seen on that channel: accepted, it refreshes the fast timer
-    and masks the fault (the neighbours keep Problem 1 with a 3-step-old plan, no tube). The
-    same holds for a relay of its slow key (which carries the plan at once: the slow latency is
-    applied at the receiver). Defence today: ``fleet live --secure`` (nobody but vehicle 2 may
-    publish on its keys). Proposed fix for the detector: a fast message older than ``t_c``
-    (``now - step * dt > t_c``) is no evidence of a healthy fast link."""
+def test_replay_onto_a_failed_fast_key_cannot_hide_the_fault() -> None:
+    """While vehicle 2's fast channel is failed, its real fast messages never reach anyone, so a
+    replay of its own (authentic) plans of 3 steps ago on its fast key carries seqs never seen
+    on that channel. Accepted as data (they are authentic), they are no evidence of a working
+    fast link: their content is older than ``t_c``, so they do not refresh the fast timer and
+    the neighbours detect the fault exactly as without the replay (the detector's freshness
+    rule). A relay of fresh plans would be a working link, which is what it would then be."""
     clean = run_sim(SCENARIO)
-    positions, rejected, forged = fly_with_forger(SCENARIO, make_replay_forger(), SCENARIO.steps)
+    faulty: dict[tuple[int, int], frozenset[int]] = {}
+    positions, rejected, forged = fly_with_forger(
+        SCENARIO, make_replay_forger(), SCENARIO.steps, faulty
+    )
     d_clean, d_replay = _min_distance(clean.positions), _min_distance(positions)
+    clean_faulty = {
+        (int(m.step), m.sender): frozenset(m.faulty_neighbours) for m in clean.telemetry
+    }
+    differ = sorted(key for key in clean_faulty if faulty[key] != clean_faulty[key])
+    first = min(k for (k, v), f in faulty.items() if v == 1 and 2 in f)
     print(
         f"\n[spoof sim] replay on failed fast key: {forged} forged, rejected {dict(rejected)},"
-        f" min distance {d_clean:.3f} m clean -> {d_replay:.3f} m with the replay"
-        f" (d_min {SCENARIO.safety.d_min} m)"
+        f" vehicle 1 puts 2 in V_F at step {first} as without the replay ({len(differ)} of"
+        f" {len(clean_faulty)} (step, vehicle) V_F sets differ); min distance {d_clean:.3f} m"
+        f" clean -> {d_replay:.3f} m with the replay (d_min {SCENARIO.safety.d_min} m)"
     )
+    assert differ == []
     assert d_replay >= SCENARIO.safety.d_min
 
 

@@ -359,6 +359,18 @@ class _Vehicle:
             elif isinstance(msg, HangCmd) and msg.vehicle == me:
                 self.hang.set()
 
+    def _with_link_model_counters(self, row: TelemetryMsg) -> TelemetryMsg:
+        """``row`` plus the copies the channels' duplication and reordering models injected
+        (cumulative, both channels; only once there are any), so that a live run can check
+        that every injected duplicate was counted."""
+        stats = self.channel.stats()
+        duplicated = stats.fast.duplicated + stats.slow.duplicated
+        reordered = stats.fast.reordered + stats.slow.reordered
+        if not duplicated and not reordered:
+            return row
+        counters = {**row.counters, "rx_duplicated": duplicated, "rx_reordered": reordered}
+        return replace(row, counters=counters)
+
     def _drain_presence(self, node: VehicleNode) -> None:
         """Hand the liveliness changes of the other vehicles to the node (tokens withdrawn
         when a process dies: its neighbours declare it lost at once, see
@@ -413,6 +425,7 @@ class _Vehicle:
                 if self.actuator.brake_from is not None:
                     counters["watchdog_brake_from"] = self.actuator.brake_from
                 row = replace(row, counters=counters)
+            row = self._with_link_model_counters(row)
             budget = self.channel.rx_budget  # flood cap (bus/rx_cap.py): what it dropped
             if any(budget.overflow.values()) or any(budget.truncated.values()):
                 row = replace(

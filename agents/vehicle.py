@@ -45,6 +45,10 @@ class VehicleNode:
     sent: int = field(default=0, init=False)
     deadline_misses: int = field(default=0, init=False)
     _plans: dict[tuple[int, Channel], PlanMsg] = field(default_factory=dict, init=False)
+    # the plan _plans held before its newest: a neighbour running ahead of this node's step
+    # (live, processes are not in lockstep) may already have sent its plan of the step this
+    # node is about to run, which is not used yet (see _freshest); its previous one is
+    _previous: dict[tuple[int, Channel], PlanMsg] = field(default_factory=dict, init=False)
     _boots: dict[int, int] = field(default_factory=dict, init=False)
     _retired: dict[int, set[int]] = field(default_factory=dict, init=False)
     _boot_heard: dict[int, float] = field(default_factory=dict, init=False)  # adopted boot
@@ -149,6 +153,7 @@ class VehicleNode:
             self._retired.setdefault(sender, set()).add(known)
             for ch in Channel:
                 self._plans.pop((sender, ch), None)
+                self._previous.pop((sender, ch), None)
         self._boots[sender] = msg.boot
         last = self._boot_heard.get(sender)
         self._boot_heard[sender] = now if known != msg.boot or last is None else max(last, now)
@@ -158,6 +163,8 @@ class VehicleNode:
         held = self._plans.get((sender, channel))
         if held is None or (msg.step > held.step and msg.seq > held.seq):
             self._plans[(sender, channel)] = msg
+            if held is not None:
+                self._previous[(sender, channel)] = held
         return True
 
     def _clock_step(self, now: float) -> int:
@@ -183,11 +190,15 @@ class VehicleNode:
         return False
 
     def _freshest(self, j: int, k: int) -> HeldPlan | None:
+        """The newest plan of ``j`` of a step before ``k`` on either channel: the one the
+        synchronous algorithm uses at step ``k`` (a plan of step ``k`` itself, from a neighbour
+        running ahead, waits for step ``k + 1``, as in the lockstep runner)."""
         best: PlanMsg | None = None
         for ch in Channel:
-            p = self._plans.get((j, ch))
-            if p is not None and p.step < k and (best is None or p.step > best.step):
-                best = p
+            for held in (self._plans, self._previous):
+                p = held.get((j, ch))
+                if p is not None and p.step < k and (best is None or p.step > best.step):
+                    best = p
         return None if best is None else HeldPlan(best.step, best.states)
 
     def begin_step(self, k: int, now: float) -> bool:
@@ -216,6 +227,7 @@ class VehicleNode:
         self.detector.update(now)
         self._k = k - 1  # the receive checks compare against the step before this one
         self._plans.clear()
+        self._previous.clear()
         self._stall_latched = True
         self.controller.latch_failsafe()
         return True

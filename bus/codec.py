@@ -162,7 +162,7 @@ _FIELDS: dict[str, frozenset[str]] = {
     | frozenset({"ia", "ms", "qs", "fo", "so", "dm", "qf", "sl", "c", "p", "fl"}),
     _KIND_START: frozenset({"v", "k", "e", "id"}),
     _KIND_STOP: frozenset({"v", "k", "r"}),
-    _KIND_FAULT: frozenset({"v", "k", "i", "ch", "a", "lat", "loss"}),
+    _KIND_FAULT: frozenset({"v", "k", "i", "ch", "a", "lat", "loss", "dup", "ro"}),
     _KIND_HANG: frozenset({"v", "k", "i"}),
 }
 _MAX_FIELDS = max(len(f) for f in _FIELDS.values())
@@ -288,6 +288,8 @@ def encode(msg: Message) -> bytes:
             "a": FaultAction(msg.action).value,
             "lat": _opt_float(msg.latency),
             "loss": _opt_float(msg.loss),
+            "dup": _opt_float(msg.duplicate),
+            "ro": _opt_float(msg.reorder),
         }
     elif isinstance(msg, HangCmd):
         wire = {"v": SCHEMA_VERSION, "k": _KIND_HANG, "i": _int(msg.vehicle)}
@@ -514,6 +516,8 @@ def _decode_fault(r: _Reader, limits: DecodeLimits) -> FaultCmd:
         action=r.enum("a", FaultAction),
         latency=r.opt_float("lat", lo=0.0),
         loss=r.opt_float("loss", lo=0.0, hi=1.0),
+        duplicate=r.opt_float("dup", lo=0.0, hi=1.0),
+        reorder=r.opt_float("ro", lo=0.0, hi=1.0),
     )
 
 

@@ -115,7 +115,6 @@ class FaultCmd:
     action: FaultAction
     latency: float | None = None  # s, for DEGRADE
     loss: float | None = None  # probability in [0, 1], for DEGRADE
-    # For DEGRADE (simulated runner; not carried by the v1 wire format of bus.codec yet):
     duplicate: float | None = None  # probability in [0, 1] that a message is delivered twice
     reorder: float | None = None  # probability in [0, 1] that a copy is postponed (reordered)
 

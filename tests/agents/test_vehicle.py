@@ -53,3 +53,15 @@ def test_a_plan_stamped_two_steps_ahead_of_the_clock_is_from_the_future() -> Non
     assert not node.on_plan(Channel.FAST, 2, plan(32, 32, 30 * DT), now)
     assert node.rejected == {"future": 1}
     assert node.on_plan(Channel.FAST, 2, plan(31, 31, 30 * DT), now)  # skew allowance
+
+
+def test_a_neighbour_running_ahead_does_not_push_its_usable_plan_out() -> None:
+    """Live, a neighbour may send its plan of step 31 before this node runs step 31. That plan
+    waits for step 32; step 31 uses the neighbour's plan of step 30, not an older one."""
+    node = node_at(30)
+    assert node.on_plan(Channel.FAST, 2, plan(30, 30, 30 * DT), 30 * DT + 0.01)
+    assert node.on_plan(Channel.FAST, 2, plan(31, 31, 31 * DT), 31 * DT - 0.001)
+    held = node._freshest(2, 31)
+    assert held is not None and held.step == 30
+    held = node._freshest(2, 32)
+    assert held is not None and held.step == 31

@@ -100,6 +100,8 @@ faults = st.builds(
     action=st.sampled_from(FaultAction),
     latency=st.none() | st.floats(min_value=0.0, max_value=1e6),
     loss=st.none() | st.floats(min_value=0.0, max_value=1.0),
+    duplicate=st.none() | st.floats(min_value=0.0, max_value=1.0),
+    reorder=st.none() | st.floats(min_value=0.0, max_value=1.0),
 )
 messages: st.SearchStrategy[Message] = st.one_of(plans(), telemetries, starts, stops, faults)
 
@@ -182,6 +184,7 @@ SAMPLES: list[Message] = [
     StartMsg(epoch=1.7e9, run_id="run-42"),
     StopMsg(reason="done"),
     FaultCmd(vehicle=3, channel=Channel.FAST, action=FaultAction.DEGRADE, latency=0.3, loss=0.1),
+    FaultCmd(2, Channel.FAST, FaultAction.DEGRADE, duplicate=0.1, reorder=0.25),
 ]
 
 
@@ -312,6 +315,8 @@ def test_wire_format_is_pinned() -> None:
         "a": "fail",
         "lat": None,
         "loss": None,
+        "dup": None,
+        "ro": None,
     }
     plan = sample_plan(3)
     w = wire(plan)

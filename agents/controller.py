@@ -122,6 +122,8 @@ class Decision:
     degraded: bool = False  # the plan is not the output of a successful solve this step
     latched: bool = False  # the failsafe is latched (until the detector is normal again)
     rejected: QpResult | None = None  # the refused solver output (diagnostics; never published)
+    solver_ms: float = 0.0  # wall time inside PIQP's solve calls this step, ms (part of solve_ms)
+    solver_update_ms: float = 0.0  # wall time inside PIQP's update/setup calls this step, ms
 
 
 @dataclass
@@ -142,17 +144,34 @@ class Controller:
     )  # neighbour -> (plan step, lo, hi) of its lost_reach
     failsafe_latched: bool = field(default=False, init=False)
     qp_failures: int = field(default=0, init=False)  # solves refused (any QP)
+    last_qp: DrhcQp | None = field(default=None, init=False)  # the QP solved last (diagnostics)
+    last_result: QpResult | None = field(default=None, init=False)  # and what it returned
+    _solver_s: float = field(default=0.0, init=False)  # s in PIQP's solve calls this step
+    _solver_update_s: float = field(default=0.0, init=False)  # s in PIQP's update calls
+    _by_tails: dict[tuple[int, ...], DrhcQp] = field(default_factory=dict, init=False)
+    _everyone: frozenset[int] = field(init=False)
+    _full_box: tuple[FloatArray, FloatArray] = field(init=False)  # (H, 2) each, read-only
 
     def __post_init__(self) -> None:
         c = self.config
         self._tube = Tube(c.model, c.horizon, np.full(2, c.mu))
+        self._everyone = frozenset(c.neighbours)
+        lo = np.full((c.horizon, 2), -c.model.u_max)
+        hi = np.full((c.horizon, 2), c.model.u_max)
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        self._full_box = (lo, hi)
 
     def _qp(self, tails: tuple[int, ...]) -> DrhcQp:
-        c = self.config
-        s = QpStructure(c.horizon, len(c.neighbours), tails, c.tail_length if tails else 0)
-        qp = self._qps.get(s)
+        """The QP of this tail set (one fixed structure each, built on first use)."""
+        qp = self._by_tails.get(tails)
         if qp is None:
-            qp = self._qps[s] = DrhcQp(c.model, c.weights, s)
+            c = self.config
+            s = QpStructure(c.horizon, len(c.neighbours), tails, c.tail_length if tails else 0)
+            qp = self._qps.get(s)
+            if qp is None:
+                qp = self._qps[s] = DrhcQp(c.model, c.weights, s)
+            self._by_tails[tails] = qp
         return qp
 
     def _own_previous(self, k: int, x: FloatArray) -> FloatArray:
@@ -177,6 +196,9 @@ class Controller:
         qp.update(data)
         result = qp.solve(data.x0, fault)
         elapsed = self.clock() - t
+        self._solver_s += qp.last_solve_s
+        self._solver_update_s += qp.last_update_s
+        self.last_qp, self.last_result = qp, result
         f = self.config.solver_fault
         if fault == FaultKind.OVERRUN and f is not None:
             elapsed += f.delay_s  # the injected clock: the solve "took" this much longer
@@ -188,36 +210,50 @@ class Controller:
     def _terms(
         self, x: FloatArray, s: Situation, tube_set: frozenset[int], tails: tuple[int, ...]
     ) -> list[NeighbourTerm]:
+        """The QP's per-neighbour data: predictions aligned to our steps ``k+1..k+H`` (m, m/s),
+        collision normals from our previous plan, tube margins (m) and, for the tail
+        neighbours, the tail's start and targets. One pass aligns every plan into a stacked
+        buffer, the normals of all neighbours are computed together."""
         c = self.config
         H, model = c.horizon, c.model
-        own_prev = self._own_previous(s.k, x)
-        terms = []
+        if not c.neighbours:
+            return []
+        own_pos = self._own_previous(s.k, x)[:, :2]
+        preds = np.empty((len(c.neighbours), H, NX))  # the terms' predictions (views of it)
+        held: list[tuple[HeldPlan, int, FloatArray | None] | None] = []  # plan, age, half
         for i, j in enumerate(c.neighbours):
             plan = s.plans.get(j)
-            if plan is None or not np.all(np.isfinite(plan.states)):
+            if plan is None or not np.isfinite(plan.states).all():
                 # the codec rejects non-finite payloads; this guards the solver regardless
-                terms.append(_inactive(H))
+                held.append(None)
                 continue
             age = s.k - plan.step
-            pred = align(model, plan.states, age, H)
+            align(model, plan.states, age, H, out=preds[i])
             half: FloatArray | None = None
             if j in s.lost and c.use_tube and c.lost_after is not None and j in tube_set:
                 centre, half = self._lost_box(j, plan, s.k)
-                pred = pred.copy()
-                pred[:, :2] = centre
-            diff = own_prev[:, :2] - pred[:, :2]
-            dist = np.linalg.norm(diff, axis=1, keepdims=True)
-            fallback_dir = x[:2] - pred[0, :2]
-            fb = fallback_dir / max(float(np.linalg.norm(fallback_dir)), 1e-9)
-            normals = np.where(dist > 1e-6, diff / np.maximum(dist, 1e-9), fb)
+                preds[i, :, :2] = centre
+            held.append((plan, age, half))
+        if all(h is not None for h in held):
+            normals = _normals(own_pos - preds[:, :, :2], x, preds)
+        else:  # some neighbour without a usable plan: only the others' normals
+            normals = np.zeros((len(c.neighbours), H, 2))
+            for i, h in enumerate(held):
+                if h is not None:
+                    normals[i] = _normals(own_pos - preds[i, :, :2], x, preds[i])
+        margins = np.zeros((len(c.neighbours), H))  # m; zero without a tube
+        terms = []
+        for i, j in enumerate(c.neighbours):
+            h = held[i]
+            if h is None:
+                terms.append(_inactive(H))
+                continue
+            plan, age, half = h
             if half is not None:
-                margins = support(half, normals)
+                margins[i] = support(half, normals[i])
             elif j in tube_set and c.use_tube:
-                h = self._tube.over_horizon(age, lost=j in s.lost)
-                margins = support(h, normals)
-            else:
-                margins = np.zeros(H)
-            term = NeighbourTerm(pred, s.offsets[j], normals, margins)
+                margins[i] = support(self._tube.over_horizon(age, lost=j in s.lost), normals[i])
+            term = NeighbourTerm(preds[i], s.offsets[j], normals[i], margins[i])
             if i in tails:
                 hp = plan.states.shape[0] - 1
                 term.tail_age = age if 1 <= age <= c.tail_length else 0
@@ -247,26 +283,28 @@ class Controller:
         return (lo + hi) / 2.0, (hi - lo) / 2.0
 
     def _rate_box(self, k: int, rate_limited: bool) -> tuple[FloatArray, FloatArray]:
+        """Input box (m/s^2, (H, 2) each): the full range, or tightened to the previous plan's
+        inputs +- mu (19f). The full box is one shared read-only pair."""
+        if not rate_limited:
+            return self._full_box
         c = self.config
-        H, model = c.horizon, c.model
-        u_lo = np.full((H, 2), -model.u_max)
-        u_hi = np.full((H, 2), model.u_max)
-        if rate_limited:
-            assert self._prev_inputs is not None and self._prev_step is not None
-            shift = k - self._prev_step
-            prev = self._prev_inputs[shift:]
-            n = min(prev.shape[0], H)
-            u_lo[:n] = np.maximum(u_lo[:n], prev[:n] - c.mu)
-            u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
+        assert self._prev_inputs is not None and self._prev_step is not None
+        u_lo, u_hi = self._full_box[0].copy(), self._full_box[1].copy()
+        shift = k - self._prev_step
+        prev = self._prev_inputs[shift:]
+        n = min(prev.shape[0], c.horizon)
+        u_lo[:n] = np.maximum(u_lo[:n], prev[:n] - c.mu)
+        u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
         return u_lo, u_hi
 
     def step(self, x: FloatArray, s: Situation) -> Decision:
         c = self.config
         t0 = self.clock()
+        self._solver_s = self._solver_update_s = 0.0
         H, model = c.horizon, c.model
         ages = {j: s.k - p.step for j, p in s.plans.items() if p is not None}
         reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
-        everyone_lost = bool(c.neighbours) and s.lost >= set(c.neighbours)
+        everyone_lost = bool(c.neighbours) and s.lost >= self._everyone
 
         if self.failsafe_latched and not (everyone_lost or s.lost or s.faulty or s.own_fault):
             self.release_failsafe()  # the detector is normal again: its hysteresis has decided
@@ -410,7 +448,7 @@ class Controller:
         degraded: bool = False,
         rejected: QpResult | None = None,
     ) -> Decision:
-        if not (np.all(np.isfinite(states)) and np.all(np.isfinite(inputs))):
+        if not (np.isfinite(states).all() and np.isfinite(inputs).all()):
             raise AssertionError("a non-finite plan reached commit")
         self._prev_step, self._prev_states, self._prev_inputs = k, states, inputs
         if problem in (Problem.P1, Problem.P3):
@@ -431,6 +469,8 @@ class Controller:
             degraded=degraded,
             latched=self.failsafe_latched,
             rejected=rejected,
+            solver_ms=self._solver_s * 1e3,
+            solver_update_ms=self._solver_update_s * 1e3,
         )
 
     def release_failsafe(self) -> None:
@@ -462,11 +502,14 @@ def _relax_unreachable_rows(
     authority instead of failing and braking blindly. ``u_lo``/``u_hi`` (2,) bound the executed
     input; the velocity box narrows them further. Changes the terms' margins in place; True when
     a row was relaxed."""
-    a_vv, b_v, b_p = model.A[2, 2], model.B[2, 0], model.B[0, 0]
-    v = x[2:]
-    lo = np.maximum(u_lo, (-model.v_max - a_vv * v) / b_v)
-    hi = np.minimum(u_hi, (model.v_max - a_vv * v) / b_v)
-    if np.any(lo > hi):
+    # per axis, in plain floats (the executed input's box is two intervals)
+    a_vv, b_v, b_p = float(model.A[2, 2]), float(model.B[2, 0]), float(model.B[0, 0])
+    v_max = model.v_max
+    lo0 = max(float(u_lo[0]), (-v_max - a_vv * float(x[2])) / b_v)
+    lo1 = max(float(u_lo[1]), (-v_max - a_vv * float(x[3])) / b_v)
+    hi0 = min(float(u_hi[0]), (v_max - a_vv * float(x[2])) / b_v)
+    hi1 = min(float(u_hi[1]), (v_max - a_vv * float(x[3])) / b_v)
+    if lo0 > hi0 or lo1 > hi1:
         return False  # nothing admissible: the QP fails and the vehicle brakes
     free = (model.A @ x)[:2]  # position at k+1 with zero input
     relaxed = False
@@ -474,15 +517,38 @@ def _relax_unreachable_rows(
         if not term.active or term.tail_age >= term.margins.shape[0]:
             continue  # (a tail that starts at the executed step has its own row there)
         n = term.normals[0]
-        best = float(n @ free + b_p * np.sum(np.where(n > 0, n * hi, n * lo)))
-        worst = float(n @ free + b_p * np.sum(np.where(n > 0, n * lo, n * hi)))
-        rhs = d_min + float(term.margins[0]) + float(n @ term.predicted[0, :2])
+        n0, n1 = float(n[0]), float(n[1])
+        n_free = float(n @ free)
+        best = n_free + b_p * (
+            (n0 * hi0 if n0 > 0 else n0 * lo0) + (n1 * hi1 if n1 > 0 else n1 * lo1)
+        )
+        worst = n_free + b_p * (
+            (n0 * lo0 if n0 > 0 else n0 * hi0) + (n1 * lo1 if n1 > 0 else n1 * hi1)
+        )
+        n_pred = float(n @ term.predicted[0, :2])
+        rhs = d_min + float(term.margins[0]) + n_pred
         if rhs > best - _RETREAT_EPS:
             margins = term.margins.copy()
-            margins[0] = worst - _RETREAT_EPS - d_min - float(n @ term.predicted[0, :2])
+            margins[0] = worst - _RETREAT_EPS - d_min - n_pred
             term.margins = margins
             relaxed = True
     return relaxed
+
+
+def _normals(diff: FloatArray, x: FloatArray, pred: FloatArray) -> FloatArray:
+    """Unit vectors (..., H, 2) from neighbours' predicted positions to ours, ``diff`` being
+    ours minus theirs (m, (..., H, 2), one neighbour or several stacked, ``pred`` their
+    predictions (..., H, 4)); where the two (nearly) coincide, the direction from the
+    neighbour's first predicted position to our measured one ``x[:2]``."""
+    d0, d1 = diff[..., 0], diff[..., 1]
+    dist = np.sqrt(d0 * d0 + d1 * d1)[..., None]  # m, the row norms (as np.linalg.norm)
+    if dist.min() > 1e-6:
+        return np.asarray(diff / dist)  # the usual case: every row has its own direction
+    if diff.ndim == 3:
+        return np.stack([_normals(diff[i], x, pred[i]) for i in range(diff.shape[0])])
+    fallback_dir = x[:2] - pred[0, :2]
+    fb = fallback_dir / max(float(np.linalg.norm(fallback_dir)), 1e-9)
+    return np.where(dist > 1e-6, diff / np.maximum(dist, 1e-9), fb)
 
 
 def _rest_point(model: DiscreteModel, x: FloatArray) -> FloatArray:

@@ -16,23 +16,30 @@ from agents.dynamics import NX, DiscreteModel, braking_input
 FloatArray = npt.NDArray[np.float64]
 
 
-def align(model: DiscreteModel, states: FloatArray, age: int, horizon: int) -> FloatArray:
+def align(
+    model: DiscreteModel,
+    states: FloatArray,
+    age: int,
+    horizon: int,
+    out: FloatArray | None = None,
+) -> FloatArray:
     """Predicted states at our steps ``k+1..k+horizon`` from a plan of age ``age`` (steps)
-    with states ``(Hp+1, 4)``. Shape ``(horizon, 4)``."""
+    with states ``(Hp+1, 4)``. Shape ``(horizon, 4)``, written into ``out`` when given."""
     hp = states.shape[0] - 1
     first = age + 1
-    out = np.empty((horizon, NX))
+    if out is None:
+        out = np.empty((horizon, NX))
     covered = max(0, min(horizon, hp - first + 1))
     if covered:
         out[:covered] = states[first : first + covered]
-    x = states[hp] if covered < horizon else None
-    if x is not None:
+    if covered < horizon:
         # zero-input extrapolation from the plan's end up to our first uncovered step
+        A = model.A
+        x = states[hp]
         for _ in range(max(0, first + covered - hp - 1)):
-            x = model.A @ x
+            x = A @ x
         for i in range(covered, horizon):
-            x = model.A @ x
-            out[i] = x
+            x = np.matmul(A, x, out=out[i])
     return out
 
 

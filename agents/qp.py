@@ -38,6 +38,7 @@ tests (a failure status, the iteration limit, NaN in the solution, an overrun).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -150,6 +151,16 @@ class QpResult:
     max_slack: float  # m
 
 
+@dataclass(frozen=True, slots=True)
+class _TailViews:
+    """Where a tail neighbour's per-step values live: its y-coupling values ``(pairs, 2)`` in
+    G, its dynamics right-hand side ``(4,)`` in b and the linear cost ``(L, 4)`` of y in c."""
+
+    gy: FloatArray
+    b: FloatArray
+    cy: FloatArray
+
+
 @dataclass
 class _Pattern:
     """A sparse matrix assembled from entries in a fixed order: values in that order are
@@ -215,6 +226,7 @@ class DrhcQp:
         if any(not 0 <= f < N for f in structure.tails):
             raise ValueError(f"tail index out of range: {structure.tails}")
         self.model, self.weights, self.structure = model, weights, structure
+        self._S2 = 2.0 * np.diag(weights.S)  # (4,) the formation weight's diagonal, doubled
         self.H, self.N, self.L = H, N, L
         self._tail_slot = {f: i for i, f in enumerate(structure.tails)}
 
@@ -229,6 +241,7 @@ class DrhcQp:
         self._build_cost_pattern()
         self._build_collision_pattern()
         self._build_bounds()
+        self._build_views()
 
         self.solver = piqp.SparseSolver()
         s = self.solver.settings
@@ -236,7 +249,10 @@ class DrhcQp:
         s.max_iter = max_iter
         s.compute_timings = True
         self._p_signature: tuple[object, ...] | None = None
+        self._checked_p: FloatArray | None = None  # the P values last checked and handed over
         self._is_setup = False
+        self.last_update_s = 0.0  # s, wall time of the last PIQP update (or setup) call
+        self.last_solve_s = 0.0  # s, wall time of the last PIQP solve call
 
     # ------------------------------------------------------------------ layout helpers
     def u_index(self, tau: int) -> int:
@@ -335,7 +351,8 @@ class DrhcQp:
             self._p_tail.append((pv, py, pc, pairs))
         self._P = b.pattern((self.nz, self.nz))
         self._p_values = np.zeros(b.count)
-        self.c = np.zeros(self.nz)
+        self.c = np.zeros(self.nz)  # written in place by update(); the slack part is constant
+        self.c[self.isl : self.itail] = self.weights.slack_linear
 
     @staticmethod
     def _upper(M: FloatArray) -> FloatArray:
@@ -418,6 +435,19 @@ class DrhcQp:
             self._g_values[self._g_s[j]] = 1.0
         self.h_l = np.full(self.n_ineq, -INF)
         self.h_u = np.full(self.n_ineq, INF)
+        # the executed-step rows (tau = 1 of every neighbour), checked after each solve: their
+        # entries as (value slot, column, neighbour), in the column order of the CSC product
+        hard_rows = np.arange(N) * H
+        rows, cols = self._G.rows, self._G.cols
+        slots = np.flatnonzero(np.isin(rows, hard_rows))
+        slots = slots[np.lexsort((cols[slots], rows[slots]))]
+        self._hard_rows = hard_rows
+        self._hard_slots = slots
+        self._hard_cols = cols[slots]
+        self._hard_which = rows[slots] // H  # which neighbour each entry belongs to
+        self._unit_normal = np.array([1.0, 0.0])  # the normal of an unused row: +x
+        # per tail slot and plan age a (1..L): the y-coupling entries a tail of that age uses
+        self._tail_hits: dict[tuple[int, int], tuple[IntArray, IntArray]] = {}
 
     # ------------------------------------------------------------------ bounds
     def _build_bounds(self) -> None:
@@ -437,83 +467,114 @@ class DrhcQp:
             yl = np.where(np.tile(vel, self.L), -m.v_max, -INF)
             self.x_l[y0 : y0 + NX * self.L], self.x_u[y0 : y0 + NX * self.L] = yl, -yl
 
+    # ------------------------------------------------------------------ per-step views
+    def _build_views(self) -> None:
+        """Views into the problem's arrays that each step writes, per block (the arrays are
+        allocated once and only ever written in place)."""
+        H, L = self.H, self.L
+        self._cx = self.c[self.ix : self.isl].reshape(H, NX)  # linear cost of x_1..x_H
+        self._cx_run, self._cx_end = self._cx[:-1], self._cx[-1]
+        self._b_x0 = self.b_eq[:NX]  # the first dynamics rows: A x_0
+        self._u_lower = self.x_l[self.iu : self.ix].reshape(H, NU)
+        self._u_upper = self.x_u[self.iu : self.ix].reshape(H, NU)
+        self._rows: list[tuple[FloatArray, FloatArray, _TailViews | None]] = []
+        for j in range(self.N):
+            h_l = self.h_l[j * H : (j + 1) * H]  # the rows' lower bounds
+            g_p = self._g_values[self._g_p[j]].reshape(H, 2)  # n^T on p_tau
+            tail: _TailViews | None = None
+            if j in self._g_y:
+                slot = self._tail_slot[j]
+                row, y0 = self._tail_rows[slot], self.y_index(slot, 1)
+                tail = _TailViews(
+                    gy=self._g_values[self._g_y[j][0]].reshape(-1, 2),
+                    b=self.b_eq[row : row + NX],
+                    cy=self.c[y0 : y0 + NX * L].reshape(L, NX),
+                )
+            self._rows.append((h_l, g_p, tail))
+
     # ------------------------------------------------------------------ per step
+    def _tail_hit(self, j: int, a: int) -> tuple[IntArray, IntArray]:
+        """For tail neighbour ``j`` at age ``a``: which of its y-coupling pairs are used (row
+        positions in its ``(pairs, 2)`` value block) and the normal row (``tau - 1``) of each."""
+        key = (j, a)
+        hit = self._tail_hits.get(key)
+        if hit is None:
+            pairs = self._g_y[j][1]
+            taus, qs = pairs[:, 0], pairs[:, 1]
+            used = np.flatnonzero((taus >= self.H - a + 1) & (qs == taus - self.H + a))
+            hit = self._tail_hits[key] = (used, taus[used] - 1)
+        return hit
+
     def update(self, data: QpData) -> None:
-        """Write this step's values into the problem (no pattern change, no rebuild)."""
+        """Write this step's values into the problem (no pattern change, no rebuild): every
+        vector is written in place into the arrays PIQP was set up with, then PIQP's own
+        ``update`` (or, the first time, ``setup``) gets them."""
         H, w = self.H, self.weights
         if len(data.neighbours) != self.N:
             raise ValueError(f"expected {self.N} neighbours, got {len(data.neighbours)}")
         _require_finite(data)
         A = self.model.A
-        self.b_eq[:NX] = A @ data.x0
+        x0, d_min = data.x0, data.d_min
+        np.matmul(A, x0, out=self._b_x0)
         self.x_l[self.iu : self.ix] = data.u_lower.ravel()
         self.x_u[self.iu : self.ix] = data.u_upper.ravel()
 
-        # linear cost: tracking
-        c = self.c
-        c[:] = 0.0
-        Qt = -2.0 * (data.target[:-1] @ w.Q)
-        cx = np.vstack([Qt, -2.0 * (w.P @ data.target[-1])])
-        Sd = np.diag(w.S)
-        g = self._g_values
+        # linear cost: tracking, written straight into c (x block viewed as (H, 4))
+        cx = self._cx
+        np.multiply(data.target[:-1] @ w.Q, -2.0, out=self._cx_run)
+        np.multiply(w.P @ data.target[-1], -2.0, out=self._cx_end)
+        S2 = self._S2
         for j, nb in enumerate(data.neighbours):
-            rows = slice(j * H, (j + 1) * H)
+            h_l, g_p, tail = self._rows[j]
             if not nb.active:
-                unit_x = np.zeros((H, 2))
-                unit_x[:, 0] = 1.0
-                g[self._g_p[j]] = unit_x.ravel()
-                self.h_l[rows] = data.x0[0] - _OFF
-                if j in self._g_y:
-                    g[self._g_y[j][0]] = 0.0
+                g_p[:] = self._unit_normal
+                h_l[:] = x0[0] - _OFF
+                if tail is not None:  # no coupling, no tail cost (its dynamics row is kept)
+                    tail.gy[:] = 0.0
+                    tail.cy[:] = 0.0
                 continue
-            pos = nb.predicted[:, :2]
-            rhs = data.d_min + nb.margins + np.einsum("ij,ij->i", nb.normals, pos)
-            cx -= 2.0 * Sd * (nb.predicted + nb.offset)
-            g[self._g_p[j]] = nb.normals.ravel()
-            if j in self._g_y:
-                gy_slice, pairs = self._g_y[j]
-                slot = self._tail_slot[j]
-                a = nb.tail_age if 1 <= nb.tail_age <= self.L else 0
-                gy = np.zeros((len(pairs), 2))
-                if a:
-                    assert nb.tail_start is not None and nb.tail_target is not None
-                    self.b_eq[self._tail_rows[slot] : self._tail_rows[slot] + NX] = (
-                        A @ nb.tail_start
-                    )
-                    first = H - a + 1  # our first step on the tail
-                    taus, qs = pairs[:, 0], pairs[:, 1]
-                    hit = (taus >= first) & (qs == taus - H + a)
-                    gy[hit] = -nb.normals[taus[hit] - 1]
-                    tail_taus = np.arange(first, H + 1)
-                    rhs[tail_taus - 1] = data.d_min + nb.margins[tail_taus - 1]
-                    # formation against the tail: undo the constant part, add the coupling
-                    cx[tail_taus - 1] += 2.0 * Sd * nb.predicted[tail_taus - 1]
-                    y0 = self.y_index(slot, 1)
-                    cy = np.zeros((self.L, NX))
-                    tt = nb.tail_target
-                    cy[: a - 1] = -2.0 * (tt[: a - 1] @ w.Q)
-                    cy[a - 1] = -2.0 * (w.P @ tt[a - 1])
-                    cy[:a] += 2.0 * Sd * nb.offset
-                    c[y0 : y0 + NX * self.L] = cy.ravel()
-                else:
-                    self.b_eq[self._tail_rows[slot] : self._tail_rows[slot] + NX] = 0.0
-                g[gy_slice] = gy.ravel()
-            self.h_l[rows] = rhs
-        c[self.ix : self.isl] = cx.ravel()
-        c[self.isl : self.itail] = w.slack_linear
+            pred = nb.predicted
+            n_pred = np.add.reduce(nb.normals * pred[:, :2], axis=1)  # n^T pj_tau per row
+            np.add(d_min + nb.margins, n_pred, out=h_l)
+            cx -= S2 * (pred + nb.offset)
+            g_p[:] = nb.normals
+            if tail is None:
+                continue
+            tail.gy[:] = 0.0
+            a = nb.tail_age if 1 <= nb.tail_age <= self.L else 0
+            if not a:
+                tail.b[:] = 0.0
+                tail.cy[:] = 0.0
+                continue
+            assert nb.tail_start is not None and nb.tail_target is not None
+            tail.b[:] = A @ nb.tail_start
+            used, normal_rows = self._tail_hit(j, a)
+            tail.gy[used] = -nb.normals[normal_rows]
+            first = H - a  # 0-based index of our first step on the tail (tau = H - a + 1)
+            h_l[first:] = d_min + nb.margins[first:]
+            # formation against the tail: undo the constant part, add the coupling
+            cx[first:] += S2 * pred[first:]
+            cy = tail.cy
+            cy[a:] = 0.0
+            tt = nb.tail_target
+            np.multiply(tt[: a - 1] @ w.Q, -2.0, out=cy[: a - 1])
+            np.multiply(w.P @ tt[a - 1], -2.0, out=cy[a - 1])
+            cy[:a] += S2 * nb.offset
 
         p_values, signature = self._cost_values(data)
+        g, c, b_eq, h_l = self._g_values, self.c, self.b_eq, self.h_l
         G = self._G.with_values(g) if self.N else None
         self._check_solver_input(p_values, g)
+        t0 = time.perf_counter()
         if not self._is_setup:
             P = self._P.with_values(p_values)
             self.solver.setup(
                 P,
                 c,
                 self.A_eq,
-                self.b_eq,
+                b_eq,
                 G,
-                self.h_l if self.N else None,
+                h_l if self.N else None,
                 self.h_u if self.N else None,
                 self.x_l,
                 self.x_u,
@@ -524,23 +585,35 @@ class DrhcQp:
             self.solver.update(
                 P=P,
                 c=c,
-                b=self.b_eq,
+                b=b_eq,
                 G=G,
-                h_l=self.h_l if self.N else None,
+                h_l=h_l if self.N else None,
                 h_u=self.h_u if self.N else None,
                 x_l=self.x_l,
                 x_u=self.x_u,
             )
+        self.last_update_s = time.perf_counter() - t0
         self._p_signature = signature
+        self._checked_p = p_values
 
     def _check_solver_input(self, p_values: FloatArray, g_values: FloatArray) -> None:
         """The assertion in front of the solver: every value PIQP is about to receive is finite
-        (bounds may be infinite, never NaN). Raises ValueError, also under ``python -O``."""
-        finite = (p_values, self.c, self.b_eq, self.A_eq.data, g_values)
-        bounds = (self.h_l, self.h_u, self.x_l, self.x_u)
-        if not all(np.all(np.isfinite(a)) for a in finite) or any(
-            np.any(np.isnan(a)) for a in bounds
-        ):
+        (bounds may be infinite, never NaN). Raises ValueError, also under ``python -O``.
+
+        What changes per step is checked every time: c, b, the G values, the collision rows'
+        lower bounds (always finite: a row value, or an unused row's offset) and the input box
+        (finite, as :func:`_require_finite` demands of the data); ``P`` whenever its values are
+        new (a new signature); ``A`` and the constant bounds (states, slack, tails, the rows'
+        infinite upper bounds) at the setup, after which they are never written."""
+        finite = [self.c, self.b_eq, g_values, self.h_l, self._u_lower, self._u_upper]
+        if p_values is not self._checked_p:
+            finite.append(p_values)
+        if not self._is_setup:
+            finite.append(self.A_eq.data)
+            bounds = np.concatenate((self.h_u, self.x_l, self.x_u))
+            if np.isnan(bounds).any():
+                raise ValueError("non-finite value in front of the solver: refusing to call PIQP")
+        if not np.isfinite(np.concatenate(finite, axis=None)).all():
             raise ValueError("non-finite value in front of the solver: refusing to call PIQP")
 
     def solve(self, x0: FloatArray, fault: FaultKind | None = None) -> QpResult:
@@ -548,6 +621,7 @@ class DrhcQp:
         respects the hard constraints (executed-step collision rows, input box). ``fault``
         injects a failure into this solve (tests); OVERRUN is the caller's business (it owns
         the clock and the budget), here it changes nothing."""
+        t0 = time.perf_counter()
         if fault == FaultKind.MAX_ITER:
             limit = self.solver.settings.max_iter
             self.solver.settings.max_iter = 1
@@ -557,33 +631,39 @@ class DrhcQp:
                 self.solver.settings.max_iter = limit
         else:
             status = self.solver.solve()
+        self.last_solve_s = time.perf_counter() - t0
         if fault == FaultKind.STATUS:
             status = piqp.PIQP_PRIMAL_INFEASIBLE
         res = self.solver.result
         info = res.info
-        z = np.array(res.x, dtype=np.float64)
+        z = res.x  # a read-only view of the solver's solution: copied below where kept
         if fault == FaultKind.NAN:
+            z = z.copy()
             z[:: max(1, z.size // 7)] = np.nan
         H = self.H
-        inputs = z[self.iu : self.ix].reshape(H, NU).copy()
-        states = np.vstack([x0, z[self.ix : self.isl].reshape(H, NX)])
+        u = z[self.iu : self.ix]
+        inputs = u.reshape(H, NU).copy()
+        states = np.empty((H + 1, NX))
+        states[0] = x0
+        states[1:] = z[self.ix : self.isl].reshape(H, NX)
         slack = z[self.isl : self.itail]
-        finite = bool(np.all(np.isfinite(z)))
-        ok = status == piqp.PIQP_SOLVED and finite
-        name = "solved" if status == piqp.PIQP_SOLVED else str(status).rsplit(".", 1)[-1].lower()
-        if status == piqp.PIQP_SOLVED and not finite:
+        finite = bool(np.isfinite(z).all())
+        solved = status == piqp.PIQP_SOLVED
+        ok = solved and finite
+        name = "solved" if solved else str(status).rsplit(".", 1)[-1].lower()
+        if solved and not finite:
             name = "non_finite_solution"
         if ok:
             tol = 1e-4
-            box_ok = np.all(inputs >= self.x_l[self.iu : self.ix].reshape(H, NU) - tol) and np.all(
-                inputs <= self.x_u[self.iu : self.ix].reshape(H, NU) + tol
-            )
+            box_ok = (u >= self.x_l[self.iu : self.ix] - tol).all() and (
+                u <= self.x_u[self.iu : self.ix] + tol
+            ).all()
             if not box_ok:
                 ok, name = False, "input_box_violated"
             elif self.N:
-                rows = np.arange(self.N) * H  # tau = 1 of every neighbour
-                lhs = self._G.matrix[rows] @ z
-                if np.any(lhs < self.h_l[rows] - tol):
+                products = self._g_values[self._hard_slots] * z[self._hard_cols]
+                lhs = np.bincount(self._hard_which, weights=products, minlength=self.N)
+                if (lhs < self.h_l[self._hard_rows] - tol).any():
                     ok, name = False, "collision_row_violated"
         return QpResult(
             ok=ok,
@@ -593,7 +673,9 @@ class DrhcQp:
             objective=float(info.primal_obj),
             iterations=int(info.iter),
             solve_time=float(info.solve_time + info.update_time),
-            max_slack=float(np.max(slack)) if slack.size and np.all(np.isfinite(slack)) else 0.0,
+            max_slack=float(slack.max())
+            if slack.size and (finite or np.isfinite(slack).all())
+            else 0.0,
         )
 
     def matrices(self) -> dict[str, object]:
@@ -621,14 +703,15 @@ class DrhcQp:
 
 
 def _require_finite(data: QpData) -> None:
-    """No non-finite value may reach the solver: fail loudly instead."""
+    """No non-finite value may reach the solver: fail loudly instead (one check over all the
+    step's arrays, flattened together)."""
     arrays = [data.x0, data.target, data.u_lower, data.u_upper]
     for nb in data.neighbours:
         if nb.active:
-            arrays += [nb.predicted, nb.offset, nb.normals, nb.margins]
+            arrays += (nb.predicted, nb.offset, nb.normals, nb.margins)
             if nb.tail_start is not None:
                 arrays.append(nb.tail_start)
             if nb.tail_target is not None:
                 arrays.append(nb.tail_target)
-    if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(data.d_min):
+    if not np.isfinite(np.concatenate(arrays, axis=None)).all() or not math.isfinite(data.d_min):
         raise ValueError("non-finite QP data: refusing to hand it to the solver")

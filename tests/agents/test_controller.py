@@ -204,3 +204,55 @@ def test_the_qp_refuses_non_finite_data(mission: Mission) -> None:
     )
     with pytest.raises(ValueError, match="non-finite"):
         qp.update(bad)
+
+
+def test_normals_of_stacked_neighbours_equal_each_neighbour_alone() -> None:
+    from agents.controller import _normals
+
+    rng = np.random.default_rng(3)
+    H = 12
+    x = np.array([0.5, -0.2, 1.0, 0.0])
+    own = rng.normal(size=(H, 2)) * 5.0
+    preds = rng.normal(size=(3, H, 4)) * 5.0
+    preds[1, 4, :2] = own[4]  # one row where the neighbour sits on our previous plan
+    stacked = _normals(own - preds[:, :, :2], x, preds)
+    for i in range(3):
+        alone = _normals(own - preds[i, :, :2], x, preds[i])
+        np.testing.assert_array_equal(stacked[i], alone)  # bit for bit
+        np.testing.assert_allclose(np.linalg.norm(alone, axis=1), 1.0)
+    # the coincident row takes the direction from the neighbour's first position to us
+    fb = x[:2] - preds[1, 0, :2]
+    np.testing.assert_allclose(stacked[1, 4], fb / np.linalg.norm(fb))
+    # away from it, the plain definition: (ours - theirs) / |ours - theirs|
+    d = own - preds[0, :, :2]
+    np.testing.assert_array_equal(stacked[0], d / np.linalg.norm(d, axis=1, keepdims=True))
+
+
+def test_the_published_plan_is_the_solved_plan(mission: Mission) -> None:
+    ctl = Controller(mission.controller)
+    x = mission.initial_state()
+    plans = {2: hover_plan(mission, (10, 0), 0), 3: hover_plan(mission, (5, 8.66), 0)}
+    for k, faulty in ((1, frozenset()), (2, frozenset({2})), (3, frozenset({2}))):
+        d = ctl.step(x, situation(mission, k, plans, faulty=faulty))
+        res = ctl.last_result
+        assert res is not None and res.ok and ctl.last_qp is not None
+        np.testing.assert_array_equal(d.states, res.states)
+        np.testing.assert_array_equal(d.inputs, res.inputs)
+        np.testing.assert_array_equal(d.states[0], x)
+        np.testing.assert_array_equal(d.applied, d.inputs[0])
+        # the plan is the model's rollout of its inputs (extraction kept states and inputs apart)
+        np.testing.assert_allclose(mission.model.rollout(x, d.inputs), d.states, atol=1e-6)
+        assert d.solver_ms >= 0.0 and d.solver_update_ms >= 0.0
+        x = mission.model.step(x, d.applied)
+    assert d.problem == Problem.P3
+
+
+def test_a_neighbour_without_a_plan_leaves_the_others_normals_unchanged(mission: Mission) -> None:
+    both = {2: hover_plan(mission, (10, 0), 0), 3: hover_plan(mission, (5, 8.66), 0)}
+    one: dict[int, HeldPlan | None] = {2: None, 3: both[3]}
+    x = mission.initial_state()
+    terms = Controller(mission.controller)._terms(x, situation(mission, 1, both), frozenset(), ())
+    lone = Controller(mission.controller)._terms(x, situation(mission, 1, one), frozenset(), ())
+    assert not lone[0].active and lone[1].active
+    np.testing.assert_array_equal(lone[1].normals, terms[1].normals)
+    np.testing.assert_array_equal(lone[1].predicted, terms[1].predicted)

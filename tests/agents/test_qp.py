@@ -146,3 +146,100 @@ def test_structure_is_validated() -> None:
         DrhcQp(MODEL, WEIGHTS, QpStructure(1, 0))
     with pytest.raises(ValueError, match="tail"):
         DrhcQp(MODEL, WEIGHTS, QpStructure(5, 2, (3,), 2))
+
+
+def _documented_cost(qp: DrhcQp, data: QpData, z: np.ndarray) -> float:
+    """The objective of the module docstring, evaluated at the decision vector ``z`` straight
+    from the problem's definition (not from the assembled P and c)."""
+    H, L, w = qp.H, qp.L, qp.weights
+    u = np.array([z[qp.u_index(t) : qp.u_index(t) + 2] for t in range(H)])
+    x = np.array([z[qp.x_index(t) : qp.x_index(t) + 4] for t in range(1, H + 1)])
+    e = x - data.target
+    cost = sum(e[t] @ w.Q @ e[t] for t in range(H - 1)) + e[-1] @ w.P @ e[-1]
+    cost += sum(ut @ w.R @ ut for ut in u)
+    for j, nb in enumerate(data.neighbours):
+        slot = qp.structure.tails.index(j) if j in qp.structure.tails else None
+        if slot is not None:
+            v = np.array([z[qp.v_index(slot, q) : qp.v_index(slot, q) + 2] for q in range(L)])
+            cost += sum(vq @ w.R @ vq for vq in v)  # the tail inputs always carry R
+        if not nb.active:
+            continue
+        a = nb.tail_age if slot is not None and 1 <= nb.tail_age <= L else 0
+        y = [z[qp.y_index(slot, q) : qp.y_index(slot, q) + 4] for q in range(1, L + 1)] if a else []
+        for tau in range(1, H + 1):
+            # on the tail: the neighbour is its predicted tail state y_q, q = tau - H + a
+            xj = y[tau - H + a - 1] if a and tau >= H - a + 1 else nb.predicted[tau - 1]
+            d = x[tau - 1] - xj - nb.offset
+            cost += d @ w.S @ d
+        if a:
+            assert nb.tail_target is not None
+            ey = [y[q] - nb.tail_target[q] for q in range(a)]
+            cost += sum(ey[q] @ w.Q @ ey[q] for q in range(a - 1)) + ey[-1] @ w.P @ ey[-1]
+    s = z[qp.isl : qp.itail]
+    return float(cost + w.slack_linear * s.sum() + w.slack_quadratic * (s @ s))
+
+
+def _documented_rows(qp: DrhcQp, data: QpData, z: np.ndarray) -> np.ndarray:
+    """``G z - h_l`` of every collision row as the docstring defines it: n^T (p_tau - pj_tau)
+    - d_min - margin + slack (pj the tail state on the tail); unused rows sit _OFF below."""
+    H, L = qp.H, qp.L
+    out = []
+    for j, nb in enumerate(data.neighbours):
+        slot = qp.structure.tails.index(j) if j in qp.structure.tails else None
+        a = nb.tail_age if slot is not None and nb.active and 1 <= nb.tail_age <= L else 0
+        for tau in range(1, H + 1):
+            p = z[qp.x_index(tau) : qp.x_index(tau) + 2]
+            s = z[qp.slack_index(j, tau)] if tau >= 2 else 0.0
+            if not nb.active:
+                out.append(p[0] + s - (data.x0[0] - 1e3))
+                continue
+            if a and tau >= H - a + 1:
+                pj = z[qp.y_index(slot, tau - H + a) : qp.y_index(slot, tau - H + a) + 2]
+            else:
+                pj = nb.predicted[tau - 1, :2]
+            n = nb.normals[tau - 1]
+            out.append(n @ (p - pj) + s - data.d_min - nb.margins[tau - 1])
+    return np.array(out)
+
+
+@given(seed=st.integers(0, 2**32 - 1), which=st.integers(0, len(STRUCTURES) - 1))
+@settings(max_examples=25, deadline=None)
+def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
+    """The in-place per-step assembly (views, cached tails) against the problem's definition,
+    over successive updates of one problem: neighbours switch between active and inactive and
+    the tails between ages (0, 1..L, > L), so every stale value must have been overwritten."""
+    rng = np.random.default_rng(seed)
+    structure = STRUCTURES[which]
+    qp = DrhcQp(MODEL, WEIGHTS, structure)
+    for _ in range(4):
+        data = random_data(rng, structure, bool(rng.integers(2)))
+        for nb in data.neighbours:
+            nb.active = bool(rng.random() > 0.25)
+        qp.update(data)
+        m = qp.matrices()
+        P, c, A, b, G = m["P"], m["c"], m["A"], m["b"], m["G"]
+        z1, z2 = rng.normal(size=qp.nz), rng.normal(size=qp.nz)
+        f1, f2 = (float(0.5 * z @ (P @ z) + c @ z) for z in (z1, z2))  # type: ignore[operator]
+        want = _documented_cost(qp, data, z1) - _documented_cost(qp, data, z2)
+        assert f1 - f2 == pytest.approx(want, rel=1e-9, abs=1e-6)
+        if structure.n_neighbours:
+            got = G @ z1 - m["h_l"]  # type: ignore[operator]
+            np.testing.assert_allclose(got, _documented_rows(qp, data, z1), atol=1e-9)
+        # dynamics: x_1 - B u_0 = A x_0, tails y_1 - B v_0 = A y_0 (zero when the tail is unused)
+        H = structure.horizon
+        res = A @ z1 - b  # type: ignore[operator]
+        x1 = z1[qp.x_index(1) : qp.x_index(1) + 4]
+        u0 = z1[qp.u_index(0) : qp.u_index(0) + 2]
+        np.testing.assert_allclose(res[:4], x1 - MODEL.B @ u0 - MODEL.A @ data.x0, atol=1e-9)
+        for slot, f_ in enumerate(structure.tails):
+            nb = data.neighbours[f_]
+            if not nb.active:
+                continue  # an unused tail keeps its last dynamics offset: no cost, no coupling
+            a = nb.tail_age if 1 <= nb.tail_age <= structure.tail_length else 0
+            row = 4 * H + slot * 4 * structure.tail_length
+            y1 = z1[qp.y_index(slot, 1) : qp.y_index(slot, 1) + 4]
+            v0 = z1[qp.v_index(slot, 0) : qp.v_index(slot, 0) + 2]
+            start = MODEL.A @ nb.tail_start if a else np.zeros(4)  # type: ignore[operator]
+            np.testing.assert_allclose(res[row : row + 4], y1 - MODEL.B @ v0 - start, atol=1e-9)
+        lo = m["x_l"][qp.iu : qp.ix]  # type: ignore[index]
+        np.testing.assert_array_equal(lo, data.u_lower.ravel())

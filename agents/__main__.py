@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from agents.runtime import VehicleOptions, run_vehicle
+from agents.runtime import MAX_STAGGER, VehicleOptions, run_vehicle
 from orchestrator.scenario import ScenarioError
 
 
@@ -29,6 +29,13 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     )
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument(
+        "--stagger",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="spread the fleet's control computations over this fraction of the step (0-0.8)",
+    )
+    p.add_argument(
         "--credentials", type=Path, metavar="FILE", help="Zenoh user/password file (--secure)"
     )
     # tests of the shutdown escalation only: ignore SIGTERM and the stop command
@@ -36,6 +43,8 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     a = p.parse_args(argv)
     if not a.speed > 0:
         p.error(f"--speed must be > 0 (got {a.speed})")
+    if not 0.0 <= a.stagger <= MAX_STAGGER:
+        p.error(f"--stagger must be in [0, {MAX_STAGGER}] (got {a.stagger})")
     return VehicleOptions(
         scenario=a.scenario,
         vehicle=a.vehicle,
@@ -50,6 +59,7 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         start_timeout=a.start_timeout,
         ignore_sigterm=a.ignore_sigterm,
         credentials=a.credentials,
+        stagger=a.stagger,
     )
 
 

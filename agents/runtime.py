@@ -87,6 +87,24 @@ class VehicleOptions:
     start_timeout: float = 60.0  # s of wall time to wait for the start command
     ignore_sigterm: bool = False  # tests of the shutdown escalation: ignore SIGTERM and stop
     credentials: Path | None = None  # Zenoh user/password file (fleet live --secure)
+    stagger: float = 0.0  # fraction of the step over which the fleet spreads its computations
+
+
+MAX_STAGGER = 0.8
+"""Largest ``stagger``: the last vehicle still has a fifth of the step to compute and publish."""
+
+
+def control_phase(scenario: Scenario, vehicle: int, stagger: float) -> float:
+    """When in its step (fraction of ``dt``, in ``[0, stagger)``) ``vehicle`` starts computing.
+
+    Vehicle ``n`` of ``N`` (in the scenario's order) starts ``n / N * stagger`` of a step after
+    the tick, so that the fleet's solves and publications do not all hit the two cores and the
+    router at the same instant. The physics does not move: the actuator samples the state at
+    the tick and applies the step's input from the tick on (zero-order hold), whenever in the
+    step it arrives; a plan of step ``k`` is used by the neighbours at step ``k + 1`` as in the
+    lockstep runner, so a phase below one step changes no result, only when things happen."""
+    ids = scenario.vehicle_ids
+    return ids.index(vehicle) / len(ids) * stagger
 
 
 def _set_parent_death_signal() -> None:
@@ -248,6 +266,10 @@ class _Vehicle:
         self.telemetry_key = self.keys.telemetry(self.opts.vehicle)
         self.boot = secrets.randbits(48)
         self.period = self.scenario.timing.dt / self.opts.speed  # s of wall time per step
+        # wall s after each tick at which this vehicle starts computing (control_phase)
+        self.phase = (
+            control_phase(self.scenario, self.opts.vehicle, self.opts.stagger) * self.period
+        )
 
     # ------------------------------------------------------------------ both threads
 
@@ -412,7 +434,9 @@ class _Vehicle:
             k, x = got
             last = k
             t_k = k * dt
-            late = time.time() - (self.epoch + k * self.period)
+            if self.phase > 0.0 and not self._wait_until(self.epoch + k * self.period + self.phase):
+                return
+            late = time.time() - (self.epoch + k * self.period + self.phase)
             node.begin_step(k, t_k)
             self._drain_presence(node)
             for rx in self.channel.poll():

@@ -188,6 +188,14 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
     p.add_argument("--headless", action="store_true", help="no dashboard: a progress line")
     p.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s (default 1)")
     p.add_argument(
+        "--stagger",
+        type=float,
+        default=None,
+        metavar="F",
+        help="vehicles start their computations spread over this fraction of the step, so that"
+        " their solves and messages do not collide (0 = all at the tick; default 0.5)",
+    )
+    p.add_argument(
         "--listen",
         type=_endpoint_list,
         default=[],
@@ -214,7 +222,8 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
 
 
 def _run_live(args: argparse.Namespace, console: Console) -> int:
-    from orchestrator.live import LiveError, LiveOptions
+    from agents.runtime import MAX_STAGGER
+    from orchestrator.live import DEFAULT_STAGGER, LiveError, LiveOptions
     from orchestrator.live_ui import run_live
 
     if args.seed is not None:
@@ -222,6 +231,10 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         return EXIT_INVALID
     if not args.speed > 0:
         _error(f"--speed must be > 0 (got {args.speed})")
+        return EXIT_INVALID
+    stagger = DEFAULT_STAGGER if args.stagger is None else args.stagger
+    if not 0.0 <= stagger <= MAX_STAGGER:
+        _error(f"--stagger must be in [0, {MAX_STAGGER}] (got {stagger})")
         return EXIT_INVALID
     if args.secure and args.connect:
         _error("--secure needs the orchestrator to host the router (not --connect)")
@@ -232,6 +245,7 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         scenario_path=args.scenario,
         headless=args.headless,
         speed=args.speed,
+        stagger=stagger,
         listen=tuple(args.listen),
         connect=tuple(args.connect),
         allow_remote=args.allow_remote,

@@ -64,6 +64,7 @@ from orchestrator.supervisor import ProcessSpec, Supervisor
 START_LEAD_S = 1.0  # wall s between the start broadcast and step 0
 READY_TIMEOUT_S = 60.0
 STUBBORN_ENV = "FLEET_TEST_IGNORE_SIGTERM"  # tests only: vehicle ids spawned --ignore-sigterm
+DEFAULT_STAGGER = 0.5  # fraction of dt (agents.runtime.control_phase)
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +72,7 @@ class LiveOptions:
     scenario_path: Path
     headless: bool = False
     speed: float = 1.0
+    stagger: float = DEFAULT_STAGGER  # vehicles spread their computations over this much of dt
     listen: tuple[str, ...] = ()  # router endpoints to host (default: a free loopback port)
     connect: tuple[str, ...] = ()  # join this router instead of hosting one
     allow_remote: bool = False
@@ -233,6 +235,8 @@ class LiveRun:
             self.scenario.algorithm.value,
             "--speed",
             repr(self.opts.speed),
+            "--stagger",
+            repr(self.opts.stagger),
             "--parent-pid",
             str(os.getpid()),
         ]

@@ -179,3 +179,14 @@ def test_console_script() -> None:
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ok: paper_triangle"
+
+
+@pytest.mark.parametrize("bad", ["-0.5", "0.95"])
+def test_live_refuses_a_stagger_outside_its_range_before_anything_starts(
+    bad: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "never"
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
+    assert main(["live", str(scenario), "--headless", "--stagger", bad, "--out", str(out)]) == 2
+    assert "--stagger" in capsys.readouterr().err
+    assert not out.exists()

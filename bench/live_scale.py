@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -38,6 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SPACING = 7.0  # m
 ROW = 4
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+ZENOH_THREAD = re.compile(r"^(app|net|rx|tx|acc)-\d+$")
+"""Names (``comm``) of the Zenoh runtime's threads: their CPU time is the bus's share. The
+vehicle's Python threads (control loop, actuator) are all named like the interpreter."""
 
 
 def grid_scenario(n: int, duration: float) -> Scenario:
@@ -75,6 +79,24 @@ def _cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
 
 
+def _bus_cpu_s(pid: int) -> float | None:
+    """CPU seconds of ``pid``'s Zenoh runtime threads (see :data:`ZENOH_THREAD`)."""
+    total = 0.0
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return None
+    for task in tasks:
+        try:
+            if not ZENOH_THREAD.match((task / "comm").read_text().strip()):
+                continue
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return total
+
+
 def _rss_mb(pid: int) -> float | None:
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
@@ -93,17 +115,20 @@ class ScaleResult:
     summary: dict[str, object]
     baseline: dict[str, float]
     ping: dict[str, float]
+    stagger: float  # fraction of the step the control phases are spread over
     cpu_vehicle_s: float  # mean CPU seconds per vehicle process
+    cpu_bus_s: float  # of which in the Zenoh runtime's threads
     cpu_orchestrator_s: float
     solve_s: float  # mean per vehicle, from telemetry solve times
     rss_vehicle_mb: float  # mean of each vehicle's peak
     wall_s: float
 
 
-def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
+def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> ScaleResult:
     sc = grid_scenario(n, duration)
-    path = write_scenario(sc, workdir / f"grid_{n}.toml")
-    out = workdir / f"run_{n}"
+    tag = f"{n}_{stagger:g}"
+    path = write_scenario(sc, workdir / f"grid_{tag}.toml")
+    out = workdir / f"run_{tag}"
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     py = sys.executable
@@ -120,6 +145,8 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
             str(out),
             "--listen",
             endpoint,
+            "--stagger",
+            repr(stagger),
         ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -129,6 +156,7 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
     helpers: list[subprocess.Popen[bytes]] = []
     ready_s = float("nan")
     cpu: dict[int, float] = {}
+    bus: dict[int, float] = {}
     rss: dict[int, float] = {}
     try:
         assert fleet.stdout is not None
@@ -146,7 +174,7 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
                     "bench.timing_loop",
                     str(sc.timing.dt),
                     str(window),
-                    str(workdir / f"loop_{n}.json"),
+                    str(workdir / f"loop_{tag}.json"),
                 ],
                 cwd=ROOT,
             ),
@@ -159,7 +187,7 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
                     endpoint,
                     key,
                     str(window),
-                    str(workdir / f"ping_{n}.json"),
+                    str(workdir / f"ping_{tag}.json"),
                 ],
                 cwd=ROOT,
             ),
@@ -179,6 +207,9 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
                     c, r = _cpu_s(int(pid)), _rss_mb(int(pid))
                     if c is not None:
                         cpu[int(pid)] = c
+                    b = _bus_cpu_s(int(pid))
+                    if b is not None:
+                        bus[int(pid)] = b
                     if r is not None:
                         rss[int(pid)] = max(rss.get(int(pid), 0.0), r)
             for _line in fleet.stdout:  # drain progress output between samples
@@ -206,9 +237,11 @@ def run_scale(n: int, duration: float, workdir: Path) -> ScaleResult:
         duration=duration,
         ready_s=ready_s,
         summary=summary,
-        baseline=json.loads((workdir / f"loop_{n}.json").read_text()),
-        ping=json.loads((workdir / f"ping_{n}.json").read_text()),
+        baseline=json.loads((workdir / f"loop_{tag}.json").read_text()),
+        ping=json.loads((workdir / f"ping_{tag}.json").read_text()),
+        stagger=stagger,
         cpu_vehicle_s=sum(cpu.get(p, 0.0) for p in vehicle_pids) / n,
+        cpu_bus_s=sum(bus.get(p, 0.0) for p in vehicle_pids) / n,
         cpu_orchestrator_s=cpu.get(orch, 0.0),
         solve_s=solve_total / n,
         rss_vehicle_mb=sum(rss.get(p, 0.0) for p in vehicle_pids) / n,
@@ -223,6 +256,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
     )
     for col in (
         "vehicles",
+        "stagger",
         "steps",
         "deadline misses (fleet)",
         "bare loop misses",
@@ -230,6 +264,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
         "raw zenoh p50/p99 ms",
         "solve p50/p99 ms",
         "CPU per vehicle %",
+        "of which bus %",
         "of which solve %",
         "orchestrator CPU %",
         "RSS per vehicle MB",
@@ -245,6 +280,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
         dur = r.duration
         t.add_row(
             str(r.n),
+            f"{r.stagger:g}",
             str(s.get("steps")),
             str(s.get("deadline_misses")),
             f"{r.baseline['misses']} (p99 late {r.baseline['late_ms_p99']:.1f} ms)",
@@ -252,6 +288,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
             f"{r.ping.get('p50_ms') or 0:.2f} / {r.ping.get('p99_ms') or 0:.2f}",
             f"{solve.get('p50', 0):.2f} / {solve.get('p99', 0):.2f}",
             f"{100 * r.cpu_vehicle_s / dur:.1f}",
+            f"{100 * r.cpu_bus_s / dur:.1f}",
             f"{100 * r.solve_s / dur:.1f}",
             f"{100 * r.cpu_orchestrator_s / dur:.1f}",
             f"{r.rss_vehicle_mb:.0f}",
@@ -261,9 +298,12 @@ def scale_table(results: list[ScaleResult]) -> Table:
     return t
 
 
-def run_scale_bench(sizes: list[int], duration: float) -> list[ScaleResult]:
+def run_scale_bench(
+    sizes: list[int], duration: float, staggers: tuple[float, ...] = (0.0, 0.5)
+) -> list[ScaleResult]:
+    """Each size with each stagger (0: every vehicle computes at the tick, the baseline)."""
     with tempfile.TemporaryDirectory(prefix="fleet-scale-") as tmp:
-        return [run_scale(n, duration, Path(tmp)) for n in sizes]
+        return [run_scale(n, duration, Path(tmp), st) for n in sizes for st in staggers]
 
 
 if __name__ == "__main__":

@@ -76,8 +76,14 @@ def test_sim_bench_tiny() -> None:
 
 
 def test_main_runs(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--quick", "--steps", "3", "--runs", "1"]) == 0
+    assert main(["--quick", "--steps", "3", "--runs", "1", "--only", "controller,sim,solvers"]) == 0
     out = capsys.readouterr().out
     for needle in ("Machine", "piqp", "1. Per-step controller QP", "2. Simulated-time runner"):
         assert needle in out
     assert "agrees" in out
+
+
+def test_an_unknown_section_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["--only", "controller,warp"])
+    assert "warp" in capsys.readouterr().err

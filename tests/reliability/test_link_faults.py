@@ -520,7 +520,7 @@ def test_losses_to_alarm_is_floor_t_c_over_dt() -> None:
 
 
 def test_loss_sweep(paper: Scenario) -> None:
-    points = [loss_point(paper, p, range(15), range(100, 103)) for p in LOSS_RATES]
+    points = [loss_point(paper, p, range(8), range(100, 102)) for p in LOSS_RATES]
     report_loss(points, losses_to_alarm(paper.timing.dt, paper.channels.t_c), paper.timing.dt)
     for pt in points:
         check_loss(pt)

@@ -39,7 +39,7 @@ SCENARIO = "process_shutdown.toml"
 STUBBORN = 3
 ORPHAN_DEADLINE_S = 10.0  # generous; the defined behaviour is within 2 s
 STOP_DEADLINE_S = 60.0  # generous; grace 3 s + SIGTERM grace 2 s + writing the results
-SHORT, LONG = 3, 20
+SHORT, LONG = 1, 20  # repetitions: the normal suite keeps one of each path, the long test 20
 HEADER_T = re.compile(r"t =\s+(-?\d+\.\d+) s")
 
 

@@ -14,6 +14,7 @@ from orchestrator.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = load_scenario(REPO / "scenarios" / "hexagon_recovery.toml")
+BASE_ARGS = ["s.toml", "--vehicle", "1", "--connect", "tcp/127.0.0.1:7447", "--namespace", "n"]
 
 
 def test_control_phases_are_distinct_and_inside_the_stagger() -> None:
@@ -38,8 +39,5 @@ def test_the_vehicle_refuses_a_stagger_outside_its_range(
     bad: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     with pytest.raises(SystemExit):
-        parse_args(
-            ["s.toml", "--vehicle", "1", "--connect", "tcp/127.0.0.1:7447", "--namespace", "n"]
-            + ["--stagger", bad]
-        )
+        parse_args([*BASE_ARGS, "--stagger", bad])
     assert "--stagger" in capsys.readouterr().err

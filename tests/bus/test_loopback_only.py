@@ -9,7 +9,6 @@ import os
 import re
 import socket
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import pytest
@@ -17,6 +16,7 @@ import pytest
 import bus.zenoh_config as zc
 from bus.zenoh_transport import ZenohTransport
 from tests.helpers import wait_until
+from tests.integration.sockets import Sock, sockets_of
 
 LOOPBACK_EP = re.compile(r"tcp/127\.0\.0\.1:[0-9]+")
 
@@ -175,62 +175,9 @@ def test_free_port_and_loopback_endpoint() -> None:
 # -- the live check ----------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Sock:
-    table: str  # tcp, tcp6, udp, udp6
-    local: ipaddress.IPv4Address | ipaddress.IPv6Address
-    local_port: int
-    remote: ipaddress.IPv4Address | ipaddress.IPv6Address
-    state: int
-    inode: int
-
-    @property
-    def listening(self) -> bool:
-        return self.table.startswith("tcp") and self.state == 0x0A
-
-
-def _addr(text: str) -> tuple[ipaddress.IPv4Address | ipaddress.IPv6Address, int]:
-    host, port = text.split(":")
-    raw = bytes.fromhex(host)
-    # /proc/net prints the address as 32-bit words in host (little-endian) byte order.
-    words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
-    addr = ipaddress.ip_address(words)
-    if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
-        addr = addr.ipv4_mapped
-    return addr, int(port, 16)
-
-
-def _own_socket_inodes() -> set[int]:
-    inodes = set()
-    for fd in os.listdir("/proc/self/fd"):
-        try:
-            target = os.readlink(f"/proc/self/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(int(target[len("socket:[") : -1]))
-    return inodes
-
-
 def own_sockets() -> list[Sock]:
-    """The TCP and UDP sockets (IPv4 and IPv6) of this process, from /proc/net."""
-    inodes = _own_socket_inodes()
-    found = []
-    for table in ("tcp", "tcp6", "udp", "udp6"):
-        try:
-            with open(f"/proc/net/{table}") as f:
-                lines = f.read().splitlines()[1:]
-        except FileNotFoundError:  # e.g. IPv6 disabled
-            continue
-        for line in lines:
-            fields = line.split()
-            inode = int(fields[9])
-            if inode not in inodes:
-                continue
-            local, local_port = _addr(fields[1])
-            remote, _ = _addr(fields[2])
-            found.append(Sock(table, local, local_port, remote, int(fields[3], 16), inode))
-    return found
+    """The TCP and UDP sockets (IPv4 and IPv6) of this process."""
+    return sockets_of(os.getpid())
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc/net")

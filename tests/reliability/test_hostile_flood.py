@@ -32,7 +32,7 @@ from bus.messages import Channel
 from bus.rx_cap import DEFAULT_MAX_BYTES, DEFAULT_MAX_COUNT
 from bus.zenoh_config import MAX_MESSAGE_SIZE
 from tests.integration.procs import ProcessTracker
-from tests.reliability.test_hostile_support import (
+from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     MAX_PAYLOAD,
     SCENARIO_PATH,
@@ -49,7 +49,6 @@ from tests.reliability.test_hostile_support import (
     late_ms,
     reason_of,
     start_fleet,
-    tracker,  # noqa: F401  (fixture)
     vehicle_counters,
 )
 
@@ -178,7 +177,7 @@ def _oversize(procs: ProcessTracker, out: Path, sizes: list[tuple[int, int]]) ->
 
 
 def test_oversized_payloads_never_reach_a_vehicle(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
     baseline: dict[str, Any],
 ) -> None:
@@ -201,7 +200,7 @@ def test_oversized_payloads_never_reach_a_vehicle(
 
 @pytest.mark.long
 def test_100_mib_payloads_never_reach_a_vehicle(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     """100 MiB payloads (3 per key): the test process alone holds 100 MiB plus Zenoh's copy
@@ -277,7 +276,7 @@ def _print_flood(name: str, r: dict[str, Any], base: dict[str, Any] | None) -> N
 
 
 def test_paced_flood_5s_fleet_unaffected(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
     baseline: dict[str, Any],
 ) -> None:
@@ -300,7 +299,7 @@ def test_paced_flood_5s_fleet_unaffected(
 
 @pytest.mark.parametrize(("size", "label"), [(MAX_PAYLOAD, "64KiB"), (200, "200B")])
 def test_unpaced_flood_5s_bounded(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
     baseline: dict[str, Any],
     size: int,
@@ -320,7 +319,7 @@ def test_unpaced_flood_5s_bounded(
 
 @pytest.mark.long
 def test_unpaced_flood_30s_bounded(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     path = _scenario_with_duration(tmp_path, 45.0)
@@ -334,7 +333,7 @@ def test_unpaced_flood_30s_bounded(
 
 @pytest.mark.long
 def test_paced_flood_30s_fleet_unaffected(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     path = _scenario_with_duration(tmp_path, 45.0)

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from tests.integration.procs import ProcessTracker
-from tests.reliability.test_hostile_support import (
+from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     SCENARIO_PATH,
     Barrage,
@@ -44,7 +44,6 @@ from tests.reliability.test_hostile_support import (
     mutate,
     paced,
     start_fleet,
-    tracker,  # noqa: F401  (fixture)
 )
 
 pytestmark = pytest.mark.integration
@@ -116,7 +115,7 @@ def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def test_garbage_rejected_exactly(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
     baseline: dict[str, object],
 ) -> None:
@@ -150,7 +149,7 @@ def _long_scenario(tmp_path: Path, duration: float) -> Path:
 
 @pytest.mark.long
 def test_garbage_rejected_exactly_long(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     n = 10_000

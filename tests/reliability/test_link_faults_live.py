@@ -33,13 +33,12 @@ from tests.reliability.link_fault_tools import (
     with_duration,
     with_fast_loss,
 )
-from tests.reliability.test_process_faults_tools import (
+from tests.reliability.process_fault_tools import (
     RUN_TIMEOUT,
     rows_of,
     start_live,
     summary,
     telemetry,
-    tracker,  # noqa: F401  (fixture)
 )
 
 pytestmark = pytest.mark.integration
@@ -70,7 +69,7 @@ def _final_counters(s: dict[str, Any], vid: int) -> dict[str, int]:
     return counters
 
 
-def test_duplicates_and_reordering_live(tracker: ProcessTracker, tmp_path: Path) -> None:  # noqa: F811
+def test_duplicates_and_reordering_live(tracker: ProcessTracker, tmp_path: Path) -> None:
     """The paper's case (vehicle 2's fast channel fails at 1 s), 10 % duplicates and 10 %
     reordering on both channels of every vehicle from 1 s until 1.5 s before the end (so every
     injected copy is delivered within the run)."""
@@ -125,7 +124,7 @@ def _alarm_onsets(rows: list[dict[str, Any]], vid: int) -> int:
 
 @pytest.mark.long
 @pytest.mark.parametrize("p", [0.01, 0.05, 0.2])
-def test_loss_sweep_live(tracker: ProcessTracker, tmp_path: Path, p: float) -> None:  # noqa: F811
+def test_loss_sweep_live(tracker: ProcessTracker, tmp_path: Path, p: float) -> None:
     """No scripted fault, Bernoulli loss ``p`` on every fast channel for 30 s: 0 steps below
     d_min; the measured false alarms are printed beside the prediction of the simulated
     sweep's exact chain (a live run adds the host's own timing hiccups on top)."""

@@ -27,18 +27,16 @@ from bus.zenoh_config import free_port
 from bus.zenoh_transport import ZenohTransport
 from orchestrator.scenario import load_scenario
 from tests.integration.procs import ProcessTracker, wait_for
-from tests.reliability.test_process_faults_tools import (
+from tests.reliability.process_fault_tools import (
     RUN_TIMEOUT,
     SCENARIOS,
     event,
     first_in_vf,
     first_lost,
-    module_tracker,  # noqa: F401  (fixture)
     rows_of,
     start_live,
     summary,
     telemetry,
-    tracker,  # noqa: F401  (fixture)
     wait_vehicles,
 )
 
@@ -105,7 +103,7 @@ def _latest(rows: list[TelemetryMsg], vid: int) -> TelemetryMsg | None:
 
 @pytest.fixture(scope="module")
 def kill_restart(
-    module_tracker: ProcessTracker,  # noqa: F811
+    module_tracker: ProcessTracker,
     tmp_path_factory: pytest.TempPathFactory,
 ) -> KillRestart:
     """Vehicle 2 killed (SIGKILL) at 2.5 s and restarted at 3 s; once both neighbours accept its
@@ -251,7 +249,7 @@ def test_restart_rejoins_with_a_new_boot_and_old_boot_is_rejected(
 
 
 def test_stop_cont_failsafe_first_then_normal(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "stop"
@@ -298,7 +296,7 @@ def test_stop_cont_failsafe_first_then_normal(
 
 
 def test_hang_neighbours_detect_and_the_watchdog_brakes(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "hang"

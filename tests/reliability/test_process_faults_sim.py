@@ -28,7 +28,7 @@ from orchestrator.scenario import (
     parse_scenario,
 )
 from orchestrator.sim import RunRecord, run_sim
-from tests.reliability.test_process_faults_tools import SCENARIOS
+from tests.reliability.process_fault_tools import SCENARIOS
 
 BASE = SCENARIOS / "process_kill_restart.toml"
 EPS = 1e-9

@@ -22,12 +22,11 @@ import pytest
 from orchestrator.live import STUBBORN_ENV
 from orchestrator.supervisor import pid_alive
 from tests.integration.procs import REPO, ProcessTracker, fleet_pids
-from tests.reliability.test_process_faults_tools import (
+from tests.reliability.process_fault_tools import (
     SCENARIOS,
     START_TIMEOUT,
     start_live,
     summary,
-    tracker,  # noqa: F401  (fixture)
     wait_vehicles,
 )
 
@@ -76,7 +75,7 @@ def _table(title: str, rows: list[str]) -> None:
 # ------------------------------------------------------------------ kill -9 of the orchestrator
 
 
-def _orchestrator_killed(tracker: ProcessTracker, out: Path) -> dict[int, float]:  # noqa: F811
+def _orchestrator_killed(tracker: ProcessTracker, out: Path) -> dict[int, float]:
     proc = start_live(tracker, out, SCENARIO)
     vehicles = wait_vehicles(out, proc.pid)
     proc.wait_progress(0.5, timeout=START_TIMEOUT)
@@ -88,7 +87,7 @@ def _orchestrator_killed(tracker: ProcessTracker, out: Path) -> dict[int, float]
     return gone
 
 
-def _repeat_orchestrator_kill(tracker: ProcessTracker, tmp_path: Path, n: int) -> None:  # noqa: F811
+def _repeat_orchestrator_kill(tracker: ProcessTracker, tmp_path: Path, n: int) -> None:
     worst: list[float] = []
     rows = ["rep  vehicle exit after the orchestrator's SIGKILL (s)"]
     for rep in range(n):
@@ -99,14 +98,14 @@ def _repeat_orchestrator_kill(tracker: ProcessTracker, tmp_path: Path, n: int) -
     _table(f"orchestrator SIGKILL x{n}", rows)
 
 
-def test_orchestrator_sigkill_orphans_nobody(tracker: ProcessTracker, tmp_path: Path) -> None:  # noqa: F811
+def test_orchestrator_sigkill_orphans_nobody(tracker: ProcessTracker, tmp_path: Path) -> None:
     _repeat_orchestrator_kill(tracker, tmp_path, SHORT)
 
 
 @pytest.mark.long
 @pytest.mark.timeout(1800)
 def test_orchestrator_sigkill_orphans_nobody_long(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     _repeat_orchestrator_kill(tracker, tmp_path, LONG)
@@ -135,7 +134,7 @@ def _check_stop(out: Path, sig: str, stopped: Stopped) -> None:
     assert [e["returncode"] for e in kills] == [-signal.SIGKILL]
 
 
-def _sigterm_once(tracker: ProcessTracker, out: Path) -> Stopped:  # noqa: F811
+def _sigterm_once(tracker: ProcessTracker, out: Path) -> Stopped:
     proc = start_live(tracker, out, SCENARIO, env={STUBBORN_ENV: str(STUBBORN)})
     vehicles = wait_vehicles(out, proc.pid)
     proc.wait_progress(0.5, timeout=START_TIMEOUT)
@@ -151,7 +150,7 @@ def _sigterm_once(tracker: ProcessTracker, out: Path) -> Stopped:  # noqa: F811
     return stopped
 
 
-def _sigint_in_a_terminal_once(tracker: ProcessTracker, out: Path) -> Stopped:  # noqa: F811
+def _sigint_in_a_terminal_once(tracker: ProcessTracker, out: Path) -> Stopped:
     """Ctrl-C in a pty running the dashboard, between two ``stty -a`` of the same terminal."""
     tracker.watch(out)
     cmd = (
@@ -197,7 +196,7 @@ def _sigint_in_a_terminal_once(tracker: ProcessTracker, out: Path) -> Stopped:  
     return stopped
 
 
-def _repeat_stop(tracker: ProcessTracker, tmp_path: Path, sig: str, n: int) -> None:  # noqa: F811
+def _repeat_stop(tracker: ProcessTracker, tmp_path: Path, sig: str, n: int) -> None:
     once = _sigterm_once if sig == "SIGTERM" else _sigint_in_a_terminal_once
     rows = ["rep  orchestrator exit (s)  vehicles gone after the signal (s)  endings"]
     for rep in range(n):
@@ -213,14 +212,14 @@ def _repeat_stop(tracker: ProcessTracker, tmp_path: Path, sig: str, n: int) -> N
 
 
 def test_sigterm_stops_in_order_and_kills_the_stubborn_one(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     _repeat_stop(tracker, tmp_path, "SIGTERM", SHORT)
 
 
 def test_ctrl_c_in_a_terminal_stops_in_order_and_restores_it(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     _repeat_stop(tracker, tmp_path, "SIGINT", SHORT)
@@ -228,11 +227,11 @@ def test_ctrl_c_in_a_terminal_stops_in_order_and_restores_it(
 
 @pytest.mark.long
 @pytest.mark.timeout(1800)
-def test_sigterm_stops_in_order_long(tracker: ProcessTracker, tmp_path: Path) -> None:  # noqa: F811
+def test_sigterm_stops_in_order_long(tracker: ProcessTracker, tmp_path: Path) -> None:
     _repeat_stop(tracker, tmp_path, "SIGTERM", LONG)
 
 
 @pytest.mark.long
 @pytest.mark.timeout(1800)
-def test_ctrl_c_in_a_terminal_long(tracker: ProcessTracker, tmp_path: Path) -> None:  # noqa: F811
+def test_ctrl_c_in_a_terminal_long(tracker: ProcessTracker, tmp_path: Path) -> None:
     _repeat_stop(tracker, tmp_path, "SIGINT", LONG)

@@ -26,7 +26,7 @@ import pytest
 from bus.codec import decode, encode
 from bus.messages import Channel, PlanMsg
 from tests.integration.procs import ProcessTracker, wait_for
-from tests.reliability.test_hostile_support import (
+from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     FleetClock,
     attacker,
@@ -37,7 +37,6 @@ from tests.reliability.test_hostile_support import (
     false_detections,
     finish,
     start_fleet,
-    tracker,  # noqa: F401  (fixture)
     vehicle_counters,
 )
 
@@ -54,7 +53,7 @@ def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def test_forged_plans_rejected_live(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
     baseline: dict[str, Any],
 ) -> None:

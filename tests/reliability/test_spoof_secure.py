@@ -30,7 +30,7 @@ import bus.zenoh_config as zc
 from bus.messages import Channel
 from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import REPO, ProcessTracker, proc_cmdline
-from tests.reliability.test_hostile_support import (
+from tests.reliability.hostile_tools import (
     SCENARIO_PATH,
     FleetClock,
     attacker,
@@ -39,7 +39,6 @@ from tests.reliability.test_hostile_support import (
     finish,
     garbage,
     start_fleet,
-    tracker,  # noqa: F401  (fixture)
     vehicle_counters,
 )
 
@@ -156,7 +155,7 @@ def _refused(endpoint: str, auth: zc.Credentials | None) -> tuple[bool, str, int
 
 @pytest.mark.integration
 def test_secure_fleet_refuses_strangers_and_confines_insiders(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "run"
@@ -243,7 +242,7 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
 
 @pytest.mark.integration
 def test_secure_fleet_flies_like_an_open_one(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     fleet = start_fleet(tracker, tmp_path / "run", "--secure")

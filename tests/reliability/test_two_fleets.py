@@ -27,7 +27,7 @@ import pytest
 from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import ProcessTracker
 from tests.integration.sockets import sockets_of
-from tests.reliability.test_hostile_support import (
+from tests.reliability.hostile_tools import (
     SCENARIO_PATH,
     TIMING_REASONS,
     Fleet,
@@ -36,7 +36,6 @@ from tests.reliability.test_hostile_support import (
     finish,
     start_fleet,
     timing_slack,
-    tracker,  # noqa: F401  (fixture)
     vehicle_counters,
 )
 
@@ -174,7 +173,7 @@ def _two_fleets(procs: ProcessTracker, tmp_path: Path, duration: float) -> None:
 
 
 def test_two_fleets_side_by_side(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     """20 s in the normal suite (the suite's budget); several minutes in the long variant."""
@@ -183,7 +182,7 @@ def test_two_fleets_side_by_side(
 
 @pytest.mark.long
 def test_two_fleets_several_minutes(
-    tracker: ProcessTracker,  # noqa: F811
+    tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
     _two_fleets(tracker, tmp_path, 240.0)

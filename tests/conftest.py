@@ -1,4 +1,4 @@
-"""Fixtures of the integration tests: ``tracker`` (one :class:`ProcessTracker` per test) and
+"""Fixtures of the tests that spawn processes (integration and reliability): ``tracker`` (one :class:`ProcessTracker` per test) and
 ``module_tracker`` (one per module, for runs shared by several tests). On teardown each kills,
 by PID, whatever it spawned or found listed in a ``processes.json`` it watched, and asserts that
 none of it is alive."""

@@ -8,41 +8,16 @@ and asserts that nothing of a run (``processes.json`` lists every spawn) is stil
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
-
-import pytest
 
 from tests.integration.procs import Proc, ProcessTracker, fleet_pids, wait_for
 
 SCENARIOS = Path(__file__).resolve().parent / "scenarios"
 START_TIMEOUT = 60.0  # s for three vehicles to be spawned and flying (a loaded 2-core host)
 RUN_TIMEOUT = 120.0  # s for a whole short run
-
-
-@contextlib.contextmanager
-def _tracking() -> Iterator[ProcessTracker]:
-    tracker = ProcessTracker()
-    try:
-        yield tracker
-    finally:
-        tracker.cleanup()
-
-
-@pytest.fixture
-def tracker() -> Iterator[ProcessTracker]:
-    with _tracking() as t:
-        yield t
-
-
-@pytest.fixture(scope="module")
-def module_tracker() -> Iterator[ProcessTracker]:
-    with _tracking() as t:
-        yield t
 
 
 def start_live(

@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 
 from bus.codec import DecodeError, decode
 from bus.keys import KeyBuilder
@@ -36,20 +35,9 @@ from bus.zenoh_transport import ZenohTransport
 from orchestrator.scenario import Scenario, load_scenario
 from tests.integration.procs import REPO, RUN_TIMEOUT, Proc, ProcessTracker, fleet_pids, wait_for
 
-__test__ = False  # helpers only
-
 SCENARIO_PATH = REPO / "scenarios" / "paper_triangle.toml"
 SCENARIO = load_scenario(SCENARIO_PATH)
 MAX_PAYLOAD = 64 * 1024
-
-
-@pytest.fixture
-def tracker() -> Iterator[ProcessTracker]:
-    t = ProcessTracker()
-    try:
-        yield t
-    finally:
-        t.cleanup()
 
 
 # -- the fleet under test --------------------------------------------------------------------

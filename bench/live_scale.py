@@ -119,6 +119,7 @@ class ScaleResult:
     cpu_vehicle_s: float  # mean CPU seconds per vehicle process
     cpu_bus_s: float  # of which in the Zenoh runtime's threads
     cpu_orchestrator_s: float
+    cpu_router_s: float  # of which in its Zenoh threads (it hosts the router)
     solve_s: float  # mean per vehicle, from telemetry solve times
     rss_vehicle_mb: float  # mean of each vehicle's peak
     wall_s: float
@@ -243,6 +244,7 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
         cpu_vehicle_s=sum(cpu.get(p, 0.0) for p in vehicle_pids) / n,
         cpu_bus_s=sum(bus.get(p, 0.0) for p in vehicle_pids) / n,
         cpu_orchestrator_s=cpu.get(orch, 0.0),
+        cpu_router_s=bus.get(orch, 0.0),
         solve_s=solve_total / n,
         rss_vehicle_mb=sum(rss.get(p, 0.0) for p in vehicle_pids) / n,
         wall_s=wall,
@@ -267,6 +269,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
         "of which bus %",
         "of which solve %",
         "orchestrator CPU %",
+        "of which router %",
         "RSS per vehicle MB",
         "ready s",
         "min dist m",
@@ -291,6 +294,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
             f"{100 * r.cpu_bus_s / dur:.1f}",
             f"{100 * r.solve_s / dur:.1f}",
             f"{100 * r.cpu_orchestrator_s / dur:.1f}",
+            f"{100 * r.cpu_router_s / dur:.1f}",
             f"{r.rss_vehicle_mb:.0f}",
             f"{r.ready_s:.1f}",
             f"{s.get('min_distance')}",

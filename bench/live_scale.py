@@ -1,5 +1,7 @@
 """Fleet scale, live: N vehicle processes at dt = 0.1 s on this machine, with a fault.
 
+``python -m bench.live_scale [SIZES [DURATION [STAGGERS]]]`` (defaults ``8,16,24,32 60 0,0.5``).
+
 For each fleet size the run launches, side by side and sharing the same load:
 ``fleet live`` on a generated grid formation (rows of 4, 7 m apart, every vehicle linked to its
 2-4 grid neighbours, cruising, the fast channel of a middle vehicle failed from 10 s to 30 s),
@@ -315,4 +317,5 @@ if __name__ == "__main__":
 
     sizes = [int(x) for x in (sys.argv[1] if len(sys.argv) > 1 else "8,16,24,32").split(",")]
     duration = float(sys.argv[2]) if len(sys.argv) > 2 else 60.0
-    Console(width=200).print(scale_table(run_scale_bench(sizes, duration)))
+    staggers = tuple(float(x) for x in (sys.argv[3] if len(sys.argv) > 3 else "0,0.5").split(","))
+    Console(width=220).print(scale_table(run_scale_bench(sizes, duration, staggers)))

@@ -7,7 +7,9 @@ and its neighbours' targets (paper section II: targets are assigned a priori).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -17,7 +19,7 @@ from agents.dynamics import NX, DiscreteModel, discretize, terminal_weight
 from agents.fault_detector import DetectorParams
 from agents.qp import QpWeights
 from bus.channel import ChannelParams
-from orchestrator.scenario import Scenario
+from orchestrator.scenario import Formation, Scenario
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -31,6 +33,11 @@ class Mission:
     model: DiscreteModel
     controller: ControllerConfig
     detector: DetectorParams
+    # targets and offsets per formation segment, computed on first use (not part of the value)
+    _schedule: _Schedule = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_schedule", _Schedule(self.scenario, self.vid, self.neighbours))
 
     @property
     def dt(self) -> float:
@@ -46,24 +53,143 @@ class Mission:
 
     def targets(self, vid: int, k: int, count: int) -> FloatArray:
         """Target states (m, m/s) of vehicle ``vid`` at steps ``k+1..k+count``, with the slot of
-        the formation commanded at step ``k`` (a command is not known before it is given)."""
-        sc = self.scenario
-        slot = np.asarray(sc.slot(vid, k * self.dt))
-        p0 = np.asarray(sc.target.position)
-        vel = np.asarray(sc.target.velocity)
-        t = (k + np.arange(1, count + 1))[:, None] * self.dt
-        out = np.empty((count, NX))
-        out[:, :2] = p0 + vel * t + slot
-        out[:, 2:] = vel
-        return out
+        the formation commanded at step ``k`` (a command is not known before it is given).
+        A fresh, writeable array (:meth:`target_view` is the cached read-only one)."""
+        return self._schedule.targets(vid, k, count).copy()
+
+    def target_view(self, vid: int, k: int, count: int) -> FloatArray:
+        """:meth:`targets` as a read-only view into the cache of the formation segment (the
+        same values, bit for bit; no copy)."""
+        return self._schedule.targets(vid, k, count)
 
     def offsets(self, k: int) -> dict[int, FloatArray]:
-        """Desired ``x_me - x_j`` (4,) per neighbour at step ``k``."""
-        out = {}
-        for j in self.neighbours:
-            r = self.scenario.desired_offset(self.vid, j, k * self.dt)
-            out[j] = np.array([r[0], r[1], 0.0, 0.0])
+        """Desired ``x_me - x_j`` (4,) per neighbour at step ``k`` (fresh, writeable arrays;
+        :meth:`offsets_view` is the cached read-only mapping)."""
+        return {j: r.copy() for j, r in self._schedule.offsets(k).items()}
+
+    def offsets_view(self, k: int) -> Mapping[int, FloatArray]:
+        """:meth:`offsets` as the cached read-only mapping of the formation commanded at step
+        ``k`` (read-only arrays, shared by every step of that formation)."""
+        return self._schedule.offsets(k)
+
+    def neighbour_targets(self, k: int, count: int) -> NeighbourTargets:
+        """Every neighbour's :meth:`target_view` ``(k, count)``, computed when looked up."""
+        return NeighbourTargets(self._schedule, self.neighbours, k, count)
+
+
+class NeighbourTargets(Mapping[int, FloatArray]):
+    """Neighbour -> its target states (``count``, 4) at steps ``k+1..k+count`` (read-only views,
+    as :meth:`Mission.target_view`). Lazy: a neighbour's targets are only looked up when asked
+    for (the controller needs them only for the neighbours it predicts a tail for)."""
+
+    __slots__ = ("_count", "_k", "_keys", "_schedule")
+
+    def __init__(self, schedule: _Schedule, keys: tuple[int, ...], k: int, count: int) -> None:
+        self._schedule = schedule
+        self._keys = keys
+        self._k = k
+        self._count = count
+
+    def __getitem__(self, vid: int) -> FloatArray:
+        if vid not in self._keys:
+            raise KeyError(vid)
+        return self._schedule.targets(vid, self._k, self._count)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._keys)
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def __contains__(self, vid: object) -> bool:
+        return vid in self._keys
+
+
+class _Schedule:
+    """The formation schedule of one vehicle's mission, cached per formation segment.
+
+    ``table[n]`` is the target state of a vehicle at step ``n`` for one formation:
+    ``(p0 + v * (n * dt) + slot, v)``, computed with the same operations in the same order as
+    the direct formula, so every slice is bit-identical to computing it for its ``k``. Tables
+    grow (by doubling) when a later step is asked for; a grown table replaces the old one in one
+    assignment, so a concurrent reader sees either (both hold the same values)."""
+
+    __slots__ = (
+        "_dt",
+        "_last",
+        "_neighbours",
+        "_offsets",
+        "_p0",
+        "_scenario",
+        "_tables",
+        "_vel",
+        "_vid",
+    )
+
+    _MIN_ROWS = 256
+
+    def __init__(self, scenario: Scenario, vid: int, neighbours: tuple[int, ...]) -> None:
+        self._scenario = scenario
+        self._dt = scenario.timing.dt
+        self._p0 = np.asarray(scenario.target.position, dtype=np.float64)
+        self._vel = np.asarray(scenario.target.velocity, dtype=np.float64)
+        self._neighbours = neighbours
+        self._vid = vid
+        self._last: tuple[int, Formation] | None = None  # (k, formation commanded at k)
+        self._tables: dict[tuple[int, int], FloatArray] = {}  # (vid, id(formation)) -> (M, 4)
+        self._offsets: dict[int, tuple[Formation, Mapping[int, FloatArray]]] = {}
+
+    def __reduce__(self) -> tuple[type[_Schedule], tuple[Scenario, int, tuple[int, ...]]]:
+        return (_Schedule, (self._scenario, self._vid, self._neighbours))  # caches not pickled
+
+    def formation(self, k: int) -> Formation:
+        """The formation commanded at step ``k`` (the scenario's, at ``t = k * dt``)."""
+        last = self._last
+        if last is not None and last[0] == k:
+            return last[1]
+        f = self._scenario.formation_at(k * self._dt)
+        self._last = (k, f)
+        return f
+
+    def targets(self, vid: int, k: int, count: int) -> FloatArray:
+        f = self.formation(k)
+        lo, hi = k + 1, k + 1 + count
+        if lo < 0:  # before the run (not used by the nodes): the direct formula
+            return _read_only(self._direct(f.offset(vid), lo, count))
+        key = (vid, id(f))
+        table = self._tables.get(key)
+        if table is None or table.shape[0] < hi:
+            rows = max(self._MIN_ROWS, hi, 0 if table is None else 2 * table.shape[0])
+            table = self._tables[key] = _read_only(self._direct(f.offset(vid), 0, rows))
+        return table[lo:hi]
+
+    def _direct(self, slot: tuple[float, float], first: int, count: int) -> FloatArray:
+        """Target states at steps ``first..first+count-1`` for ``slot`` (the original formula:
+        ``p0 + v * t + slot``, ``t = step * dt``)."""
+        t = (first + np.arange(count))[:, None] * self._dt
+        out = np.empty((count, NX))
+        out[:, :2] = self._p0 + self._vel * t + np.asarray(slot)
+        out[:, 2:] = self._vel
         return out
+
+    def offsets(self, k: int) -> Mapping[int, FloatArray]:
+        f = self.formation(k)
+        cached = self._offsets.get(id(f))
+        if cached is not None and cached[0] is f:
+            return cached[1]
+        me = f.offset(self._vid)
+        out = {}
+        for j in self._neighbours:
+            b = f.offset(j)
+            out[j] = _read_only(np.array([me[0] - b[0], me[1] - b[1], 0.0, 0.0]))
+        view: Mapping[int, FloatArray] = MappingProxyType(out)
+        self._offsets[id(f)] = (f, view)
+        return view
+
+
+def _read_only(a: FloatArray) -> FloatArray:
+    a.setflags(write=False)
+    return a
 
 
 def mission_for(scenario: Scenario, vid: int) -> Mission:

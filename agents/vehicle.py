@@ -24,6 +24,8 @@ from bus.messages import Channel, PlanMsg, TelemetryMsg, VehicleMode
 
 FloatArray = npt.NDArray[np.float64]
 
+_CHANNELS = tuple(Channel)  # in definition order: fast, slow
+
 
 @dataclass(frozen=True, slots=True)
 class StepOutput:
@@ -194,9 +196,10 @@ class VehicleNode:
         synchronous algorithm uses at step ``k`` (a plan of step ``k`` itself, from a neighbour
         running ahead, waits for step ``k + 1``, as in the lockstep runner)."""
         best: PlanMsg | None = None
-        for ch in Channel:
-            for held in (self._plans, self._previous):
-                p = held.get((j, ch))
+        plans, previous = self._plans, self._previous
+        for ch in _CHANNELS:  # fast first; on a tie the first found wins
+            key = (j, ch)
+            for p in (plans.get(key), previous.get(key)):
                 if p is not None and p.step < k and (best is None or p.step > best.step):
                     best = p
         return None if best is None else HeldPlan(best.step, best.states)
@@ -234,22 +237,25 @@ class VehicleNode:
 
     def control(self, k: int, now: float, x: FloatArray, step_late_ms: float = 0.0) -> StepOutput:
         """Run step ``k`` at time ``now`` (s) from the measured state ``x`` (4,)."""
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise ValueError(f"vehicle {self.vid}: non-finite state {x}")
         self.begin_step(k, now)
         self._k = k
         m = self.mission
         det = self.detector.update(now)
         H, L = m.controller.horizon, m.controller.tail_length
+        # targets and offsets: read-only views into the mission's per-formation caches; the
+        # neighbours' targets are looked up lazily (the controller reads them only for the
+        # neighbours it predicts a tail for, in Problem 3)
         situation = Situation(
             k=k,
             plans={j: self._freshest(j, k) for j in m.neighbours},
             faulty=det.faulty,
             lost=det.lost,
             own_fault=det.own_fast_failed,
-            target=m.targets(m.vid, k, H),
-            offsets=m.offsets(k),
-            neighbour_targets={j: m.targets(j, k, H + L) for j in m.neighbours},
+            target=m.target_view(m.vid, k, H),
+            offsets=m.offsets_view(k),
+            neighbour_targets=m.neighbour_targets(k, H + L),
         )
         decision = self.controller.step(x, situation)
         if self.controller.failsafe_latched and det.mode == VehicleMode.NORMAL:
@@ -272,16 +278,27 @@ class VehicleNode:
             degraded=decision.degraded,
         )
         self.sent += 1
+        rejected = self.rejected
+        counters = {
+            "sent": self.sent,
+            "received": self.received,
+            "rejected": rejected.total(),
+            "lost_packets": sum(det.lost_packets.values()),
+        }
+        if self.stalls:
+            counters["stalls"] = self.stalls
+        for reason in sorted(rejected):
+            counters[f"rejected_{reason}"] = rejected[reason]
         telemetry = TelemetryMsg(
             sender=m.vid,
             boot=self.boot,
             step=k,
             t=now,
-            state=np.asarray(x, dtype=np.float64).copy(),
+            state=np.array(x, dtype=np.float64),  # a copy
             applied=decision.applied,
             mode=mode,
-            faulty_neighbours=tuple(sorted(det.faulty)),
-            lost_neighbours=tuple(sorted(det.lost)),
+            faulty_neighbours=tuple(sorted(det.faulty)) if det.faulty else (),
+            lost_neighbours=tuple(sorted(det.lost)) if det.lost else (),
             info_age=dict(decision.ages),
             solve_ms=decision.solve_ms,
             qp_status=decision.status
@@ -294,14 +311,7 @@ class VehicleNode:
             step_late_ms=step_late_ms,
             problem=decision.problem.value,
             fast_latency_ms=tuple(self._fast_latency_ms),
-            counters={
-                "sent": self.sent,
-                "received": self.received,
-                "rejected": sum(self.rejected.values()),
-                "lost_packets": sum(det.lost_packets.values()),
-                **({"stalls": self.stalls} if self.stalls else {}),
-                **{f"rejected_{reason}": n for reason, n in sorted(self.rejected.items())},
-            },
+            counters=counters,
         )
         self._fast_latency_ms.clear()
         return StepOutput(plan, telemetry, decision, det)

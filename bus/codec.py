@@ -43,6 +43,7 @@ import math
 import numbers
 import operator
 import re
+import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -169,6 +170,10 @@ _MAX_FIELDS = max(len(f) for f in _FIELDS.values())
 _ID_KEY_RE = re.compile(r"0|[1-9][0-9]{0,15}")
 
 _LE_F64 = np.dtype("<f8")
+# value -> member of the enums decoded (what ``Enum(value)`` returns for a known value)
+_MEMBERS: dict[object, dict[str, Any]] = {
+    e: {m.value: m for m in e} for e in (VehicleMode, Channel, FaultAction)
+}
 _E = TypeVar("_E")
 
 
@@ -177,6 +182,8 @@ _E = TypeVar("_E")
 
 
 def _array(arr: FloatArray) -> tuple[bytes, list[int]]:
+    if type(arr) is np.ndarray and arr.dtype is _LE_F64 and arr.flags.c_contiguous:
+        return arr.tobytes(), list(arr.shape)  # the usual case: already what goes on the wire
     a = np.asarray(arr)
     if a.dtype.kind not in "fiu":  # no bool, complex, object or string arrays
         raise TypeError(f"expected a real array, got dtype {a.dtype}")
@@ -184,13 +191,21 @@ def _array(arr: FloatArray) -> tuple[bytes, list[int]]:
     return a.tobytes(), [int(d) for d in a.shape]
 
 
+# Each converter returns a plain Python value, or raises TypeError. The ``type(x) is ...``
+# fast paths return exactly what the general path would for such a value.
+
+
 def _int(value: int) -> int:
+    if type(value) is int:
+        return value
     if isinstance(value, bool | np.bool_):
         raise TypeError(f"expected an int, got {value!r}")
     return operator.index(value)  # TypeError for floats, strings, None...
 
 
 def _float(value: float) -> float:
+    if type(value) is float:
+        return value
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
         raise TypeError(f"expected a real number, got {value!r}")
     return float(value)
@@ -201,15 +216,49 @@ def _opt_float(value: float | None) -> float | None:
 
 
 def _bool(value: bool) -> bool:
+    if value is True or value is False:
+        return value
     if not isinstance(value, bool | np.bool_):
         raise TypeError(f"expected a bool, got {value!r}")
     return bool(value)
 
 
 def _str(value: str) -> str:
+    if type(value) is str:
+        return value
     if not isinstance(value, str):
         raise TypeError(f"expected a str, got {value!r}")
     return str.__str__(value)  # a plain str, also for str subclasses
+
+
+_MODE_VALUES: dict[object, str] = {m: m.value for m in VehicleMode}
+
+
+def _mode(value: VehicleMode) -> str:
+    if type(value) is VehicleMode:
+        return _MODE_VALUES[value]
+    return VehicleMode(value).value  # ValueError for an unknown value
+
+
+def _pack(wire: dict[str, Any]) -> bytes:
+    """msgpack of ``wire`` with the codec's options, by this thread's reusable packer (a
+    packer is not thread-safe; one that failed is replaced, so no partial buffer survives)."""
+    packer: msgpack.Packer | None = getattr(_PACKERS, "packer", None)
+    if packer is None:
+        packer = _PACKERS.packer = _new_packer()
+    try:
+        packed: bytes = packer.pack(wire)
+    except BaseException:
+        _PACKERS.packer = _new_packer()
+        raise
+    return packed
+
+
+def _new_packer() -> msgpack.Packer:
+    return msgpack.Packer(use_bin_type=True, use_single_float=False, strict_types=True)
+
+
+_PACKERS = threading.local()
 
 
 def encode(msg: Message) -> bytes:
@@ -237,7 +286,7 @@ def encode(msg: Message) -> bytes:
             "xs": xs,
             "u": u,
             "us": us,
-            "m": VehicleMode(msg.mode).value,
+            "m": _mode(msg.mode),
             "r": _bool(msg.rate_limited),
             "g": _bool(msg.degraded),
         }
@@ -255,7 +304,7 @@ def encode(msg: Message) -> bytes:
             "xs": xs,
             "a": a,
             "as": as_,
-            "m": VehicleMode(msg.mode).value,
+            "m": _mode(msg.mode),
             "fn": [_int(v) for v in msg.faulty_neighbours],
             "ln": [_int(v) for v in msg.lost_neighbours],
             "ia": {str(_int(k)): _int(v) for k, v in msg.info_age.items()},
@@ -296,11 +345,9 @@ def encode(msg: Message) -> bytes:
     else:
         raise TypeError(f"not a bus message: {type(msg).__name__}")
     try:
-        packed = msgpack.packb(wire, use_bin_type=True, use_single_float=False, strict_types=True)
+        return _pack(wire)
     except (OverflowError, ValueError) as exc:  # e.g. an int beyond 64 bits
         raise TypeError(f"cannot encode {type(msg).__name__}: {exc}") from exc
-    result: bytes = packed
-    return result
 
 
 # ---------------------------------------------------------------------------------------------
@@ -352,6 +399,11 @@ class _Reader:
 
     def enum(self, key: str, enum: Callable[[str], _E]) -> _E:
         value = self.str_(key)
+        members = _MEMBERS.get(enum)
+        if members is not None:
+            member = members.get(value)
+            if member is not None:
+                return member  # type: ignore[no-any-return]  # what enum(value) returns
         try:
             return enum(value)
         except ValueError:
@@ -380,6 +432,8 @@ class _Reader:
 
     def shape(self, key: str) -> tuple[int, ...]:
         value = self._raw(key)
+        if type(value) is list and all(type(d) is int for d in value):
+            return tuple(value)  # (the general check below accepts exactly these and more)
         if not isinstance(value, list) or not all(
             isinstance(d, int) and not isinstance(d, bool) for d in value
         ):
@@ -397,15 +451,19 @@ class _Reader:
         if len(raw) != 8 * size:
             _fail(RejectReason.SHAPE, f"{key}: {len(raw)} bytes for shape {expected}")
         arr: FloatArray = np.frombuffer(raw, dtype=_LE_F64).astype(np.float64).reshape(expected)
-        if not np.isfinite(arr).all():
-            _fail(RejectReason.NON_FINITE, f"{key}: NaN or Inf in array")
-        if size and float(np.max(np.abs(arr))) > self._limits.max_abs:
+        # one pass for the usual case: max |x| is NaN when any element is, and +inf > max_abs;
+        # only a failing array pays for telling NON_FINITE (checked first) from MAGNITUDE
+        if size and not float(np.abs(arr).max()) <= self._limits.max_abs:
+            if not np.isfinite(arr).all():
+                _fail(RejectReason.NON_FINITE, f"{key}: NaN or Inf in array")
             _fail(RejectReason.MAGNITUDE, f"{key}: |value| > {self._limits.max_abs}")
         arr.setflags(write=False)
         return arr
 
 
 def _check_int(value: Any, what: str, *, signed: bool = False) -> int:
+    if type(value) is int and (-MAX_INT if signed else 0) <= value <= MAX_INT:
+        return value  # the usual case (the checks below accept it)
     if isinstance(value, bool) or not isinstance(value, int):
         _fail(RejectReason.MALFORMED, f"{what}: expected int, got {type(value).__name__}")
     lo = -MAX_INT if signed else 0
@@ -422,12 +480,14 @@ def _check_float(
     lo: float | None = None,
     hi: float | None = None,
 ) -> float:
+    lo = -limits.max_abs if lo is None else lo
+    hi = limits.max_abs if hi is None else hi
+    if type(value) is float and lo <= value <= hi:
+        return value  # the usual case: in range, hence finite (the bounds are finite)
     if isinstance(value, bool) or not isinstance(value, int | float):
         _fail(RejectReason.MALFORMED, f"{what}: expected number, got {type(value).__name__}")
     if isinstance(value, float) and not math.isfinite(value):
         _fail(RejectReason.NON_FINITE, f"{what}: {value}")
-    lo = -limits.max_abs if lo is None else lo
-    hi = limits.max_abs if hi is None else hi
     if not lo <= value <= hi:
         _fail(RejectReason.MAGNITUDE, f"{what}: {value} outside [{lo}, {hi}]")
     return float(value)
@@ -563,6 +623,13 @@ def _decode(payload: bytes, limits: DecodeLimits) -> Message:
     wire = _unpack(bytes(payload), limits)
     if not isinstance(wire, dict):
         _fail(RejectReason.MALFORMED, f"top level is {type(wire).__name__}, not a map")
+    # the usual case: the right version, a known kind and exactly its field names (all str,
+    # since they equal a set of str); anything else takes the checks below, in their order
+    version, kind = wire.get("v"), wire.get("k")
+    if type(version) is int and version == SCHEMA_VERSION and type(kind) is str:
+        fields = _FIELDS.get(kind)
+        if fields is not None and fields == frozenset(wire):
+            return _DECODERS[kind](_Reader(wire, limits), limits)
     for key in wire:
         if not isinstance(key, str):
             _fail(RejectReason.MALFORMED, f"field name of type {type(key).__name__}")

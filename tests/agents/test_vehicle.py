@@ -1,15 +1,20 @@
-"""Receive rules of :class:`agents.vehicle.VehicleNode` that depend on the receiver's clock."""
+"""Receive rules of :class:`agents.vehicle.VehicleNode` that depend on the receiver's clock, and
+what the node hands the controller and reports (targets, offsets, telemetry)."""
 
 from __future__ import annotations
 
+import dataclasses
+import pickle
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from agents.controller import Decision, Situation
 from agents.mission import mission_for
 from agents.vehicle import VehicleNode
 from bus.messages import Channel, PlanMsg, VehicleMode
-from orchestrator.scenario import load_scenario
+from orchestrator.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = load_scenario(REPO / "scenarios" / "paper_triangle.toml")
@@ -65,3 +70,165 @@ def test_a_neighbour_running_ahead_does_not_push_its_usable_plan_out() -> None:
     assert held is not None and held.step == 30
     held = node._freshest(2, 32)
     assert held is not None and held.step == 31
+
+
+# -- the situation the node hands the controller (issue 5: cached targets and offsets) ----------
+
+
+def direct_targets(scenario: Scenario, vid: int, k: int, count: int) -> np.ndarray:
+    """The target formula written out: reference point plus the slot commanded at step k."""
+    slot = np.asarray(scenario.slot(vid, k * scenario.timing.dt))
+    p0 = np.asarray(scenario.target.position)
+    vel = np.asarray(scenario.target.velocity)
+    t = (k + np.arange(1, count + 1))[:, None] * scenario.timing.dt
+    out = np.empty((count, 4))
+    out[:, :2] = p0 + vel * t + slot
+    out[:, 2:] = vel
+    return out
+
+
+def direct_offset(scenario: Scenario, i: int, j: int, k: int) -> np.ndarray:
+    r = scenario.desired_offset(i, j, k * scenario.timing.dt)
+    return np.array([r[0], r[1], 0.0, 0.0])
+
+
+@pytest.mark.parametrize("name", ["paper_triangle", "hexagon_recovery"])
+def test_cached_targets_and_offsets_are_the_formula_bit_for_bit(name: str) -> None:
+    """Across formation changes and past the cache's first table (it grows), every target and
+    offset equals the direct formula exactly; the public methods return fresh writeable arrays,
+    the views read-only ones."""
+    scenario = load_scenario(REPO / "scenarios" / f"{name}.toml")
+    for vid in scenario.vehicle_ids[:2]:
+        m = mission_for(scenario, vid)
+        h, tail = m.controller.horizon, m.controller.tail_length
+        for k in [*range(scenario.steps + 3), 255, 256, 600, 5000, 300]:
+            for j in (vid, *m.neighbours):
+                for count in (1, h, h + tail):
+                    expected = direct_targets(scenario, j, k, count).tobytes()
+                    fresh = m.targets(j, k, count)
+                    view = m.target_view(j, k, count)
+                    assert fresh.tobytes() == expected and view.tobytes() == expected
+                    assert fresh.shape == view.shape == (count, 4)
+                    assert fresh.flags.writeable and not view.flags.writeable
+            offsets, view_offsets = m.offsets(k), m.offsets_view(k)
+            assert list(offsets) == list(view_offsets) == list(m.neighbours)
+            for j in m.neighbours:
+                expected = direct_offset(scenario, vid, j, k).tobytes()
+                assert offsets[j].tobytes() == expected == view_offsets[j].tobytes()
+                assert offsets[j].flags.writeable and not view_offsets[j].flags.writeable
+
+
+def test_fresh_targets_do_not_share_the_cache() -> None:
+    m = mission_for(SCENARIO, 1)
+    a = m.targets(1, 3, H)
+    a[:] = 99.0
+    m.offsets(3)[2][:] = 99.0
+    assert m.targets(1, 3, H).tobytes() == direct_targets(SCENARIO, 1, 3, H).tobytes()
+    assert m.offsets_view(3)[2].tobytes() == direct_offset(SCENARIO, 1, 2, 3).tobytes()
+    with pytest.raises(ValueError):
+        m.target_view(1, 3, H)[0, 0] = 1.0
+    with pytest.raises(TypeError):
+        m.offsets_view(3)[2] = np.zeros(4)  # type: ignore[index]
+
+
+def test_neighbour_targets_are_a_lazy_mapping_of_the_neighbours() -> None:
+    m = mission_for(SCENARIO, 1)
+    count = H + m.controller.tail_length
+    nt = m.neighbour_targets(25, count)
+    assert list(nt) == list(m.neighbours) and len(nt) == len(m.neighbours)
+    assert 2 in nt and 1 not in nt and "2" not in nt
+    for j in m.neighbours:
+        assert nt[j].tobytes() == direct_targets(SCENARIO, j, 25, count).tobytes()
+    with pytest.raises(KeyError):
+        nt[1]  # ourselves: not a neighbour
+    with pytest.raises(KeyError):
+        nt[7]
+    assert {j: v.tobytes() for j, v in nt.items()} == {
+        j: m.targets(j, 25, count).tobytes() for j in m.neighbours
+    }
+
+
+def test_a_pickled_mission_keeps_its_values() -> None:
+    m = mission_for(SCENARIO, 2)
+    m.target_view(2, 40, H)
+    m.offsets_view(40)  # fill the caches (a read-only mapping is not picklable itself)
+    back = pickle.loads(pickle.dumps(m))
+    assert back.target_view(2, 40, H).tobytes() == m.target_view(2, 40, H).tobytes()
+    assert dict(back.offsets(40)).keys() == m.offsets(40).keys()
+    replaced = dataclasses.replace(m, vid=2)
+    assert replaced.offsets_view(40)[1].tobytes() == m.offsets_view(40)[1].tobytes()
+
+
+def _capture(node: VehicleNode) -> list[Situation]:
+    seen: list[Situation] = []
+    step = node.controller.step
+
+    def spy(x: np.ndarray, s: Situation) -> Decision:
+        seen.append(s)
+        return step(x, s)
+
+    node.controller.step = spy  # type: ignore[method-assign]
+    return seen
+
+
+def test_the_situation_carries_the_mission_targets_and_offsets() -> None:
+    """What control hands the controller, on both sides of the formation change at t = 2 s."""
+    m = mission_for(SCENARIO, 1)
+    node = VehicleNode(m, boot=1)
+    seen = _capture(node)
+    x = m.initial_state()
+    count = H + m.controller.tail_length
+    for k in range(0, 30):
+        node.control(k, k * DT, x)
+        s = seen[-1]
+        assert s.k == k
+        assert s.target.tobytes() == direct_targets(SCENARIO, 1, k, H).tobytes()
+        assert list(s.offsets) == list(m.neighbours)
+        assert list(s.neighbour_targets) == list(m.neighbours)
+        for j in m.neighbours:
+            assert s.offsets[j].tobytes() == direct_offset(SCENARIO, 1, j, k).tobytes()
+            expected = direct_targets(SCENARIO, j, k, count).tobytes()
+            assert s.neighbour_targets[j].tobytes() == expected
+
+
+def test_telemetry_counters_keep_their_order() -> None:
+    node = VehicleNode(mission_for(SCENARIO, 1), boot=1)
+    x = node.mission.initial_state()
+    out = node.control(0, 0.0, x)
+    assert list(out.telemetry.counters) == ["sent", "received", "rejected", "lost_packets"]
+    assert node.on_plan(Channel.FAST, 2, plan(0, 1, 0.0), 0.05)
+    assert not node.on_plan(Channel.FAST, 2, plan(0, 1, 0.0), 0.06)  # duplicate
+    assert not node.on_plan(Channel.FAST, 3, plan(0, 1, 0.0), 0.06)  # sender mismatch
+    assert not node.on_plan(Channel.FAST, 2, plan(9, 9, 0.0), 0.06)  # future
+    node.stalls = 2
+    out = node.control(1, DT, x)
+    t = out.telemetry
+    assert t.counters == {
+        "sent": 2,
+        "received": 1,
+        "rejected": 3,
+        "lost_packets": 0,
+        "stalls": 2,
+        "rejected_duplicate": 1,
+        "rejected_future": 1,
+        "rejected_sender_mismatch": 1,
+    }
+    assert list(t.counters)[4:] == [
+        "stalls",
+        "rejected_duplicate",
+        "rejected_future",
+        "rejected_sender_mismatch",
+    ]
+    assert t.state.tobytes() == x.tobytes() and t.state is not x
+    assert t.faulty_neighbours == () and t.lost_neighbours == ()
+
+
+def test_freshest_prefers_the_fast_channel_on_a_tie() -> None:
+    node = node_at(30)
+    fast, slow = plan(29, 29, 29 * DT), plan(29, 29, 29 * DT)
+    assert node.on_plan(Channel.SLOW, 2, slow, 30 * DT)
+    assert node.on_plan(Channel.FAST, 2, fast, 30 * DT)
+    held = node._freshest(2, 30)
+    assert held is not None and held.step == 29 and held.states is fast.states
+    assert node._freshest(2, 29) is None
+    assert node._freshest(3, 30) is None

@@ -7,8 +7,10 @@ bus.codec) imports msgpack directly.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import struct
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -343,6 +345,176 @@ def test_wire_format_is_pinned() -> None:
     assert (t["xs"], t["as"]) == ([4], [2])
 
 
+# sha256 of encode(SAMPLES[i]) as the codec produced it before its fast paths (issue 5): the
+# bytes on the wire must never change without a schema version bump
+PINNED_SHA256 = [
+    "8a782bbca18514cb881bcfa2dbcac2546232da5581de385f1e7fa67566025418",
+    "3a4652ce2614474f2e6e2542ee04cc15eb6c8b1a6cade1c7700b78c35668b4df",
+    "acb28001617cc14e53c2305fcf94f2df1e39d689564db974806fe4ca56feb35f",
+    "bc51b2eededd8f71158c0b3542fbe7cdfcd68787f66a9d4b7bbc06f7a6804eca",
+    "044dafcf05110ad49405b773175a6f98458906cf2a184a66a5f751ceb9f90603",
+    "d0b8444f5df9b9e8761b89d0bcf1a551b887091f01f0bff4fd2e8f619f17a66b",
+]
+PINNED_PLAN_H1 = (
+    "8ea17601a16ba4706c616ea17307a162cd3039a17109a16e28a174cb4010000000000000a178c440000000000000"
+    "f0bf000000000000e0bf0000000000000000000000000000e03f000000000000f03f000000000000f83f00000000"
+    "000000400000000000000440a27873920204a175c41000000000000000c00000000000000040a27573920102a16d"
+    "b06e65696768626f75725f6661756c7479a172c3a167c2"
+)
+
+
+def test_wire_bytes_are_pinned() -> None:
+    assert encode(sample_plan(1)).hex() == PINNED_PLAN_H1
+    assert [hashlib.sha256(encode(m)).hexdigest() for m in SAMPLES] == PINNED_SHA256
+
+
+def _reference_wire(msg: Message) -> dict[str, Any]:
+    """The wire map of ``msg`` built the plain way (every value converted explicitly), in the
+    codec's key order."""
+
+    def arr(a: np.ndarray) -> tuple[bytes, list[int]]:
+        b = np.ascontiguousarray(a, dtype="<f8")
+        return b.tobytes(), [int(d) for d in b.shape]
+
+    if isinstance(msg, PlanMsg):
+        x, xs = arr(msg.states)
+        u, us = arr(msg.inputs)
+        return {
+            "v": 1,
+            "k": "plan",
+            "s": int(msg.sender),
+            "b": int(msg.boot),
+            "q": int(msg.seq),
+            "n": int(msg.step),
+            "t": float(msg.sent_at),
+            "x": x,
+            "xs": xs,
+            "u": u,
+            "us": us,
+            "m": VehicleMode(msg.mode).value,
+            "r": bool(msg.rate_limited),
+            "g": bool(msg.degraded),
+        }
+    if isinstance(msg, TelemetryMsg):
+        x, xs = arr(msg.state)
+        a, as_ = arr(msg.applied)
+        return {
+            "v": 1,
+            "k": "tele",
+            "s": int(msg.sender),
+            "b": int(msg.boot),
+            "n": int(msg.step),
+            "t": float(msg.t),
+            "x": x,
+            "xs": xs,
+            "a": a,
+            "as": as_,
+            "m": VehicleMode(msg.mode).value,
+            "fn": [int(v) for v in msg.faulty_neighbours],
+            "ln": [int(v) for v in msg.lost_neighbours],
+            "ia": {str(int(k)): int(v) for k, v in msg.info_age.items()},
+            "ms": float(msg.solve_ms),
+            "qs": str(msg.qp_status),
+            "fo": bool(msg.fast_ok),
+            "so": bool(msg.slow_ok),
+            "dm": int(msg.deadline_misses),
+            "qf": int(msg.qp_failures),
+            "sl": float(msg.step_late_ms),
+            "p": str(msg.problem),
+            "fl": [float(v) for v in msg.fast_latency_ms],
+            "c": {str(k): int(v) for k, v in msg.counters.items()},
+        }
+    if isinstance(msg, StartMsg):
+        return {"v": 1, "k": "start", "e": float(msg.epoch), "id": str(msg.run_id)}
+    if isinstance(msg, StopMsg):
+        return {"v": 1, "k": "stop", "r": str(msg.reason)}
+    assert isinstance(msg, FaultCmd)
+    return {
+        "v": 1,
+        "k": "fault",
+        "i": int(msg.vehicle),
+        "ch": Channel(msg.channel).value,
+        "a": FaultAction(msg.action).value,
+        "lat": None if msg.latency is None else float(msg.latency),
+        "loss": None if msg.loss is None else float(msg.loss),
+        "dup": None if msg.duplicate is None else float(msg.duplicate),
+        "ro": None if msg.reorder is None else float(msg.reorder),
+    }
+
+
+@settings(max_examples=300)
+@given(messages)
+def test_encode_is_msgpack_of_the_plain_wire_map(msg: Message) -> None:
+    """The encoder's fast paths (plain ints, floats, bools, native contiguous float64 arrays,
+    a reused packer) produce the bytes of the plain conversion, byte for byte."""
+    expected = msgpack.packb(
+        _reference_wire(msg), use_bin_type=True, use_single_float=False, strict_types=True
+    )
+    assert encode(msg) == expected
+
+
+def test_encode_after_a_failed_encode_is_unaffected() -> None:
+    """The reused packer leaves nothing behind from an encode that raised."""
+    good = sample_tele()
+    expected = encode(good)
+    for bad in (
+        dataclasses.replace(sample_plan(), seq=2**64),
+        dataclasses.replace(good, counters={"rx": 2**70}),
+        dataclasses.replace(good, counters={"rx": "1"}),  # type: ignore[dict-item]
+    ):
+        with pytest.raises(TypeError):
+            encode(bad)
+        assert encode(good) == expected
+
+
+def test_encode_from_several_threads_gives_the_same_bytes() -> None:
+    msgs = [sample_plan(h) for h in range(1, 9)] + [sample_tele()]
+    expected = [encode(m) for m in msgs]
+    errors: list[str] = []
+
+    def work() -> None:
+        for _ in range(200):
+            for m, e in zip(msgs, expected, strict=True):
+                if encode(m) != e:
+                    errors.append(type(m).__name__)
+
+    threads = [threading.Thread(target=work) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+
+
+def test_encode_takes_the_general_path_for_odd_values() -> None:
+    """Values outside the fast paths (an ndarray subclass, float32, a non-native byte order,
+    a Fortran-ordered array, a str-valued mode, a str subclass) encode to the same bytes."""
+
+    class Arr(np.ndarray):
+        pass
+
+    class Text(str):
+        pass
+
+    base = sample_plan(3)
+    odd = dataclasses.replace(
+        base,
+        states=np.asfortranarray(base.states),
+        inputs=base.inputs.view(Arr),
+        mode="neighbour_faulty",  # type: ignore[arg-type]
+    )
+    assert encode(odd) == encode(base)
+    tele = sample_tele()
+    odd_tele = dataclasses.replace(
+        tele,
+        state=tele.state.astype(">f8"),
+        qp_status=Text("solved"),
+        problem=Text("P1"),
+        counters={Text("rx"): 10, "rejected_stale": 2},
+    )
+    assert encode(odd_tele) == encode(tele)
+
+
 def test_decode_accepts_int_for_float_fields() -> None:
     w = wire(sample_plan())
     w["t"] = 4
@@ -399,6 +571,8 @@ CASES: list[tuple[str, Callable[[], bytes], RejectReason]] = [
     ("bad-utf8", lambda: b"\x83\xa1v\x01\xa1k\xa4stop\xa1r\xa2\xff\xfe", RejectReason.MALFORMED),
     ("version-as-str", lambda: _mutated(_P, v="1"), RejectReason.MALFORMED),
     ("version-as-bool", lambda: _mutated(_P, v=True), RejectReason.MALFORMED),
+    ("version-as-float", lambda: _mutated(_P, v=1.0), RejectReason.MALFORMED),
+    ("bin-twin-of-a-field", lambda: pack({**wire(_P), b"g": False}), RejectReason.MALFORMED),
     ("kind-as-int", lambda: _mutated(_P, k=1), RejectReason.MALFORMED),
     ("sender-bool", lambda: _mutated(_P, s=True), RejectReason.MALFORMED),
     ("sender-float", lambda: _mutated(_P, s=7.0), RejectReason.MALFORMED),
@@ -465,6 +639,16 @@ CASES: list[tuple[str, Callable[[], bytes], RejectReason]] = [
     # NON_FINITE
     ("states-nan", lambda: _mutated(_P, x=_bin([math.nan] + [0.0] * 15)), RejectReason.NON_FINITE),
     ("inputs-inf", lambda: _mutated(_P, u=_bin([0.0] * 5 + [-math.inf])), RejectReason.NON_FINITE),
+    (
+        "states-huge-and-nan",  # non-finite is checked before the magnitude
+        lambda: _mutated(_P, x=_bin([2e6] + [0.0] * 14 + [math.nan])),
+        RejectReason.NON_FINITE,
+    ),
+    (
+        "states-inf-inputs-huge",  # the states are checked before the inputs
+        lambda: _mutated(_P, x=_bin([math.inf] + [0.0] * 15), u=_bin([2e6] + [0.0] * 5)),
+        RejectReason.NON_FINITE,
+    ),
     ("time-nan", lambda: _mutated(_P, t=math.nan), RejectReason.NON_FINITE),
     ("solve-ms-inf", lambda: _mutated(_T, ms=math.inf), RejectReason.NON_FINITE),
     (
@@ -476,6 +660,11 @@ CASES: list[tuple[str, Callable[[], bytes], RejectReason]] = [
     ("epoch-inf", lambda: _mutated(_S, e=-math.inf), RejectReason.NON_FINITE),
     # MAGNITUDE
     ("states-huge", lambda: _mutated(_P, x=_bin([2e6] + [0.0] * 15)), RejectReason.MAGNITUDE),
+    (
+        "states-huge-inputs-nan",  # the states are checked before the inputs
+        lambda: _mutated(_P, x=_bin([-2e6] + [0.0] * 15), u=_bin([math.nan] + [0.0] * 5)),
+        RejectReason.MAGNITUDE,
+    ),
     (
         "inputs-huge",
         lambda: _mutated(_P, u=_bin([0.0] * 5 + [-1.0000001e6])),

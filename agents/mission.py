@@ -110,9 +110,11 @@ class _Schedule:
 
     ``table[n]`` is the target state of a vehicle at step ``n`` for one formation:
     ``(p0 + v * (n * dt) + slot, v)``, computed with the same operations in the same order as
-    the direct formula, so every slice is bit-identical to computing it for its ``k``. Tables
-    grow (by doubling) when a later step is asked for; a grown table replaces the old one in one
-    assignment, so a concurrent reader sees either (both hold the same values)."""
+    the direct formula, so every slice is bit-identical to computing it for its ``k``. A table
+    is a window of :data:`_MIN_ROWS` steps (or twice the horizon asked for) from the first step
+    asked for; a step beyond it computes the next window, which replaces the old one in one
+    assignment (a concurrent reader sees either; both hold the same values). Memory stays fixed
+    however long the run."""
 
     __slots__ = (
         "_dt",
@@ -136,7 +138,8 @@ class _Schedule:
         self._neighbours = neighbours
         self._vid = vid
         self._last: tuple[int, Formation] | None = None  # (k, formation commanded at k)
-        self._tables: dict[tuple[int, int], FloatArray] = {}  # (vid, id(formation)) -> (M, 4)
+        # (vid, id(formation)) -> (first step, (M, 4) targets of steps first..first+M-1)
+        self._tables: dict[tuple[int, int], tuple[int, FloatArray]] = {}
         self._offsets: dict[int, tuple[Formation, Mapping[int, FloatArray]]] = {}
 
     def __reduce__(self) -> tuple[type[_Schedule], tuple[Scenario, int, tuple[int, ...]]]:
@@ -157,11 +160,12 @@ class _Schedule:
         if lo < 0:  # before the run (not used by the nodes): the direct formula
             return _read_only(self._direct(f.offset(vid), lo, count))
         key = (vid, id(f))
-        table = self._tables.get(key)
-        if table is None or table.shape[0] < hi:
-            rows = max(self._MIN_ROWS, hi, 0 if table is None else 2 * table.shape[0])
-            table = self._tables[key] = _read_only(self._direct(f.offset(vid), 0, rows))
-        return table[lo:hi]
+        cached = self._tables.get(key)
+        if cached is None or lo < cached[0] or hi > cached[0] + cached[1].shape[0]:
+            rows = max(self._MIN_ROWS, 2 * count)
+            cached = self._tables[key] = (lo, _read_only(self._direct(f.offset(vid), lo, rows)))
+        first, table = cached
+        return table[lo - first : hi - first]
 
     def _direct(self, slot: tuple[float, float], first: int, count: int) -> FloatArray:
         """Target states at steps ``first..first+count-1`` for ``slot`` (the original formula:

@@ -28,6 +28,27 @@ failsafe QP (every row) such a row is relaxed at the executed step only: the row
 fresh plans stay hard there, and the softened later steps (penalised slack) drive the vehicle out
 of the tube. The status is then ``solved:retreat``. Problem 1, and Problem 3 whenever every row is
 reachable, are unchanged.
+
+**Safety under the rate limit** (Algorithm 2's Problem 3 and rate-limited failsafe QP; Problem 1
+and Algorithm 1 are the paper's and untouched). Under (19f) a plan can move by only ``mu`` per
+input per replan, so a row it gives up (slack) may never be recovered before it becomes the
+executed row. Three rules make "the previous plan keeps a row" carry over to every later step:
+
+* *Tubes for every neighbour that obeys 19f*, healthy ones included (:meth:`Controller._rated`):
+  a fresh plan is not what its sender will fly either, it replans by up to ``mu`` per input.
+* *Normals from the nearest point of each box* (:meth:`Controller._terms`): a row's value at
+  our previous plan is then its exact distance from the box, which the next step's (nested,
+  ``tests/agents/test_tube.py``) box can only increase.
+* *Hardened rows* (:meth:`Controller._harden`): every row the previous plan (the rate box's
+  centre) keeps is made hard, if it keeps every executed row: that plan is a feasible point,
+  so the QP is feasible by construction and never trades a row it can keep for formation cost.
+
+Every row keeps ``d_min + ROW_EPS`` (1 um, above the solver's accuracy). A faulty neighbour's
+plan made before its own detection (its ``r`` flag off, :attr:`HeldPlan.rate_limited`) bounds
+nothing of its replans since: its rows keep clear of the box of everything its input box lets
+it reach (:func:`agents.tube.free_reach`), not of the 19f tube -- the detection window of at
+most ``T_c`` + one step is covered by the bound, not assumed. (When the flag is not known,
+``None``, a faulty neighbour's plan is assumed to obey 19f, as before.)
 """
 
 from __future__ import annotations
@@ -52,7 +73,7 @@ from agents.qp import (
     QpWeights,
     SolverFault,
 )
-from agents.tube import Tube, latch_offset, lost_reach, support
+from agents.tube import Tube, free_reach, latch_offset, lost_reach, support
 from orchestrator.scenario import Algorithm
 
 FloatArray = npt.NDArray[np.float64]
@@ -91,6 +112,8 @@ class HeldPlan:
 
     step: int  # m
     states: FloatArray  # (H+1, 4)
+    rate_limited: bool | None = None  # the plan's ``r`` flag: its sender obeyed (19f) making it
+    # (None: not known; a reconfiguring vehicle then assumes it did, see ``Controller.step``)
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,9 +162,9 @@ class Controller:
     _solved_step: int | None = field(default=None, init=False)
     _solved_inputs: FloatArray | None = field(default=None, init=False)
     _rest: FloatArray | None = field(default=None, init=False)  # failsafe target position
-    _lost_cache: dict[int, tuple[int, FloatArray, FloatArray]] = field(
+    _lost_cache: dict[int, tuple[int, int | None, FloatArray, FloatArray]] = field(
         default_factory=dict, init=False
-    )  # neighbour -> (plan step, lo, hi) of its lost_reach
+    )  # neighbour -> (plan step, latch, lo, hi) of its reachable box (lost_reach / free_reach)
     failsafe_latched: bool = field(default=False, init=False)
     qp_failures: int = field(default=0, init=False)  # solves refused (any QP)
     last_qp: DrhcQp | None = field(default=None, init=False)  # the QP solved last (diagnostics)
@@ -208,19 +231,35 @@ class Controller:
         return result
 
     def _terms(
-        self, x: FloatArray, s: Situation, tube_set: frozenset[int], tails: tuple[int, ...]
+        self,
+        x: FloatArray,
+        s: Situation,
+        tube_set: frozenset[int],
+        tails: tuple[int, ...],
+        rated: frozenset[int] = frozenset(),
     ) -> list[NeighbourTerm]:
         """The QP's per-neighbour data: predictions aligned to our steps ``k+1..k+H`` (m, m/s),
         collision normals from our previous plan, tube margins (m) and, for the tail
-        neighbours, the tail's start and targets. One pass aligns every plan into a stacked
-        buffer, the normals of all neighbours are computed together."""
+        neighbours, the tail's start and targets. ``tube_set`` are the neighbours with a tube
+        (faulty or lost), ``rated`` the healthy ones whose plans obey (19f): they get the same
+        19f tube of their plan's age (no tail). One pass aligns every plan into a stacked
+        buffer, the normals of all neighbours are computed together.
+
+        **Normals** point from the nearest point of the neighbour's box (its prediction grown
+        by the tube's half-widths) to our previous plan, not from the box's centre: the row is
+        then the exact distance of our previous plan from the box (the best separating
+        direction), which a newer, nested box can only increase -- what keeps the previous
+        plan feasible for the next step's rows (see :func:`_harden`)."""
         c = self.config
         H, model = c.horizon, c.model
         if not c.neighbours:
             return []
         own_pos = self._own_previous(s.k, x)[:, :2]
         preds = np.empty((len(c.neighbours), H, NX))  # the terms' predictions (views of it)
-        held: list[tuple[HeldPlan, int, FloatArray | None] | None] = []  # plan, age, half
+        diffs = np.empty((len(c.neighbours), H, 2))  # own position minus the box's nearest point
+        # per neighbour: plan, age, half-widths of its box and the box centre's offset from
+        # the prediction (None: centred on it)
+        held: list[tuple[HeldPlan, int, FloatArray | None, FloatArray | None] | None] = []
         for i, j in enumerate(c.neighbours):
             plan = s.plans.get(j)
             if plan is None or not np.isfinite(plan.states).all():
@@ -230,17 +269,30 @@ class Controller:
             age = s.k - plan.step
             align(model, plan.states, age, H, out=preds[i])
             half: FloatArray | None = None
-            if j in s.lost and c.use_tube and c.lost_after is not None and j in tube_set:
+            shift: FloatArray | None = None
+            if c.use_tube and j in tube_set and j in s.lost and c.lost_after is not None:
                 centre, half = self._lost_box(j, plan, s.k)
                 preds[i, :, :2] = centre
-            held.append((plan, age, half))
+            elif c.use_tube and j in tube_set and plan.rate_limited is False:
+                # a faulty neighbour's plan made before its own detection: its replans since
+                # need not obey 19f (the detection window), only its input box bounds it
+                centre, half = self._reach_box(j, plan, s.k, None)
+                shift = centre - preds[i, :, :2]
+            elif c.use_tube and (j in tube_set or j in rated):
+                half = self._tube.over_horizon(age, lost=j in s.lost)
+            held.append((plan, age, half, shift))
+            np.subtract(own_pos, preds[i, :, :2], out=diffs[i])
+            if shift is not None:
+                diffs[i] -= shift
+            if half is not None:
+                _from_box(diffs[i], half)
         if all(h is not None for h in held):
-            normals = _normals(own_pos - preds[:, :, :2], x, preds)
+            normals = _normals(diffs, x, preds)
         else:  # some neighbour without a usable plan: only the others' normals
             normals = np.zeros((len(c.neighbours), H, 2))
             for i, h in enumerate(held):
                 if h is not None:
-                    normals[i] = _normals(own_pos - preds[i, :, :2], x, preds[i])
+                    normals[i] = _normals(diffs[i], x, preds[i])
         margins = np.zeros((len(c.neighbours), H))  # m; zero without a tube
         terms = []
         for i, j in enumerate(c.neighbours):
@@ -248,13 +300,13 @@ class Controller:
             if h is None:
                 terms.append(_inactive(H))
                 continue
-            plan, age, half = h
+            plan, age, half, shift = h
             if half is not None:
                 margins[i] = support(half, normals[i])
-            elif j in tube_set and c.use_tube:
-                margins[i] = support(self._tube.over_horizon(age, lost=j in s.lost), normals[i])
+            if shift is not None:  # the box is centred off the prediction: shift the row
+                margins[i] += np.einsum("ij,ij->i", normals[i], shift)
             term = NeighbourTerm(preds[i], s.offsets[j], normals[i], margins[i])
-            if i in tails:
+            if i in tails and shift is None:  # (no optimistic tail for a plan without 19f)
                 hp = plan.states.shape[0] - 1
                 term.tail_age = age if 1 <= age <= c.tail_length else 0
                 term.tail_start = plan.states[hp]
@@ -273,13 +325,32 @@ class Controller:
         ``k+1..k+H`` (:func:`agents.tube.lost_reach` from its plan's measured state)."""
         c = self.config
         assert c.lost_after is not None
+        return self._reach_box(j, plan, k, latch_offset(c.lost_after, c.model.dt))
+
+    def _reach_box(
+        self, j: int, plan: HeldPlan, k: int, latch: int | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Centre and half-widths (H, 2) of the box of every position neighbour ``j`` can
+        reach at our steps ``k+1..k+H`` from its plan's measured state, with any input until
+        ``latch`` steps after the plan and braking after (``None``: any input throughout, the
+        box of a plan whose sender did not obey 19f, see :func:`agents.tube.free_reach`)."""
+        c = self.config
         H, age = c.horizon, k - plan.step
         cached = self._lost_cache.get(j)
-        if cached is None or cached[0] != plan.step or cached[1].shape[0] < age + H + 1:
-            latch = latch_offset(c.lost_after, c.model.dt)
-            lo, hi = lost_reach(c.model, plan.states[0], latch, max(2 * (age + H), latch + 4 * H))
-            cached = self._lost_cache[j] = (plan.step, lo, hi)
-        lo, hi = cached[1][age + 1 : age + 1 + H], cached[2][age + 1 : age + 1 + H]
+        if (
+            cached is None
+            or cached[0] != plan.step
+            or cached[1] != latch
+            or cached[2].shape[0] < age + H + 1
+        ):
+            if latch is None:
+                lo, hi = free_reach(c.model, plan.states[0], 2 * (age + H))
+            else:
+                lo, hi = lost_reach(
+                    c.model, plan.states[0], latch, max(2 * (age + H), latch + 4 * H)
+                )
+            cached = self._lost_cache[j] = (plan.step, latch, lo, hi)
+        lo, hi = cached[2][age + 1 : age + 1 + H], cached[3][age + 1 : age + 1 + H]
         return (lo + hi) / 2.0, (hi - lo) / 2.0
 
     def _rate_box(self, k: int, rate_limited: bool) -> tuple[FloatArray, FloatArray]:
@@ -296,6 +367,61 @@ class Controller:
         u_lo[:n] = np.maximum(u_lo[:n], prev[:n] - c.mu)
         u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
         return u_lo, u_hi
+
+    def _rated(self, s: Situation, tube_set: frozenset[int], rate_limited: bool) -> frozenset[int]:
+        """The healthy neighbours that get the 19f tube of their plan's age: while we are
+        rate-limited, every neighbour outside ``tube_set`` whose plan says it obeyed (19f)
+        (or does not say: then it is assumed, the conservative choice of the two).
+
+        Why: a neighbour's plan of age ``a`` is not what it will fly even when it is fresh --
+        it replans at every step, by at most ``mu`` per input under (19f). Without a margin
+        for that, our previous plan (made against its previous plan) may violate this step's
+        executed row by the neighbour's change while the rate box leaves us ``mu`` at one input
+        to react: the QP is infeasible (the campaign's healthy-pair failures). With it, the
+        executed row also keeps ``d_min`` from where the neighbour can really be at ``k+1``."""
+        if not rate_limited or not self.config.use_tube:
+            return frozenset()
+        return frozenset(
+            j
+            for j, plan in s.plans.items()
+            if j not in tube_set and plan is not None and plan.rate_limited is not False
+        )
+
+    def _harden(self, x: FloatArray, k: int, terms: list[NeighbourTerm], d_min: float) -> None:
+        """Make hard every collision row our previous plan (the centre of the rate box, rolled
+        out from ``x`` and extended by braking) already satisfies, if it satisfies every
+        executed-step row (else nothing changes). That plan is then a feasible point of the
+        QP: the problem is feasible by construction, and the solution can no longer trade a
+        row it could keep for formation cost -- slack it would then carry, under the rate box,
+        into an executed row it can no longer reach (the campaign's failures). By induction
+        (nested tubes, normals from the boxes' nearest points, the rate box centred on the
+        previous plan) a plan that keeps a row keeps it at every later step, down to the
+        executed one. Rows against a faulty neighbour's predicted tail stay soft (they depend
+        on the tail's decision variables)."""
+        c = self.config
+        assert self._prev_inputs is not None and self._prev_step is not None
+        H = c.horizon
+        states, _, _ = shifted(c.model, x, self._prev_inputs, k - self._prev_step, H)
+        pos = states[1:, :2]
+        values: list[FloatArray | None] = []
+        for term in terms:
+            if not term.active:
+                values.append(None)
+                continue
+            rows = np.einsum("ij,ij->i", term.normals, pos - term.predicted[:, :2])
+            rows -= d_min + term.margins
+            if rows[0] < 0.0:
+                return  # the previous plan breaks an executed row: no certificate this step
+            values.append(rows)
+        for term, rows in zip(terms, values, strict=True):
+            if rows is None:
+                continue
+            hard = rows >= 0.0
+            hard[0] = True
+            a = term.tail_age
+            if term.tail_start is not None and 1 <= a <= c.tail_length:
+                hard[H - a :] = False  # on the tail
+            term.hard = hard
 
     def step(self, x: FloatArray, s: Situation) -> Decision:
         c = self.config
@@ -324,18 +450,21 @@ class Controller:
         tube_set = (s.faulty | s.lost) if reconfigure else frozenset()
         tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
         qp = self._qp(tails)
-        terms = self._terms(x, s, tube_set, tails)
         rate_limited = reconfigure and self._prev_inputs is not None
+        terms = self._terms(x, s, tube_set, tails, self._rated(s, tube_set, rate_limited))
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
+        d_min = c.d_min + ROW_EPS if reconfigure else c.d_min  # Problem 1 as the paper's
         retreat = reconfigure and _relax_unreachable_rows(
             model,
             x,
             u_lo[0],
             u_hi[0],
             [t for j, t in zip(c.neighbours, terms, strict=True) if j in tube_set],
-            c.d_min,
+            d_min,
         )
-        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, terms, c.d_min), s.k)
+        if rate_limited:
+            self._harden(x, s.k, terms, d_min)
+        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, terms, d_min), s.k)
         if result.ok:
             return self._commit(
                 s.k,
@@ -388,17 +517,24 @@ class Controller:
         target = np.zeros((H, NX))
         target[:, :2] = self._rest
         tube_set = (s.faulty | s.lost) if c.algorithm == Algorithm.RECONFIGURABLE else frozenset()
-        terms = self._terms(x, s, tube_set, ())
         # 19f protects the neighbours that may predict us from a stale plan: those faulty but
         # not lost (a lost one hears nothing), and all of them when our own fast channel failed
         rate_limited = bool(s.own_fault or (s.faulty - s.lost)) and self._prev_inputs is not None
+        # Algorithm 2's safety rules (tubes for rate-limited neighbours, hardened rows, the row
+        # epsilon) only there: Algorithm 1's failsafe stays what it was
+        reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
+        rated = self._rated(s, tube_set, rate_limited) if reconfigurable else frozenset()
+        terms = self._terms(x, s, tube_set, (), rated)
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
-        retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], terms, c.d_min)
+        d_min = c.d_min + ROW_EPS if reconfigurable else c.d_min
+        retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], terms, d_min)
+        if rate_limited and reconfigurable:
+            self._harden(x, s.k, terms, d_min)
         if self._failsafe_qp is None:
             w = c.weights
             weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
             self._failsafe_qp = DrhcQp(model, weights, QpStructure(H, len(c.neighbours)))
-        result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, terms, c.d_min), s.k)
+        result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, terms, d_min), s.k)
         latched = self.failsafe_latched
         if result.ok:
             return self._commit(
@@ -486,6 +622,8 @@ class Controller:
 
 
 _RETREAT_EPS = 1e-3  # m: how far inside the best reachable value a relaxed row is put
+ROW_EPS = 1e-6  # m added to d_min in every collision row: a row kept to the solver's accuracy
+# (about 1e-8 m here) then keeps d_min itself, not d_min minus a rounding error
 
 
 def _relax_unreachable_rows(
@@ -533,6 +671,15 @@ def _relax_unreachable_rows(
             term.margins = margins
             relaxed = True
     return relaxed
+
+
+def _from_box(diff: FloatArray, half: FloatArray) -> None:
+    """Turn ``diff`` (H, 2), our position minus a box centre, into our position minus the
+    box's nearest point (half-widths ``half`` (H, 2)), in place; rows where we are inside the
+    box (no nearest-point direction) keep the direction from the centre."""
+    outside = diff - np.clip(diff, -half, half)
+    ok = np.einsum("ij,ij->i", outside, outside) > 1e-12
+    diff[ok] = outside[ok]
 
 
 def _normals(diff: FloatArray, x: FloatArray, pred: FloatArray) -> FloatArray:

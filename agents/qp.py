@@ -22,7 +22,10 @@ Objective (eq. 5 / 11, steps of the horizon, the measured state ``x_0`` is data)
 Constraints: exact ZOH dynamics (equalities), the input box (tightened to the rate bound 19f by
 the caller in Problem 3), the velocity box, and per neighbour and step the linearized collision
 avoidance ``n^T (p_tau - pj_tau) >= d_min + margin_tau``, hard at ``tau = 1`` (the executed step)
-and softened by slack on later steps so the QP stays feasible.
+and softened by slack on later steps so the QP stays feasible. The caller may make later rows
+hard too (:attr:`NeighbourTerm.hard`: the slack's coefficient in that row is set to zero, the
+pattern is unchanged); the controller does so for the rows its previous plan already satisfies,
+which keeps the problem feasible by construction (see ``agents/controller.py``).
 
 The sparsity pattern is fixed per :class:`QpStructure`: ``setup()`` runs once, every later step
 only updates values (``update()``); rows or couplings not used at a step keep their place with
@@ -125,6 +128,7 @@ class NeighbourTerm:
     tail_age: int = 0  # for tail neighbours: plan age a; 1..L uses the tail, otherwise not
     tail_start: FloatArray | None = None  # (4,) last state of the stale plan
     tail_target: FloatArray | None = None  # (L, 4) the neighbour's target states on the tail
+    hard: npt.NDArray[np.bool_] | None = None  # (H,) rows without slack (tau = 1 always is)
 
 
 @dataclass(slots=True)
@@ -478,8 +482,10 @@ class DrhcQp:
         self._u_lower = self.x_l[self.iu : self.ix].reshape(H, NU)
         self._u_upper = self.x_u[self.iu : self.ix].reshape(H, NU)
         self._rows: list[tuple[FloatArray, FloatArray, _TailViews | None]] = []
+        self._g_slack: list[FloatArray] = []  # per neighbour: the slack's coefficients, tau >= 2
         for j in range(self.N):
             h_l = self.h_l[j * H : (j + 1) * H]  # the rows' lower bounds
+            self._g_slack.append(self._g_values[self._g_s[j]])
             g_p = self._g_values[self._g_p[j]].reshape(H, 2)  # n^T on p_tau
             tail: _TailViews | None = None
             if j in self._g_y:
@@ -526,6 +532,11 @@ class DrhcQp:
         S2 = self._S2
         for j, nb in enumerate(data.neighbours):
             h_l, g_p, tail = self._rows[j]
+            g_slack = self._g_slack[j]
+            if nb.active and nb.hard is not None:
+                np.logical_not(nb.hard[1:], out=g_slack, casting="unsafe")  # 0: hard, 1: soft
+            else:
+                g_slack[:] = 1.0
             if not nb.active:
                 g_p[:] = self._unit_normal
                 h_l[:] = x0[0] - _OFF

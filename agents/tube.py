@@ -17,7 +17,12 @@ The paper's constant ``d mu`` is this bound at the executed step. Collision avoi
 
 The tube is claimed for the neighbour's *true* position at the absolute steps ``m..m+H`` and
 beyond, provided the neighbour really obeyed (19f) on every replan after ``m``; see
-``tests/agents/test_tube.py`` for the property test of that claim.
+``tests/agents/test_tube.py`` for the property test of that claim, and of the nesting the
+controller's hardened rows rest on: after one replan under (19f), the newer plan grown by its
+(one step younger) tube lies inside the older plan grown by its tube (while ``(s - m) mu``
+stays below its cap ``full``). A plan made *without* (19f) -- a faulty neighbour's plan from
+before its own detection, flagged by its ``r`` field -- bounds nothing of its sender's later
+inputs: :func:`free_reach` is the box for it.
 
 **A lost neighbour** (silent on both channels) obeys no known rate bound, and a full-range tube
 around its stale plan grows without bound. It is bounded instead by the failsafe contract that
@@ -190,3 +195,15 @@ def lost_reach(
     hi = out[:, :2].copy()
     lo = -out[:, 2:]
     return lo, hi
+
+
+def free_reach(model: DiscreteModel, x_m: FloatArray, steps: int) -> tuple[FloatArray, FloatArray]:
+    """Per-axis bounds ``(lo, hi)`` (m), each ``(steps + 1, 2)``, on the position of a
+    neighbour at absolute steps ``m .. m + steps`` from its measured state ``x_m`` (4,) at
+    ``m`` when nothing is known of its inputs but its box (``|u| <= u_max``, ``|v| <= v_max``):
+    :func:`lost_reach` with a latch that never comes. The bound for a plan made without the
+    rate limit (19f): a faulty neighbour's plans from before its own detection, whose replans
+    since may have changed every later input (the detection window of at most ``T_c`` + one
+    step between a failure and its detection, after which its replans obey 19f -- but
+    relative to its own latest plan, which we do not hold yet)."""
+    return lost_reach(model, x_m, steps, steps)

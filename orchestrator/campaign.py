@@ -18,7 +18,9 @@ index, so ``campaign.json`` is byte-identical for the same scenario, seed and ru
 Per run and algorithm (all measured on the true states, like ``summary.json``): the minimum
 distance over all pairs (m), ``collision_free`` (no pair ever below ``safety.d_min``), the RMS
 formation error (m), the largest detection latency of the scripted faults (s) and the number
-of missed detections, false alarms (:func:`false_alarms`), QP failures and fallback steps.
+of missed detections, false alarms (:func:`false_alarms`), QP failures, fallback steps and
+retreat steps (a QP solved with an out-of-reach executed row relaxed, ``solved:retreat``: the
+step keeps d_min only as far as the input box allows).
 """
 
 from __future__ import annotations
@@ -325,6 +327,7 @@ def run_metrics(record: RunRecord) -> dict[str, Any]:
         "false_alarms": false_alarms(record.scenario, record.telemetry),
         "qp_failures": summary["qp_failures"],
         "fallback_steps": summary["fallback_steps"],
+        "retreat_steps": sum(1 for t in record.telemetry if t.qp_status.endswith(":retreat")),
     }
 
 
@@ -462,6 +465,7 @@ def _group(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             "runs_with_false_alarms": sum(1 for row in ok if row["false_alarms"] > 0),
             "qp_failures": sum(row["qp_failures"] for row in ok),
             "fallback_steps": sum(row["fallback_steps"] for row in ok),
+            "retreat_steps": sum(row.get("retreat_steps", 0) for row in ok),
         }
     return out
 

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.controller import Controller, HeldPlan, Problem, Situation
 from agents.dynamics import braking_input
@@ -148,8 +150,9 @@ def test_a_neighbour_of_a_lost_vehicle_latches_the_failsafe_qp(mission: Mission)
         d = ctl.step(x, situation(mission, k, plans, faulty=lost, lost=lost))
         assert d.problem == Problem.FAILSAFE and d.status == "solved", k
     assert np.hypot(*x[2:]) < 1e-2
-    # 2 is heard again (slow channel, age 5) but still in V_F (the detector's hysteresis)
-    heard = {2: hover_plan(mission, (10, 0), 65), 3: plans[3]}
+    # 2 is heard again (slow channel, age 5) but still in V_F (the detector's hysteresis);
+    # 3, healthy, is heard fresh as ever
+    heard = {2: hover_plan(mission, (10, 0), 65), 3: hover_plan(mission, (5, 8.66), 69)}
     x = mission.model.step(x, d.applied)
     d = ctl.step(x, situation(mission, 70, heard, faulty=lost))
     assert d.problem == Problem.FAILSAFE and d.latched and d.status == "solved"
@@ -256,3 +259,134 @@ def test_a_neighbour_without_a_plan_leaves_the_others_normals_unchanged(mission:
     assert not lone[0].active and lone[1].active
     np.testing.assert_array_equal(lone[1].normals, terms[1].normals)
     np.testing.assert_array_equal(lone[1].predicted, terms[1].predicted)
+
+
+def test_a_healthy_rate_limited_neighbour_gets_the_19f_tube_of_its_age(mission: Mission) -> None:
+    """While we reconfigure, a healthy neighbour's fresh plan is not what it will fly either:
+    it replans by up to mu per input (19f), which its tube covers; a plan that says it was
+    made without 19f gets none (the nominal Problem 1 assumption), nor does anyone in P1."""
+    from agents.tube import support
+
+    ctl = Controller(mission.controller)
+    x = mission.initial_state()
+    faulty = frozenset({2})
+    for flag in (True, None, False):
+        plans = {
+            2: hover_plan(mission, (10, 0), 3),
+            3: HeldPlan(9, hover_plan(mission, (5, 8.66), 9).states, rate_limited=flag),
+        }
+        s = situation(mission, 10, plans, faulty=faulty)
+        rated = ctl._rated(s, faulty, rate_limited=True)
+        terms = ctl._terms(x, s, faulty, (0,), rated)
+        if flag is False:
+            assert rated == frozenset() and not terms[1].margins.any()
+        else:
+            assert rated == {3}
+            want = support(ctl._tube.over_horizon(1), terms[1].normals)
+            np.testing.assert_allclose(terms[1].margins, want)
+            assert terms[1].tail_age == 0  # a tube, no tail: its plan is fresh
+    assert ctl._rated(s, frozenset(), rate_limited=False) == frozenset()
+
+
+def test_a_faulty_plan_made_without_19f_gets_the_reach_box_not_the_tube(mission: Mission) -> None:
+    """The detection window: a faulty neighbour's plan from before its own detection (its
+    ``r`` flag off) bounds nothing of its replans since; its rows keep d_min from the box of
+    everything its input box lets it reach from the plan's state (``agents.tube.free_reach``),
+    the prediction (and the formation cost) stays its plan, and it gets no optimistic tail."""
+    from agents.tube import free_reach, support
+
+    ctl = Controller(mission.controller)
+    x = mission.initial_state()
+    faulty = frozenset({2})
+    k, m = 10, 6
+    states = hover_plan(mission, (10, 0), m).states.copy()
+    states[:, 2] = -0.5  # drifting towards us
+    states[:, 0] += -0.5 * mission.dt * np.arange(states.shape[0])
+    margins = {}
+    for flag in (True, False):
+        plans = {2: HeldPlan(m, states, rate_limited=flag), 3: hover_plan(mission, (5, 8.66), 9)}
+        term = ctl._terms(x, situation(mission, k, plans, faulty=faulty), faulty, (0,))[0]
+        margins[flag] = term.margins.copy()
+        if flag is False:
+            H, age = mission.controller.horizon, k - m
+            lo, hi = free_reach(mission.model, states[0], age + H)
+            centre, half = (lo + hi)[age + 1 :] / 2, (hi - lo)[age + 1 :] / 2
+            n = term.normals
+            # the row's right-hand side: d_min from the nearest point of the reach box
+            rhs = np.einsum("ij,ij->i", n, term.predicted[:, :2]) + term.margins
+            np.testing.assert_allclose(rhs, np.einsum("ij,ij->i", n, centre) + support(half, n))
+            covered = states.shape[0] - age - 1  # the plan's own states (then extrapolated)
+            np.testing.assert_allclose(term.predicted[:covered], states[age + 1 :])
+            assert term.tail_age == 0
+        else:
+            assert term.tail_age == k - m
+    assert np.all(margins[False] > margins[True])
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    scale=st.floats(0.01, 3.0),
+)
+@settings(max_examples=80, deadline=None)
+def test_normals_from_the_nearest_point_of_a_box_give_its_exact_distance(
+    seed: int, scale: float
+) -> None:
+    """Our rows linearize at the nearest point of a neighbour's box: the row's value at our
+    previous plan is then the exact distance from that plan to the box, the largest value any
+    direction gives -- so a newer box nested in the old one cannot make a row our previous
+    plan kept fail (the induction of ``Controller._harden``)."""
+    from agents.controller import _from_box, _normals
+    from agents.tube import support
+
+    rng = np.random.default_rng(seed)
+    H = 6
+    centre = rng.normal(size=(H, 2)) * 3.0
+    half = rng.uniform(0.0, scale, size=(H, 2))
+    own = centre + rng.normal(size=(H, 2)) * 4.0
+    own = np.where(np.abs(own - centre) <= half, centre + 1.5 * half + 0.01, own)  # outside
+    diff = own - centre
+    _from_box(diff, half)
+    n = _normals(diff, np.zeros(4), np.hstack([centre, np.zeros((H, 2))]))
+    value = np.einsum("ij,ij->i", n, own - centre) - support(half, n)
+    nearest = np.clip(own, centre - half, centre + half)
+    np.testing.assert_allclose(value, np.linalg.norm(own - nearest, axis=1), atol=1e-9)
+    for _ in range(20):  # no other unit direction separates better
+        angle = rng.uniform(0, 2 * np.pi, H)
+        other = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        other_value = np.einsum("ij,ij->i", other, own - centre) - support(half, other)
+        assert np.all(other_value <= value + 1e-9)
+
+
+def test_rows_the_previous_plan_keeps_are_hard_and_stay_kept(mission: Mission) -> None:
+    """While rate-limited, every row the previous plan (the rate box's centre) keeps is made
+    hard, so the solution never trades it for formation cost; steps later the plan still
+    keeps every hard row (the certificate carries over)."""
+    ctl = Controller(mission.controller)
+    x = mission.initial_state()
+    x[2:] = [1.0, 0.0]
+    faulty = frozenset({2})
+    seen_hard = 0
+    for k in range(1, 25):
+        plans = {
+            2: HeldPlan(max(0, k - 4), hover_plan(mission, (10.0, 0), 0).states, True),
+            3: HeldPlan(k - 1, hover_plan(mission, (5, 8.66), 0).states, True),
+        }
+        s = situation(mission, k, plans, faulty=faulty if k > 1 else frozenset())
+        d = ctl.step(x, s)
+        assert d.status == "solved", k
+        qp, res = ctl.last_qp, ctl.last_result
+        assert qp is not None and res is not None
+        if k > 1:
+            assert d.problem == Problem.P3
+            # the hard rows carry no slack in the solution
+            z = qp.solver.result.x
+            H = qp.H
+            for j in range(qp.N):
+                hard = np.flatnonzero(qp._g_values[qp._g_s[j]] == 0.0) + 2  # taus
+                seen_hard += hard.size
+                for tau in hard:
+                    p = z[qp.x_index(tau) : qp.x_index(tau) + 2]
+                    g = qp._g_values[qp._g_p[j]].reshape(H, 2)[tau - 1]
+                    assert g @ p >= qp.h_l[j * H + tau - 1] - 1e-6, (k, j, tau)
+        x = mission.model.step(x, d.applied)
+    assert seen_hard > 0

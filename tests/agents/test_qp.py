@@ -121,6 +121,34 @@ def test_executed_step_collision_is_hard_and_later_steps_are_soft() -> None:
     assert result.max_slack > 0.0  # the far steps could not all keep d_min: slack, not failure
 
 
+def test_rows_made_hard_carry_no_slack() -> None:
+    """``NeighbourTerm.hard``: a row the caller makes hard is kept exactly, where the soft row
+    trades d_min for cost (cheap slack, a formation pulling us into the neighbour)."""
+    H = 10
+    cheap = QpWeights(Q, R, WEIGHTS.P, WEIGHTS.S, 10.0, 1.0)
+    x0 = np.array([0.0, 0.0, 1.0, 0.0])
+    pred = np.tile([5.0, 0.0, 0.0, 0.0], (H, 1))
+    normals = np.tile([-1.0, 0.0], (H, 1))
+    gaps = {}
+    for name, hard in (("soft", None), ("hard", np.ones(H, dtype=bool))):
+        qp = DrhcQp(MODEL, cheap, QpStructure(H, 1))
+        term = NeighbourTerm(pred, np.array([-3.0, 0, 0, 0]), normals, np.zeros(H), hard=hard)
+        box = np.full((H, 2), 3.0)
+        data = QpData(x0, np.tile([3.0, 0, 0, 0], (H, 1)), -box, box, [term], 4.0)
+        qp.update(data)
+        result = qp.solve(x0)
+        assert result.ok
+        gaps[name] = pred[:, 0] - result.states[1:, 0]
+        if hard is not None:
+            # the same problem object, soft again: the slack's coefficients are rewritten
+            term.hard = None
+            qp.update(data)
+            again = qp.solve(x0)
+            np.testing.assert_allclose(pred[:, 0] - again.states[1:, 0], gaps["soft"], atol=1e-6)
+    assert gaps["soft"][0] >= 4.0 - 1e-6 and gaps["soft"].min() < 3.9  # slack on later steps
+    assert gaps["hard"].min() >= 4.0 - 1e-6
+
+
 def test_infeasible_executed_step_is_never_reported_ok() -> None:
     H = 8
     qp = DrhcQp(MODEL, WEIGHTS, QpStructure(H, 2))
@@ -189,7 +217,8 @@ def _documented_rows(qp: DrhcQp, data: QpData, z: np.ndarray) -> np.ndarray:
         a = nb.tail_age if slot is not None and nb.active and 1 <= nb.tail_age <= L else 0
         for tau in range(1, H + 1):
             p = z[qp.x_index(tau) : qp.x_index(tau) + 2]
-            s = z[qp.slack_index(j, tau)] if tau >= 2 else 0.0
+            soft = tau >= 2 and (nb.hard is None or not nb.active or not nb.hard[tau - 1])
+            s = z[qp.slack_index(j, tau)] if soft else 0.0
             if not nb.active:
                 out.append(p[0] + s - (data.x0[0] - 1e3))
                 continue
@@ -215,6 +244,8 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
         data = random_data(rng, structure, bool(rng.integers(2)))
         for nb in data.neighbours:
             nb.active = bool(rng.random() > 0.25)
+            if rng.random() > 0.5:  # some rows made hard (no slack), in any pattern
+                nb.hard = rng.random(structure.horizon) > 0.5
         qp.update(data)
         m = qp.matrices()
         P, c, A, b, G = m["P"], m["c"], m["A"], m["b"], m["G"]

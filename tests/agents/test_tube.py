@@ -9,7 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.dynamics import discretize
-from agents.tube import Tube, half_widths, input_deviation_bounds, position_response, support
+from agents.tube import (
+    Tube,
+    free_reach,
+    half_widths,
+    input_deviation_bounds,
+    position_response,
+    support,
+)
 
 
 def chain_of_plans(
@@ -96,3 +103,80 @@ def test_tube_is_cached_and_read_only() -> None:
     a = tube.over_horizon(5)
     assert tube.over_horizon(5) is a
     assert not a.flags.writeable
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    damping=st.floats(0.0, 2.0),
+    H=st.integers(3, 20),
+    age=st.integers(0, 10),
+    mu=st.floats(0.05, 1.0),
+)
+@settings(max_examples=60, deadline=None)
+def test_a_newer_plan_and_its_tube_lie_inside_the_older_plans_tube(
+    seed: int, damping: float, H: int, age: int, mu: float
+) -> None:
+    """The nesting the controller's hardened rows rest on (``Controller._harden``): when the
+    neighbour replans once under (19f), the newer plan's prediction grown by its tube (one
+    step younger) stays inside the older plan's prediction grown by its tube, at every
+    absolute step both plans cover. A row our plan keeps against the older box it therefore
+    keeps against the newer one. (While ``(s - m) mu`` stays below its cap, the full range
+    ``2 u_max``: the capped bound is still valid but no longer nested; with the scenarios'
+    mu = 0.3 and u_max = 3 that is 20 steps after the plan, beyond every executed step.)"""
+    rng = np.random.default_rng(seed)
+    model = discretize(damping, 0.1, 2.0, 50.0)
+    mu = min(mu, 2.0 * model.u_max / (H + 1))  # below the cap
+    old = rng.uniform(-model.u_max, model.u_max, size=(H, 2))  # plan m (absolute steps m..)
+    x_m = np.concatenate([rng.uniform(-10, 10, 2), rng.uniform(-2, 2, 2)])
+    # plan m + 1: from the state plan m predicts (its first input was applied), every later
+    # input moved by at most mu, one new input at the end
+    moves = rng.choice([-1.0, 1.0, 0.0, rng.uniform(-1, 1)], size=(H - 1, 2)) * mu
+    new = np.vstack([old[1:] + moves, rng.uniform(-model.u_max, model.u_max, size=(1, 2))])
+    p_old = model.rollout(x_m, old)[:, :2]  # absolute steps m .. m+H
+    p_new = model.rollout(model.step(x_m, old[0]), new)[:, :2]  # m+1 .. m+H+1
+    g = position_response(model, 2 * H + 4)
+    full = np.full(2, 2.0 * model.u_max)
+    h_old = half_widths(g, input_deviation_bounds(H, H, np.full(2, mu), full))  # m .. m+H
+    h_new = half_widths(g, input_deviation_bounds(H, H, np.full(2, mu), full))  # m+1 ..
+    # absolute steps m+1 .. m+H: index n - m in the old arrays, n - m - 1 in the new ones
+    grown = np.abs(p_new[:H] - p_old[1:]) + h_new[:H]
+    assert np.all(grown <= h_old[1:] + 1e-9)
+    # and so at every age: the tube our rows use is the same function of the plan's step
+    tube = Tube(model, H, np.full(2, mu))
+    n = min(H - age - 1, H)
+    if n > 0:
+        np.testing.assert_allclose(tube.over_horizon(age + 1)[:n], h_old[age + 2 : age + 2 + n])
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    damping=st.floats(0.0, 2.0),
+    steps=st.integers(1, 40),
+    v_max=st.floats(0.5, 8.0),
+)
+@settings(max_examples=60, deadline=None)
+def test_free_reach_holds_every_admissible_input_sequence(
+    seed: int, damping: float, steps: int, v_max: float
+) -> None:
+    """A plan made without the rate limit (19f) bounds nothing of its sender's later inputs:
+    its box is every position the box of inputs and velocities lets the neighbour reach from
+    the plan's measured state. Random, extreme and bang-bang sequences never leave it."""
+    rng = np.random.default_rng(seed)
+    model = discretize(damping, 0.1, 3.0, v_max)
+    x = np.concatenate([rng.uniform(-10, 10, 2), rng.uniform(-v_max, v_max, 2)])
+    lo, hi = free_reach(model, x, steps)
+    a_vv, b_v = float(model.A[2, 2]), float(model.B[2, 0])
+    kind = rng.integers(3)
+    for n in range(steps):
+        if kind == 0:
+            u = rng.uniform(-model.u_max, model.u_max, 2)
+        elif kind == 1:
+            u = rng.choice([-model.u_max, model.u_max], 2)
+        else:
+            u = np.full(2, model.u_max if n < steps // 2 else -model.u_max)
+        # the controller's velocity box: the input is clipped to keep |v| <= v_max
+        v_lo = (-v_max - a_vv * x[2:]) / b_v
+        v_hi = (v_max - a_vv * x[2:]) / b_v
+        u = np.clip(u, np.minimum(v_lo, v_hi), np.maximum(v_lo, v_hi))
+        x = model.step(x, np.clip(u, -model.u_max, model.u_max))
+        assert np.all(x[:2] >= lo[n + 1] - 1e-9) and np.all(x[:2] <= hi[n + 1] + 1e-9)

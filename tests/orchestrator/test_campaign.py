@@ -365,6 +365,7 @@ def test_six_run_campaign_is_deterministic_and_prints_the_table(
                 "detection_latency_max",
                 "false_alarms",
                 "fallback_steps",
+                "retreat_steps",
             }
             assert m["collision_free"] == (m["min_distance"] >= sc.safety.d_min)
     summary = report["summary"]

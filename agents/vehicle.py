@@ -178,16 +178,21 @@ class VehicleNode:
         return max(self._k, math.floor(now / self.mission.dt + 1e-6))
 
     def _seq_jumps_ahead(self, sender: int, msg: PlanMsg) -> bool:
-        """A sender publishes one plan per step it runs, so within a boot ``seq - step`` never
-        increases (a stall skips steps, not seqs). A plan breaking that carries a seq no real
-        plan of this boot has: accepting it would make every later real plan look old."""
+        """A sender publishes at most one plan per step it runs, so within a boot ``seq`` and
+        ``step`` both grow, and ``seq - step`` never increases (a late or stalled step skips a
+        step, not a seq). Against a held plan of the same boot, a plan of a later (or the same)
+        step must not have a larger ``seq - step``; a plan of an earlier step (an older plan
+        arriving late, e.g. on the slow channel) must have a smaller ``seq``. A plan breaking
+        that carries a seq no real plan of this boot has: accepting it would make every later
+        real plan look old."""
         for ch in Channel:
             held = self._plans.get((sender, ch))
-            if (
-                held is not None
-                and held.boot == msg.boot
-                and (msg.seq - msg.step > held.seq - held.step)
-            ):
+            if held is None or held.boot != msg.boot:
+                continue
+            if msg.step >= held.step:
+                if msg.seq - msg.step > held.seq - held.step:
+                    return True
+            elif msg.seq >= held.seq:
                 return True
         return False
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import pickle
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -232,3 +233,24 @@ def test_freshest_prefers_the_fast_channel_on_a_tie() -> None:
     assert held is not None and held.step == 29 and held.states is fast.states
     assert node._freshest(2, 29) is None
     assert node._freshest(3, 30) is None
+
+
+def test_an_older_slow_plan_from_before_a_skipped_step_is_not_a_forgery() -> None:
+    """The sender skipped a step (a late control loop) after step 15: its fast plan of step 20
+    carries seq 19. Its slow plan of step 15, seq 15, arrives five steps late: older, with a
+    larger ``seq - step`` than the held fast plan, as every honest older plan has. Accepted
+    (it used to be rejected as FUTURE, once per late step: a CI flake)."""
+    node = node_at(20)
+    fast = replace(plan(20, 19, 20 * DT), seq=19)
+    assert node.on_plan(Channel.FAST, 2, fast, 20 * DT + 0.01)
+    slow = replace(plan(15, 15, 15 * DT), seq=15)
+    assert node.on_plan(Channel.SLOW, 2, slow, 20 * DT + 0.02)
+    assert node.rejected.total() == 0
+
+
+def test_an_older_step_with_a_newer_seq_is_a_forgery() -> None:
+    node = node_at(20)
+    assert node.on_plan(Channel.FAST, 2, replace(plan(20, 19, 20 * DT), seq=19), 20 * DT + 0.01)
+    forged = replace(plan(15, 15, 15 * DT), seq=2**40)
+    assert not node.on_plan(Channel.SLOW, 2, forged, 20 * DT + 0.02)
+    assert node.rejected == {"future": 1}

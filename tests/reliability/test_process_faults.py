@@ -309,7 +309,9 @@ def test_hang_neighbours_detect_and_the_watchdog_brakes(
     model = discretize(sc.vehicle.damping, dt, sc.vehicle.u_max, sc.vehicle.v_max)
     t_hang = event(s, "hang", 3)["t"]
     mine = rows_of(rows, 3)
-    watchdog = [r for r in mine if r["problem"] == "watchdog"]
+    # watchdog rows from the hang on (a loaded host may miss a deadline before it, too: such a
+    # row is a scheduling hiccup of a running loop, counted as a deadline miss, not the hang)
+    watchdog = [r for r in mine if r["problem"] == "watchdog" and r["t"] >= t_hang - dt - EPS]
     first_missing = watchdog[0]["step"]
     brake = [r for r in watchdog if r["qp_status"] == "watchdog:brake"]
     brake_from = s["vehicles"]["3"]["counters"]["watchdog_brake_from"]

@@ -945,21 +945,27 @@ _DEGRADE_KEYS = ("latency", "loss", "duplicate", "reorder")
 """Keys of a ``[[faults]]`` entry that only a ``degrade`` action takes."""
 
 
+def _fault_time_and_vehicle(t: _Table, timing: Timing, ids: set[int]) -> tuple[float, int]:
+    """A fault event's ``at`` (s, within the run) and ``vehicle`` (a defined id)."""
+    at = _float(t["at"], t.p("at"))
+    if not 0.0 <= at <= timing.duration:
+        _fail(
+            t.p("at"),
+            f"must be in [0, timing.duration = {_fmt(timing.duration)}] (got {t['at']!r})",
+        )
+    vid = _int(t["vehicle"], t.p("vehicle"))
+    if vid not in ids:
+        _fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+    return at, vid
+
+
 def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, ...]:
     events: list[FaultEvent] = []
     for index, entry in enumerate(_array_of_tables(raw, "faults")):
         if _process_action(entry, f"faults[{index}]") is not None:
             continue  # a process fault: _parse_process_faults
         t = _Table(entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), _DEGRADE_KEYS)
-        at = _float(t["at"], t.p("at"))
-        if not 0.0 <= at <= timing.duration:
-            _fail(
-                t.p("at"),
-                f"must be in [0, timing.duration = {_fmt(timing.duration)}] (got {t['at']!r})",
-            )
-        vid = _int(t["vehicle"], t.p("vehicle"))
-        if vid not in ids:
-            _fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+        at, vid = _fault_time_and_vehicle(t, timing, ids)
         channel = _enum(t["channel"], t.p("channel"), Channel)
         action = _enum(t["action"], t.p("action"), FaultAction)
         if action is not FaultAction.DEGRADE:
@@ -1034,15 +1040,7 @@ def _parse_process_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[Proc
                 f'not allowed with action = "{action}" (a process fault has no channel)',
             )
         t = _Table(entry, path, ("at", "vehicle", "action"))
-        at = _float(t["at"], t.p("at"))
-        if not 0.0 <= at <= timing.duration:
-            _fail(
-                t.p("at"),
-                f"must be in [0, timing.duration = {_fmt(timing.duration)}] (got {t['at']!r})",
-            )
-        vid = _int(t["vehicle"], t.p("vehicle"))
-        if vid not in ids:
-            _fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+        at, vid = _fault_time_and_vehicle(t, timing, ids)
         found.append((index, ProcessFault(at=at, vehicle=vid, action=action)))
     found.sort(key=lambda item: item[1].at)
     state = dict.fromkeys(ids, "alive")

@@ -61,17 +61,18 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
-from agents.dynamics import NX, DiscreteModel, braking_input
+from agents.dynamics import NX, DiscreteModel, Prediction, braking_input
 from agents.plans import align, braking_rollout, shifted
 from agents.qp import (
     DrhcQp,
     FaultKind,
-    NeighbourTerm,
+    Neighbours,
     QpData,
     QpResult,
     QpStructure,
     QpWeights,
     SolverFault,
+    Tail,
 )
 from agents.tube import Tube, free_reach, latch_offset, lost_reach, support
 from orchestrator.scenario import Algorithm
@@ -174,6 +175,9 @@ class Controller:
     _by_tails: dict[tuple[int, ...], DrhcQp] = field(default_factory=dict, init=False)
     _everyone: frozenset[int] = field(init=False)
     _full_box: tuple[FloatArray, FloatArray] = field(init=False)  # (H, 2) each, read-only
+    _prediction: Prediction = field(init=False)  # the model over the horizon (rollouts)
+    _offsets_of: Mapping[int, FloatArray] | None = field(default=None, init=False)
+    _offsets_stacked: FloatArray = field(init=False)  # (N, 4) of ``_offsets_of``
 
     def __post_init__(self) -> None:
         c = self.config
@@ -184,6 +188,7 @@ class Controller:
         lo.setflags(write=False)
         hi.setflags(write=False)
         self._full_box = (lo, hi)
+        self._prediction = Prediction.of(c.model, c.horizon)
 
     def _qp(self, tails: tuple[int, ...]) -> DrhcQp:
         """The QP of this tail set (one fixed structure each, built on first use)."""
@@ -237,8 +242,8 @@ class Controller:
         tube_set: frozenset[int],
         tails: tuple[int, ...],
         rated: frozenset[int] = frozenset(),
-    ) -> list[NeighbourTerm]:
-        """The QP's per-neighbour data: predictions aligned to our steps ``k+1..k+H`` (m, m/s),
+    ) -> Neighbours:
+        """The QP's per-neighbour data, stacked: predictions aligned to our steps ``k+1..k+H`` (m, m/s),
         collision normals from our previous plan, tube margins (m) and, for the tail
         neighbours, the tail's start and targets. ``tube_set`` are the neighbours with a tube
         (faulty or lost), ``rated`` the healthy ones whose plans obey (19f): they get the same
@@ -253,13 +258,14 @@ class Controller:
         c = self.config
         H, model = c.horizon, c.model
         if not c.neighbours:
-            return []
+            return Neighbours.of([], H)
         own_pos = self._own_previous(s.k, x)[:, :2]
-        preds = np.empty((len(c.neighbours), H, NX))  # the terms' predictions (views of it)
-        diffs = np.empty((len(c.neighbours), H, 2))  # own position minus the box's nearest point
-        # per neighbour: plan, age, half-widths of its box and the box centre's offset from
-        # the prediction (None: centred on it)
-        held: list[tuple[HeldPlan, int, FloatArray | None, FloatArray | None] | None] = []
+        n = len(c.neighbours)
+        preds = np.zeros((n, H, NX))  # the terms' predictions (views of it)
+        halves = np.zeros((n, H, 2))  # m, half-widths of each box (zero: no tube, the point)
+        # per neighbour: plan, age and the box centre's offset from the prediction (None:
+        # centred on it)
+        held: list[tuple[HeldPlan, int, FloatArray | None] | None] = []
         for i, j in enumerate(c.neighbours):
             plan = s.plans.get(j)
             if plan is None or not np.isfinite(plan.states).all():
@@ -268,57 +274,62 @@ class Controller:
                 continue
             age = s.k - plan.step
             align(model, plan.states, age, H, out=preds[i])
-            half: FloatArray | None = None
             shift: FloatArray | None = None
             if c.use_tube and j in tube_set and j in s.lost and c.lost_after is not None:
-                centre, half = self._lost_box(j, plan, s.k)
+                centre, halves[i] = self._lost_box(j, plan, s.k)
                 preds[i, :, :2] = centre
             elif c.use_tube and j in tube_set and plan.rate_limited is False:
                 # a faulty neighbour's plan made before its own detection: its replans since
                 # need not obey 19f (the detection window), only its input box bounds it
-                centre, half = self._reach_box(j, plan, s.k, None)
+                centre, halves[i] = self._reach_box(j, plan, s.k, None)
                 shift = centre - preds[i, :, :2]
             elif c.use_tube and (j in tube_set or j in rated):
-                half = self._tube.over_horizon(age, lost=j in s.lost)
-            held.append((plan, age, half, shift))
-            np.subtract(own_pos, preds[i, :, :2], out=diffs[i])
-            if shift is not None:
-                diffs[i] -= shift
-            if half is not None:
-                _from_box(diffs[i], half)
+                halves[i] = self._tube.over_horizon(age, lost=j in s.lost)
+            held.append((plan, age, shift))
+        diffs = own_pos - preds[:, :, :2]  # own position minus the box's nearest point (below)
+        for i, h in enumerate(held):
+            if h is not None and h[2] is not None:
+                diffs[i] -= h[2]
+        if tube_set or rated:
+            _from_box(diffs, halves)  # (a zero half-width leaves a row as it is)
         if all(h is not None for h in held):
             normals = _normals(diffs, x, preds)
         else:  # some neighbour without a usable plan: only the others' normals
-            normals = np.zeros((len(c.neighbours), H, 2))
+            normals = np.zeros((n, H, 2))
             for i, h in enumerate(held):
                 if h is not None:
                     normals[i] = _normals(diffs[i], x, preds[i])
-        margins = np.zeros((len(c.neighbours), H))  # m; zero without a tube
-        terms = []
-        for i, j in enumerate(c.neighbours):
-            h = held[i]
+        # m added to d_min: the boxes' support (zero without a tube)
+        margins = support(halves, normals) if tube_set or rated else np.zeros((n, H))
+        active = np.array([h is not None for h in held], dtype=bool)
+        tail_of: dict[int, Tail] = {}
+        for i, h in enumerate(held):
             if h is None:
-                terms.append(_inactive(H))
                 continue
-            plan, age, half, shift = h
-            if half is not None:
-                margins[i] = support(half, normals[i])
+            plan, age, shift = h
             if shift is not None:  # the box is centred off the prediction: shift the row
                 margins[i] += np.einsum("ij,ij->i", normals[i], shift)
-            term = NeighbourTerm(preds[i], s.offsets[j], normals[i], margins[i])
-            if i in tails and shift is None:  # (no optimistic tail for a plan without 19f)
-                hp = plan.states.shape[0] - 1
-                term.tail_age = age if 1 <= age <= c.tail_length else 0
-                term.tail_start = plan.states[hp]
-                nt = s.neighbour_targets[j]
+            elif i in tails:  # (no optimistic tail for a plan without 19f)
+                nt = s.neighbour_targets[c.neighbours[i]]
                 first = H - age  # our step index (0-based from k+1) where the tail begins, minus 1
                 start = max(0, first)
                 tt = nt[start : start + c.tail_length]
                 if tt.shape[0] < c.tail_length:
                     tt = np.vstack([tt, np.repeat(nt[-1:], c.tail_length - tt.shape[0], axis=0)])
-                term.tail_target = tt
-            terms.append(term)
-        return terms
+                a = age if 1 <= age <= c.tail_length else 0
+                tail_of[i] = Tail(a, plan.states[-1], tt)
+        hard = np.zeros((n, H), dtype=bool)
+        return Neighbours(preds, self._offsets(s), normals, margins, active, hard, tail_of)
+
+    def _offsets(self, s: Situation) -> FloatArray:
+        """The formation offsets of the neighbours, stacked (N, 4), read-only: rebuilt only
+        when the situation brings another offsets mapping (the mission shares one per
+        formation, read-only, so the same mapping means the same offsets)."""
+        if s.offsets is not self._offsets_of:
+            stacked = np.array([s.offsets[j] for j in self.config.neighbours])
+            stacked.setflags(write=False)
+            self._offsets_of, self._offsets_stacked = s.offsets, stacked
+        return self._offsets_stacked
 
     def _lost_box(self, j: int, plan: HeldPlan, k: int) -> tuple[FloatArray, FloatArray]:
         """Centre and half-widths (H, 2) of a lost neighbour's reachable box at our steps
@@ -387,7 +398,7 @@ class Controller:
             if j not in tube_set and plan is not None and plan.rate_limited is not False
         )
 
-    def _harden(self, x: FloatArray, k: int, terms: list[NeighbourTerm], d_min: float) -> None:
+    def _harden(self, x: FloatArray, k: int, nbs: Neighbours, d_min: float) -> None:
         """Make hard every collision row our previous plan (the centre of the rate box, rolled
         out from ``x`` and extended by braking) already satisfies, if it satisfies every
         executed-step row (else nothing changes). That plan is then a feasible point of the
@@ -397,31 +408,23 @@ class Controller:
         (nested tubes, normals from the boxes' nearest points, the rate box centred on the
         previous plan) a plan that keeps a row keeps it at every later step, down to the
         executed one. Rows against a faulty neighbour's predicted tail stay soft (they depend
-        on the tail's decision variables)."""
+        on the tail's decision variables). Writes ``nbs.hard``."""
         c = self.config
         assert self._prev_inputs is not None and self._prev_step is not None
         H = c.horizon
-        states, _, _ = shifted(c.model, x, self._prev_inputs, k - self._prev_step, H)
-        pos = states[1:, :2]
-        values: list[FloatArray | None] = []
-        for term in terms:
-            if not term.active:
-                values.append(None)
-                continue
-            rows = np.einsum("ij,ij->i", term.normals, pos - term.predicted[:, :2])
-            rows -= d_min + term.margins
-            if rows[0] < 0.0:
-                return  # the previous plan breaks an executed row: no certificate this step
-            values.append(rows)
-        for term, rows in zip(terms, values, strict=True):
-            if rows is None:
-                continue
-            hard = rows >= 0.0
-            hard[0] = True
-            a = term.tail_age
-            if term.tail_start is not None and 1 <= a <= c.tail_length:
-                hard[H - a :] = False  # on the tail
-            term.hard = hard
+        states, _, _ = shifted(
+            c.model, x, self._prev_inputs, k - self._prev_step, H, self._prediction
+        )
+        rows = np.einsum("nhk,nhk->nh", nbs.normals, states[None, 1:, :2] - nbs.predicted[:, :, :2])
+        rows -= nbs.margins
+        rows -= d_min
+        if (rows[nbs.active, 0] < 0.0).any():
+            return  # the previous plan breaks an executed row: no certificate this step
+        hard = np.greater_equal(rows, 0.0, out=nbs.hard)
+        hard[:, 0] = True
+        for i, tail in nbs.tails.items():
+            if 1 <= tail.age <= c.tail_length:
+                hard[i, H - tail.age :] = False  # on the tail
 
     def step(self, x: FloatArray, s: Situation) -> Decision:
         c = self.config
@@ -451,7 +454,7 @@ class Controller:
         tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
         qp = self._qp(tails)
         rate_limited = reconfigure and self._prev_inputs is not None
-        terms = self._terms(x, s, tube_set, tails, self._rated(s, tube_set, rate_limited))
+        nbs = self._terms(x, s, tube_set, tails, self._rated(s, tube_set, rate_limited))
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
         d_min = c.d_min + ROW_EPS if reconfigure else c.d_min  # Problem 1 as the paper's
         retreat = reconfigure and _relax_unreachable_rows(
@@ -459,12 +462,13 @@ class Controller:
             x,
             u_lo[0],
             u_hi[0],
-            [t for j, t in zip(c.neighbours, terms, strict=True) if j in tube_set],
+            nbs,
+            [i for i, j in enumerate(c.neighbours) if j in tube_set],
             d_min,
         )
         if rate_limited:
-            self._harden(x, s.k, terms, d_min)
-        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, terms, d_min), s.k)
+            self._harden(x, s.k, nbs, d_min)
+        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, nbs, d_min), s.k)
         if result.ok:
             return self._commit(
                 s.k,
@@ -524,17 +528,18 @@ class Controller:
         # epsilon) only there: Algorithm 1's failsafe stays what it was
         reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
         rated = self._rated(s, tube_set, rate_limited) if reconfigurable else frozenset()
-        terms = self._terms(x, s, tube_set, (), rated)
+        nbs = self._terms(x, s, tube_set, (), rated)
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
         d_min = c.d_min + ROW_EPS if reconfigurable else c.d_min
-        retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], terms, d_min)
+        every = list(range(len(c.neighbours)))
+        retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], nbs, every, d_min)
         if rate_limited and reconfigurable:
-            self._harden(x, s.k, terms, d_min)
+            self._harden(x, s.k, nbs, d_min)
         if self._failsafe_qp is None:
             w = c.weights
             weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
             self._failsafe_qp = DrhcQp(model, weights, QpStructure(H, len(c.neighbours)))
-        result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, terms, d_min), s.k)
+        result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, nbs, d_min), s.k)
         latched = self.failsafe_latched
         if result.ok:
             return self._commit(
@@ -631,15 +636,16 @@ def _relax_unreachable_rows(
     x: FloatArray,
     u_lo: FloatArray,
     u_hi: FloatArray,
-    terms: list[NeighbourTerm],
+    nbs: Neighbours,
+    which: list[int],
     d_min: float,
 ) -> bool:
     """In the failsafe QP, an executed-step collision row that no admissible input can satisfy
     (we are already inside a neighbour's tube grown by d_min, e.g. a lost neighbour's worst-case
     box) is relaxed to the best any input can do: the QP then retreats from the tube at full
     authority instead of failing and braking blindly. ``u_lo``/``u_hi`` (2,) bound the executed
-    input; the velocity box narrows them further. Changes the terms' margins in place; True when
-    a row was relaxed."""
+    input; the velocity box narrows them further. Looks at the neighbours ``which`` (indices
+    into ``nbs``) and changes their margins in place; True when a row was relaxed."""
     # per axis, in plain floats (the executed input's box is two intervals)
     a_vv, b_v, b_p = float(model.A[2, 2]), float(model.B[2, 0]), float(model.B[0, 0])
     v_max = model.v_max
@@ -651,10 +657,12 @@ def _relax_unreachable_rows(
         return False  # nothing admissible: the QP fails and the vehicle brakes
     free = (model.A @ x)[:2]  # position at k+1 with zero input
     relaxed = False
-    for term in terms:
-        if not term.active or term.tail_age >= term.margins.shape[0]:
+    H = nbs.margins.shape[1]
+    for i in which:
+        tail = nbs.tails.get(i)
+        if not nbs.active[i] or (tail is not None and tail.age >= H):
             continue  # (a tail that starts at the executed step has its own row there)
-        n = term.normals[0]
+        n = nbs.normals[i, 0]
         n0, n1 = float(n[0]), float(n[1])
         n_free = float(n @ free)
         best = n_free + b_p * (
@@ -663,22 +671,21 @@ def _relax_unreachable_rows(
         worst = n_free + b_p * (
             (n0 * lo0 if n0 > 0 else n0 * hi0) + (n1 * lo1 if n1 > 0 else n1 * hi1)
         )
-        n_pred = float(n @ term.predicted[0, :2])
-        rhs = d_min + float(term.margins[0]) + n_pred
+        n_pred = float(n @ nbs.predicted[i, 0, :2])
+        rhs = d_min + float(nbs.margins[i, 0]) + n_pred
         if rhs > best - _RETREAT_EPS:
-            margins = term.margins.copy()
-            margins[0] = worst - _RETREAT_EPS - d_min - n_pred
-            term.margins = margins
+            nbs.margins[i, 0] = worst - _RETREAT_EPS - d_min - n_pred
             relaxed = True
     return relaxed
 
 
 def _from_box(diff: FloatArray, half: FloatArray) -> None:
-    """Turn ``diff`` (H, 2), our position minus a box centre, into our position minus the
-    box's nearest point (half-widths ``half`` (H, 2)), in place; rows where we are inside the
-    box (no nearest-point direction) keep the direction from the centre."""
-    outside = diff - np.clip(diff, -half, half)
-    ok = np.einsum("ij,ij->i", outside, outside) > 1e-12
+    """Turn ``diff`` (..., H, 2), our position minus a box centre, into our position minus the
+    box's nearest point (half-widths ``half``, same shape), in place; rows where we are inside
+    the box (no nearest-point direction) keep the direction from the centre."""
+    outside = diff - np.minimum(np.maximum(diff, -half), half)
+    o0, o1 = outside[..., 0], outside[..., 1]
+    ok = o0 * o0 + o1 * o1 > 1e-12
     diff[ok] = outside[ok]
 
 
@@ -706,8 +713,3 @@ def _rest_point(model: DiscreteModel, x: FloatArray) -> FloatArray:
             break
         state = model.step(state, braking_input(model, state[2:]))
     return state[:2].copy()
-
-
-def _inactive(horizon: int) -> NeighbourTerm:
-    z = np.zeros((horizon, NX))
-    return NeighbourTerm(z, np.zeros(NX), np.zeros((horizon, 2)), np.zeros(horizon), active=False)

@@ -46,6 +46,39 @@ class DiscreteModel:
         return states
 
 
+@dataclass(frozen=True, slots=True)
+class Prediction:
+    """A model's states over ``n`` steps as one product: ``x_1..x_n = phi x_0 + gamma u``
+    with ``u = (u_0..u_{n-1})`` stacked. For the controller's per-step rollouts of a shifted
+    plan, where a loop of ``n`` small matrix products costs tens of microseconds."""
+
+    phi: FloatArray  # (4n, 4): A^1 .. A^n stacked
+    gamma: FloatArray  # (4n, 2n): block lower triangular, block (t, s) = A^(t-s) B
+
+    @classmethod
+    def of(cls, model: DiscreteModel, n: int) -> Prediction:
+        phi = np.empty((NX * n, NX))
+        gamma = np.zeros((NX * n, NU * n))
+        power = np.eye(NX)
+        responses = []  # A^i B, i = 0..n-1
+        for t in range(n):
+            responses.append(power @ model.B)
+            power = model.A @ power
+            phi[NX * t : NX * (t + 1)] = power
+        for t in range(n):
+            for s in range(t + 1):
+                gamma[NX * t : NX * (t + 1), NU * s : NU * (s + 1)] = responses[t - s]
+        phi.setflags(write=False)
+        gamma.setflags(write=False)
+        return cls(phi, gamma)
+
+    def states(self, x0: FloatArray, inputs: FloatArray) -> FloatArray:
+        """States ``(m, 4)`` at steps 1..m from ``x0`` under ``inputs`` ``(m, 2)``, m <= n."""
+        m = inputs.shape[0]
+        out = self.phi[: NX * m] @ x0 + self.gamma[: NX * m, : NU * m] @ inputs.ravel()
+        return np.asarray(out.reshape(m, NX))
+
+
 def zoh_axis(damping: float, dt: float) -> tuple[float, float, float, float]:
     """Per-axis exact discretization: ``(a_pv, a_vv, b_p, b_v)`` with
     ``p+ = p + a_pv v + b_p u`` and ``v+ = a_vv v + b_v u``. ``damping = 0`` is the plain

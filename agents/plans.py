@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from agents.dynamics import NX, DiscreteModel, braking_input
+from agents.dynamics import NX, DiscreteModel, Prediction, braking_input
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -57,17 +57,28 @@ def braking_rollout(
 
 
 def shifted(
-    model: DiscreteModel, x0: FloatArray, inputs: FloatArray, shift: int, horizon: int
+    model: DiscreteModel,
+    x0: FloatArray,
+    inputs: FloatArray,
+    shift: int,
+    horizon: int,
+    prediction: Prediction | None = None,
 ) -> tuple[FloatArray, FloatArray, int]:
     """The previous plan's inputs shifted by ``shift`` steps, extended by braking, rolled out
     from ``x0``: ``(states (H+1,4), inputs (H,2), n_kept)`` where ``n_kept`` counts the inputs
-    that came from the previous plan (0 = it ran out, pure braking)."""
+    that came from the previous plan (0 = it ran out, pure braking). ``prediction`` (of the
+    model, over at least ``horizon`` steps) rolls the kept inputs out in one product."""
     kept = inputs[shift:horizon] if shift < inputs.shape[0] else np.zeros((0, 2))
     n = kept.shape[0]
     states = np.empty((horizon + 1, NX))
     out = np.empty((horizon, 2))
     states[0] = x0
-    for t in range(horizon):
+    first = 0  # the first step still to roll out one by one
+    if prediction is not None and n:
+        out[:n] = kept
+        states[1 : n + 1] = prediction.states(x0, kept)
+        first = n
+    for t in range(first, horizon):
         out[t] = kept[t] if t < n else braking_input(model, states[t][2:])
         states[t + 1] = model.step(states[t], out[t])
     return states, out, n

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -118,7 +118,9 @@ class QpStructure:
 
 @dataclass(slots=True)
 class NeighbourTerm:
-    """Per-step data of one neighbour, all over our steps ``tau = 1..H``."""
+    """Per-step data of one neighbour, all over our steps ``tau = 1..H``: the record one
+    neighbour is described with (:meth:`Neighbours.of` stacks them; indexing a
+    :class:`Neighbours` gives one back, its arrays views of the stack)."""
 
     predicted: FloatArray  # (H, 4) the neighbour's states from its aligned plan (extrapolated)
     offset: FloatArray  # (4,) desired x_me - x_neighbour (position offset, zero velocity)
@@ -131,13 +133,81 @@ class NeighbourTerm:
     hard: npt.NDArray[np.bool_] | None = None  # (H,) rows without slack (tau = 1 always is)
 
 
+@dataclass(frozen=True, slots=True)
+class Tail:
+    """A faulty neighbour's predicted tail beyond the end of its stale plan (Problem 3)."""
+
+    age: int  # plan age a (steps); 1..L uses the tail, otherwise it is unused
+    start: FloatArray  # (4,) the stale plan's last state (m, m/s)
+    target: FloatArray  # (L, 4) the neighbour's target states on the tail
+
+
+@dataclass(slots=True)
+class Neighbours:
+    """Per-step data of all ``N`` neighbours, stacked (neighbour index first), over our steps
+    ``tau = 1..H``: what one step of the QP reads, in arrays it writes with a few whole-stack
+    operations (per-neighbour loops cost more than the solve at H = 20)."""
+
+    predicted: FloatArray  # (N, H, 4) states from each aligned plan (m, m/s)
+    offsets: FloatArray  # (N, 4) desired x_me - x_neighbour
+    normals: FloatArray  # (N, H, 2) unit vectors from each neighbour to us
+    margins: FloatArray  # (N, H) m added to d_min (tube support); zero without a tube
+    active: npt.NDArray[np.bool_]  # (N,) False: no plan held, contributes nothing
+    hard: npt.NDArray[np.bool_]  # (N, H) rows without slack (tau = 1 always is)
+    tails: dict[int, Tail] = field(default_factory=dict)  # neighbour index -> its tail
+
+    @classmethod
+    def of(cls, terms: Sequence[NeighbourTerm], horizon: int) -> Neighbours:
+        """Stack per-neighbour records (``horizon`` fixes the shapes when there are none)."""
+        n, H = len(terms), horizon
+        hard = np.zeros((n, H), dtype=bool)
+        tails = {}
+        for i, t in enumerate(terms):
+            if t.hard is not None:
+                hard[i] = t.hard
+            if t.tail_start is not None and t.tail_target is not None:
+                tails[i] = Tail(t.tail_age, t.tail_start, t.tail_target)
+        return cls(
+            predicted=np.array([t.predicted for t in terms]).reshape(n, H, NX),
+            offsets=np.array([t.offset for t in terms]).reshape(n, NX),
+            normals=np.array([t.normals for t in terms]).reshape(n, H, 2),
+            margins=np.array([t.margins for t in terms]).reshape(n, H),
+            active=np.array([t.active for t in terms], dtype=bool).reshape(n),
+            hard=hard,
+            tails=tails,
+        )
+
+    def __len__(self) -> int:
+        return int(self.active.shape[0])
+
+    def __getitem__(self, i: int) -> NeighbourTerm:
+        """Neighbour ``i`` as a record; its arrays are views of the stack."""
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        tail = self.tails.get(i)
+        return NeighbourTerm(
+            self.predicted[i],
+            self.offsets[i],
+            self.normals[i],
+            self.margins[i],
+            bool(self.active[i]),
+            tail.age if tail is not None else 0,
+            tail.start if tail is not None else None,
+            tail.target if tail is not None else None,
+            self.hard[i],
+        )
+
+    def __iter__(self) -> Iterator[NeighbourTerm]:
+        return (self[i] for i in range(len(self)))
+
+
 @dataclass(slots=True)
 class QpData:
     x0: FloatArray  # (4,) measured own state
     target: FloatArray  # (H, 4) own target states at tau = 1..H
     u_lower: FloatArray  # (H, 2)
     u_upper: FloatArray  # (H, 2)
-    neighbours: Sequence[NeighbourTerm]
+    neighbours: Neighbours
     d_min: float
 
 
@@ -247,14 +317,11 @@ class DrhcQp:
         self._build_bounds()
         self._build_views()
 
-        self.solver = piqp.SparseSolver()
-        s = self.solver.settings
-        s.verbose = False
-        s.max_iter = max_iter
-        s.compute_timings = True
+        self.solver = piqp_solver(max_iter)
         self._p_signature: tuple[object, ...] | None = None
         self._checked_p: FloatArray | None = None  # the P values last checked and handed over
         self._is_setup = False
+        self._box: tuple[FloatArray | None, FloatArray | None] = (None, None)  # last written
         self.last_update_s = 0.0  # s, wall time of the last PIQP update (or setup) call
         self.last_solve_s = 0.0  # s, wall time of the last PIQP solve call
 
@@ -366,9 +433,10 @@ class DrhcQp:
         """P values for this step's ages and active neighbours (cached by that signature)."""
         w = self.weights
         H = self.H
-        active = tuple(n.active for n in data.neighbours)
+        nbs = data.neighbours
+        active = tuple(nbs.active.tolist())
         ages = tuple(
-            data.neighbours[f].tail_age if data.neighbours[f].active else 0
+            tail.age if active[f] and (tail := nbs.tails.get(f)) is not None else 0
             for f in self.structure.tails
         )
         signature = (active, ages)
@@ -409,16 +477,19 @@ class DrhcQp:
     def _build_collision_pattern(self) -> None:
         H, N, L = self.H, self.N, self.L
         b = _Builder()
-        self._g_p: list[slice] = []  # per neighbour: n^T on p_tau, (H, 2) values
-        self._g_s: list[slice] = []  # per neighbour: +1 on slack, tau = 2..H
-        self._g_y: dict[int, tuple[slice, IntArray]] = {}
+        # G's values in this order: n^T on p_tau of every neighbour ((N, H, 2) values), the
+        # +1 on the slack of tau = 2..H of every neighbour ((N, H-1)), then the tails' couplings:
+        # each step writes the first two blocks as whole-stack views
         for j in range(N):
             rows = np.repeat(np.arange(j * H, (j + 1) * H), 2)
             cols = np.array([self.x_index(t) + d for t in range(1, H + 1) for d in range(2)])
-            self._g_p.append(b.add(rows, cols))
+            b.add(rows, cols)
+        for j in range(N):
             srows = np.arange(j * H + 1, (j + 1) * H)
             scols = np.array([self.slack_index(j, t) for t in range(2, H + 1)])
-            self._g_s.append(b.add(srows, scols))
+            b.add(srows, scols)
+        self._g_y: dict[int, tuple[slice, IntArray]] = {}
+        for j in range(N):
             if j in self._tail_slot:
                 slot = self._tail_slot[j]
                 pairs = [
@@ -435,8 +506,9 @@ class DrhcQp:
         self.n_ineq = N * H
         self._G = b.pattern((max(self.n_ineq, 1) if N else 0, self.nz))
         self._g_values = np.zeros(b.count)
-        for j in range(N):
-            self._g_values[self._g_s[j]] = 1.0
+        self._g_p = self._g_values[: N * H * 2].reshape(N, H, 2)  # n^T on p_tau
+        self._g_slack = self._g_values[N * H * 2 : N * (3 * H - 1)].reshape(N, H - 1)
+        self._g_slack[:] = 1.0  # the slack's coefficients, tau >= 2 (0: a hard row)
         self.h_l = np.full(self.n_ineq, -INF)
         self.h_u = np.full(self.n_ineq, INF)
         # the executed-step rows (tau = 1 of every neighbour), checked after each solve: their
@@ -445,7 +517,6 @@ class DrhcQp:
         rows, cols = self._G.rows, self._G.cols
         slots = np.flatnonzero(np.isin(rows, hard_rows))
         slots = slots[np.lexsort((cols[slots], rows[slots]))]
-        self._hard_rows = hard_rows
         self._hard_slots = slots
         self._hard_cols = cols[slots]
         self._hard_which = rows[slots] // H  # which neighbour each entry belongs to
@@ -479,24 +550,20 @@ class DrhcQp:
         self._cx = self.c[self.ix : self.isl].reshape(H, NX)  # linear cost of x_1..x_H
         self._cx_run, self._cx_end = self._cx[:-1], self._cx[-1]
         self._b_x0 = self.b_eq[:NX]  # the first dynamics rows: A x_0
-        self._u_lower = self.x_l[self.iu : self.ix].reshape(H, NU)
-        self._u_upper = self.x_u[self.iu : self.ix].reshape(H, NU)
-        self._rows: list[tuple[FloatArray, FloatArray, _TailViews | None]] = []
-        self._g_slack: list[FloatArray] = []  # per neighbour: the slack's coefficients, tau >= 2
-        for j in range(self.N):
-            h_l = self.h_l[j * H : (j + 1) * H]  # the rows' lower bounds
-            self._g_slack.append(self._g_values[self._g_s[j]])
-            g_p = self._g_values[self._g_p[j]].reshape(H, 2)  # n^T on p_tau
-            tail: _TailViews | None = None
-            if j in self._g_y:
-                slot = self._tail_slot[j]
-                row, y0 = self._tail_rows[slot], self.y_index(slot, 1)
-                tail = _TailViews(
-                    gy=self._g_values[self._g_y[j][0]].reshape(-1, 2),
-                    b=self.b_eq[row : row + NX],
-                    cy=self.c[y0 : y0 + NX * L].reshape(L, NX),
-                )
-            self._rows.append((h_l, g_p, tail))
+        self._u_lo = self.x_l[self.iu : self.ix]  # the input box, flat
+        self._u_hi = self.x_u[self.iu : self.ix]
+        self._u_lower = self._u_lo.reshape(H, NU)
+        self._u_upper = self._u_hi.reshape(H, NU)
+        self._h_l_rows = self.h_l.reshape(self.N, H)  # the rows' lower bounds, per neighbour
+        self._tails: dict[int, _TailViews] = {}
+        for j, (gy, _pairs) in self._g_y.items():
+            slot = self._tail_slot[j]
+            row, y0 = self._tail_rows[slot], self.y_index(slot, 1)
+            self._tails[j] = _TailViews(
+                gy=self._g_values[gy].reshape(-1, 2),
+                b=self.b_eq[row : row + NX],
+                cy=self.c[y0 : y0 + NX * L].reshape(L, NX),
+            )
 
     # ------------------------------------------------------------------ per step
     def _tail_hit(self, j: int, a: int) -> tuple[IntArray, IntArray]:
@@ -514,64 +581,35 @@ class DrhcQp:
     def update(self, data: QpData) -> None:
         """Write this step's values into the problem (no pattern change, no rebuild): every
         vector is written in place into the arrays PIQP was set up with, then PIQP's own
-        ``update`` (or, the first time, ``setup``) gets them."""
+        ``update`` (or, the first time, ``setup``) gets them; the rows' upper bounds (+inf)
+        only at the setup, they never change."""
         H, w = self.H, self.weights
-        if len(data.neighbours) != self.N:
-            raise ValueError(f"expected {self.N} neighbours, got {len(data.neighbours)}")
+        nbs = data.neighbours
+        if len(nbs) != self.N or nbs.predicted.shape[1:] != (H, NX):
+            raise ValueError(
+                f"expected {self.N} neighbours over {H} steps, got {nbs.predicted.shape[:2]}"
+            )
         _require_finite(data)
-        A = self.model.A
-        x0, d_min = data.x0, data.d_min
-        np.matmul(A, x0, out=self._b_x0)
-        self.x_l[self.iu : self.ix] = data.u_lower.ravel()
-        self.x_u[self.iu : self.ix] = data.u_upper.ravel()
+        np.matmul(self.model.A, data.x0, out=self._b_x0)
+        # the input box: a read-only pair seen at the last update is already in place (the
+        # controller's shared full box of every Problem 1 step)
+        box = (data.u_lower, data.u_upper)
+        box_changed = not (
+            box[0] is self._box[0]
+            and box[1] is self._box[1]
+            and not box[0].flags.writeable
+            and not box[1].flags.writeable
+        )
+        if box_changed:
+            self._u_lo[:] = data.u_lower.ravel()
+            self._u_hi[:] = data.u_upper.ravel()
+            self._box = box
 
         # linear cost: tracking, written straight into c (x block viewed as (H, 4))
-        cx = self._cx
         np.multiply(data.target[:-1] @ w.Q, -2.0, out=self._cx_run)
         np.multiply(w.P @ data.target[-1], -2.0, out=self._cx_end)
-        S2 = self._S2
-        for j, nb in enumerate(data.neighbours):
-            h_l, g_p, tail = self._rows[j]
-            g_slack = self._g_slack[j]
-            if nb.active and nb.hard is not None:
-                np.logical_not(nb.hard[1:], out=g_slack, casting="unsafe")  # 0: hard, 1: soft
-            else:
-                g_slack[:] = 1.0
-            if not nb.active:
-                g_p[:] = self._unit_normal
-                h_l[:] = x0[0] - _OFF
-                if tail is not None:  # no coupling, no tail cost (its dynamics row is kept)
-                    tail.gy[:] = 0.0
-                    tail.cy[:] = 0.0
-                continue
-            pred = nb.predicted
-            n_pred = np.add.reduce(nb.normals * pred[:, :2], axis=1)  # n^T pj_tau per row
-            np.add(d_min + nb.margins, n_pred, out=h_l)
-            cx -= S2 * (pred + nb.offset)
-            g_p[:] = nb.normals
-            if tail is None:
-                continue
-            tail.gy[:] = 0.0
-            a = nb.tail_age if 1 <= nb.tail_age <= self.L else 0
-            if not a:
-                tail.b[:] = 0.0
-                tail.cy[:] = 0.0
-                continue
-            assert nb.tail_start is not None and nb.tail_target is not None
-            tail.b[:] = A @ nb.tail_start
-            used, normal_rows = self._tail_hit(j, a)
-            tail.gy[used] = -nb.normals[normal_rows]
-            first = H - a  # 0-based index of our first step on the tail (tau = H - a + 1)
-            h_l[first:] = d_min + nb.margins[first:]
-            # formation against the tail: undo the constant part, add the coupling
-            cx[first:] += S2 * pred[first:]
-            cy = tail.cy
-            cy[a:] = 0.0
-            tt = nb.tail_target
-            np.multiply(tt[: a - 1] @ w.Q, -2.0, out=cy[: a - 1])
-            np.multiply(w.P @ tt[a - 1], -2.0, out=cy[a - 1])
-            cy[:a] += S2 * nb.offset
-
+        if self.N:
+            self._write_rows(data)
         p_values, signature = self._cost_values(data)
         g, c, b_eq, h_l = self._g_values, self.c, self.b_eq, self.h_l
         G = self._G.with_values(g) if self.N else None
@@ -599,13 +637,59 @@ class DrhcQp:
                 b=b_eq,
                 G=G,
                 h_l=h_l if self.N else None,
-                h_u=self.h_u if self.N else None,
-                x_l=self.x_l,
-                x_u=self.x_u,
+                x_l=self.x_l if box_changed else None,
+                x_u=self.x_u if box_changed else None,
             )
         self.last_update_s = time.perf_counter() - t0
         self._p_signature = signature
         self._checked_p = p_values
+
+    def _write_rows(self, data: QpData) -> None:
+        """The neighbours' part of one step: collision rows (normals into G, bounds into h_l,
+        which rows are hard), the formation cost in c, and the tails (their dynamics offset
+        in b, their cost in c, their coupling into G)."""
+        H, w, A = self.H, self.weights, self.model.A
+        nbs, d_min, S2, cx = data.neighbours, data.d_min, self._S2, self._cx
+        h_l, active = self._h_l_rows, nbs.active
+        np.logical_not(nbs.hard[:, 1:], out=self._g_slack, casting="unsafe")  # 0: hard, 1: soft
+        self._g_p[:] = nbs.normals
+        # n^T (p_tau - pj_tau) >= d_min + margin: h_l = n^T pj_tau + d_min + margin
+        np.einsum("nhk,nhk->nh", nbs.normals, nbs.predicted[:, :, :2], out=h_l)
+        h_l += nbs.margins
+        h_l += d_min
+        if active.all():
+            cx -= S2 * (nbs.predicted.sum(axis=0) + nbs.offsets.sum(axis=0))
+        else:
+            on, off = active, ~active
+            cx -= S2 * (nbs.predicted[on].sum(axis=0) + nbs.offsets[on].sum(axis=0))
+            self._g_p[off] = self._unit_normal
+            self._g_slack[off] = 1.0
+            h_l[off] = data.x0[0] - _OFF
+        for j, views in self._tails.items():
+            views.gy[:] = 0.0
+            tail = nbs.tails.get(j)
+            if not active[j]:  # no coupling, no tail cost (its dynamics row is kept)
+                views.cy[:] = 0.0
+                continue
+            a = tail.age if tail is not None and 1 <= tail.age <= self.L else 0
+            if tail is None or not a:
+                views.b[:] = 0.0
+                views.cy[:] = 0.0
+                continue
+            normals, pred, offset = nbs.normals[j], nbs.predicted[j], nbs.offsets[j]
+            views.b[:] = A @ tail.start
+            used, normal_rows = self._tail_hit(j, a)
+            views.gy[used] = -normals[normal_rows]
+            first = H - a  # 0-based index of our first step on the tail (tau = H - a + 1)
+            h_l[j, first:] = d_min + nbs.margins[j, first:]
+            # formation against the tail: undo the constant part, add the coupling
+            cx[first:] += S2 * pred[first:]
+            cy = views.cy
+            cy[a:] = 0.0
+            tt = tail.target
+            np.multiply(tt[: a - 1] @ w.Q, -2.0, out=cy[: a - 1])
+            np.multiply(w.P @ tt[a - 1], -2.0, out=cy[a - 1])
+            cy[:a] += S2 * offset
 
     def _check_solver_input(self, p_values: FloatArray, g_values: FloatArray) -> None:
         """The assertion in front of the solver: every value PIQP is about to receive is finite
@@ -666,16 +750,10 @@ class DrhcQp:
             name = "non_finite_solution"
         if ok:
             tol = 1e-4
-            box_ok = (u >= self.x_l[self.iu : self.ix] - tol).all() and (
-                u <= self.x_u[self.iu : self.ix] + tol
-            ).all()
-            if not box_ok:
+            if np.minimum(u - self._u_lo, self._u_hi - u).min() < -tol:
                 ok, name = False, "input_box_violated"
-            elif self.N:
-                products = self._g_values[self._hard_slots] * z[self._hard_cols]
-                lhs = np.bincount(self._hard_which, weights=products, minlength=self.N)
-                if (lhs < self.h_l[self._hard_rows] - tol).any():
-                    ok, name = False, "collision_row_violated"
+            elif self.N and (self._executed_rows(z) < self._h_l_rows[:, 0] - tol).any():
+                ok, name = False, "collision_row_violated"
         return QpResult(
             ok=ok,
             status=name,
@@ -687,6 +765,16 @@ class DrhcQp:
             max_slack=float(slack.max())
             if slack.size and (finite or np.isfinite(slack).all())
             else 0.0,
+        )
+
+    def _executed_rows(self, z: FloatArray) -> FloatArray:
+        """``G z`` of every neighbour's executed-step row (tau = 1), (N,): its normal on our
+        position at step 1, plus the coupling to a tail that starts there (age ``H``)."""
+        if not self._g_y:
+            return np.asarray(self._g_p[:, 0, :] @ z[self.ix : self.ix + 2])
+        products = self._g_values[self._hard_slots] * z[self._hard_cols]
+        return np.asarray(
+            np.bincount(self._hard_which, weights=products, minlength=self.N), dtype=np.float64
         )
 
     def matrices(self) -> dict[str, object]:
@@ -713,16 +801,34 @@ class DrhcQp:
         return result, time.perf_counter() - t0
 
 
+def piqp_solver(max_iter: int = 60) -> piqp.SparseSolver:
+    """A PIQP sparse solver with the settings every QP here is solved with (the controller's
+    and the benchmarks' replays alike)."""
+    solver = piqp.SparseSolver()
+    s = solver.settings
+    s.verbose = False
+    s.max_iter = max_iter
+    s.compute_timings = True
+    # the equilibration computed at the setup serves every later step: same pattern, values
+    # of the same scale (unit normals, bounded boxes); recomputing it on each update cost
+    # 0.03-0.05 ms, a third of a horizon-20 solve, for no change in the iterations
+    s.preconditioner_reuse_on_update = True
+    return solver
+
+
 def _require_finite(data: QpData) -> None:
     """No non-finite value may reach the solver: fail loudly instead (one check over all the
-    step's arrays, flattened together)."""
+    step's arrays, flattened together; an inactive neighbour's data is not used)."""
+    nbs = data.neighbours
     arrays = [data.x0, data.target, data.u_lower, data.u_upper]
-    for nb in data.neighbours:
-        if nb.active:
-            arrays += (nb.predicted, nb.offset, nb.normals, nb.margins)
-            if nb.tail_start is not None:
-                arrays.append(nb.tail_start)
-            if nb.tail_target is not None:
-                arrays.append(nb.tail_target)
+    if len(nbs):
+        on = nbs.active
+        if on.all():
+            arrays += (nbs.predicted, nbs.offsets, nbs.normals, nbs.margins)
+        else:
+            arrays += (nbs.predicted[on], nbs.offsets[on], nbs.normals[on], nbs.margins[on])
+        for j, tail in nbs.tails.items():
+            if on[j]:
+                arrays += (tail.start, tail.target)
     if not np.isfinite(np.concatenate(arrays, axis=None)).all() or not math.isfinite(data.d_min):
         raise ValueError("non-finite QP data: refusing to hand it to the solver")

@@ -52,6 +52,7 @@ import scipy.sparse as sp
 from rich.console import Console
 from rich.table import Table
 
+from agents.qp import piqp_solver
 from bench.qp_recording import RecordedQp, Recording, describe, paper_recording
 from bench.qp_reference import QpProblem, clarabel_form, relative_gap, solve_reference
 from bench.stats import median, ms, p99
@@ -260,11 +261,7 @@ class PiqpSession:
         self._P = [self._pp.matrix(v) for v in pv]
         self._A = [self._ap.matrix(v) for v in av]
         self._G = [self._gp.matrix(self._gp.values(_g_or_empty(p))) for p in self.problems]
-        self.solver = piqp.SparseSolver()
-        s = self.solver.settings
-        s.verbose = False
-        s.max_iter = max_iter
-        s.compute_timings = True
+        self.solver = piqp_solver(max_iter)
 
     def solve(self, i: int) -> Solve:
         p = self.problems[i]

@@ -199,12 +199,12 @@ def test_non_finite_plans_never_leave_the_controller(mission: Mission) -> None:
 
 
 def test_the_qp_refuses_non_finite_data(mission: Mission) -> None:
-    from agents.qp import DrhcQp, QpData, QpStructure
+    from agents.qp import DrhcQp, Neighbours, QpData, QpStructure
 
     qp = DrhcQp(mission.model, mission.controller.weights, QpStructure(5, 0))
-    bad = QpData(
-        np.array([0.0, np.nan, 0, 0]), np.zeros((5, 4)), -np.ones((5, 2)), np.ones((5, 2)), [], 4.0
-    )
+    x0 = np.array([0.0, np.nan, 0, 0])
+    box = np.ones((5, 2))
+    bad = QpData(x0, np.zeros((5, 4)), -box, box, Neighbours.of([], 5), 4.0)
     with pytest.raises(ValueError, match="non-finite"):
         qp.update(bad)
 
@@ -382,11 +382,11 @@ def test_rows_the_previous_plan_keeps_are_hard_and_stay_kept(mission: Mission) -
             z = qp.solver.result.x
             H = qp.H
             for j in range(qp.N):
-                hard = np.flatnonzero(qp._g_values[qp._g_s[j]] == 0.0) + 2  # taus
+                hard = np.flatnonzero(qp._g_slack[j] == 0.0) + 2  # taus
                 seen_hard += hard.size
                 for tau in hard:
                     p = z[qp.x_index(tau) : qp.x_index(tau) + 2]
-                    g = qp._g_values[qp._g_p[j]].reshape(H, 2)[tau - 1]
+                    g = qp._g_p[j, tau - 1]
                     assert g @ p >= qp.h_l[j * H + tau - 1] - 1e-6, (k, j, tau)
         x = mission.model.step(x, d.applied)
     assert seen_hard > 0

@@ -8,7 +8,7 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.dynamics import braking_input, discretize, terminal_weight, zoh_axis
+from agents.dynamics import Prediction, braking_input, discretize, terminal_weight, zoh_axis
 
 
 def continuous(c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -75,3 +75,21 @@ def test_braking_reaches_rest_within_the_box() -> None:
         assert np.all(np.abs(u) <= m.u_max + 1e-12)
         x = m.step(x, u)
     assert np.allclose(x[2:], 0.0, atol=1e-9)
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    c=st.floats(0.0, 2.0),
+    n=st.integers(1, 30),
+    m=st.integers(0, 30),
+)
+@settings(max_examples=60, deadline=None)
+def test_prediction_is_the_rollout_in_one_product(seed: int, c: float, n: int, m: int) -> None:
+    """``Prediction.states`` over the first ``m <= n`` steps equals step-by-step rollout."""
+    m = min(m, n)
+    model = discretize(c, 0.1, 3.0, 6.0)
+    rng = np.random.default_rng(seed)
+    x0, inputs = rng.normal(size=4) * 5.0, rng.uniform(-3.0, 3.0, (m, 2))
+    got = Prediction.of(model, n).states(x0, inputs)
+    assert got.shape == (m, 4)
+    np.testing.assert_allclose(got, model.rollout(x0, inputs)[1:], rtol=1e-12, atol=1e-12)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.dynamics import discretize, terminal_weight
-from agents.qp import DrhcQp, NeighbourTerm, QpData, QpStructure, QpWeights
+from agents.qp import DrhcQp, Neighbours, NeighbourTerm, QpData, QpStructure, QpWeights
 from bench.qp_reference import solve_reference
 
 MODEL = discretize(0.5, 0.1, 3.0, 6.0)
@@ -45,7 +45,7 @@ def random_data(rng: np.random.Generator, structure: QpStructure, mu_box: bool) 
     if mu_box:
         prev = rng.uniform(-2.5, 2.5, (H, 2))
         lo, hi = np.maximum(lo, prev - 0.3), np.minimum(hi, prev + 0.3)
-    return QpData(x0, target, lo, hi, terms, 4.0)
+    return QpData(x0, target, lo, hi, Neighbours.of(terms, H), 4.0)
 
 
 STRUCTURES = [
@@ -107,10 +107,13 @@ def test_executed_step_collision_is_hard_and_later_steps_are_soft() -> None:
         np.tile([6.0, 0.0, 0.0, 0.0], (H, 1)),  # the target lies beyond the neighbour
         np.full((H, 2), -3.0),
         np.full((H, 2), 3.0),
-        [
-            NeighbourTerm(pred, np.zeros(4), normals0, np.zeros(H)),
-            NeighbourTerm(far, np.array([0.0, -30.0, 0, 0]), normals1, np.zeros(H)),
-        ],
+        Neighbours.of(
+            [
+                NeighbourTerm(pred, np.zeros(4), normals0, np.zeros(H)),
+                NeighbourTerm(far, np.array([0.0, -30.0, 0, 0]), normals1, np.zeros(H)),
+            ],
+            H,
+        ),
         4.0,
     )
     qp.update(data)
@@ -134,14 +137,15 @@ def test_rows_made_hard_carry_no_slack() -> None:
         qp = DrhcQp(MODEL, cheap, QpStructure(H, 1))
         term = NeighbourTerm(pred, np.array([-3.0, 0, 0, 0]), normals, np.zeros(H), hard=hard)
         box = np.full((H, 2), 3.0)
-        data = QpData(x0, np.tile([3.0, 0, 0, 0], (H, 1)), -box, box, [term], 4.0)
+        nbs = Neighbours.of([term], H)
+        data = QpData(x0, np.tile([3.0, 0, 0, 0], (H, 1)), -box, box, nbs, 4.0)
         qp.update(data)
         result = qp.solve(x0)
         assert result.ok
         gaps[name] = pred[:, 0] - result.states[1:, 0]
         if hard is not None:
             # the same problem object, soft again: the slack's coefficients are rewritten
-            term.hard = None
+            nbs.hard[:] = False
             qp.update(data)
             again = qp.solve(x0)
             np.testing.assert_allclose(pred[:, 0] - again.states[1:, 0], gaps["soft"], atol=1e-6)
@@ -159,10 +163,13 @@ def test_infeasible_executed_step_is_never_reported_ok() -> None:
         np.tile([0.0, 0.0, 0.0, 0.0], (H, 1)),
         np.full((H, 2), -3.0),
         np.full((H, 2), 3.0),
-        [
-            NeighbourTerm(pred, np.zeros(4), np.tile([-1.0, 0.0], (H, 1)), np.zeros(H)),
-            NeighbourTerm(pred, np.zeros(4), np.tile([1.0, 0.0], (H, 1)), np.zeros(H)),
-        ],
+        Neighbours.of(
+            [
+                NeighbourTerm(pred, np.zeros(4), np.tile([-1.0, 0.0], (H, 1)), np.zeros(H)),
+                NeighbourTerm(pred, np.zeros(4), np.tile([1.0, 0.0], (H, 1)), np.zeros(H)),
+            ],
+            H,
+        ),
         4.0,
     )
     qp.update(data)
@@ -242,10 +249,11 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
     qp = DrhcQp(MODEL, WEIGHTS, structure)
     for _ in range(4):
         data = random_data(rng, structure, bool(rng.integers(2)))
-        for nb in data.neighbours:
-            nb.active = bool(rng.random() > 0.25)
+        nbs = data.neighbours
+        for j in range(len(nbs)):
+            nbs.active[j] = bool(rng.random() > 0.25)
             if rng.random() > 0.5:  # some rows made hard (no slack), in any pattern
-                nb.hard = rng.random(structure.horizon) > 0.5
+                nbs.hard[j] = rng.random(structure.horizon) > 0.5
         qp.update(data)
         m = qp.matrices()
         P, c, A, b, G = m["P"], m["c"], m["A"], m["b"], m["G"]
@@ -274,3 +282,45 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
             np.testing.assert_allclose(res[row : row + 4], y1 - MODEL.B @ v0 - start, atol=1e-9)
         lo = m["x_l"][qp.iu : qp.ix]  # type: ignore[index]
         np.testing.assert_array_equal(lo, data.u_lower.ravel())
+
+
+def test_neighbours_stack_and_give_back_their_records() -> None:
+    rng = np.random.default_rng(5)
+    structure = QpStructure(6, 3, (2,), 4)
+    data = random_data(rng, structure, mu_box=False)
+    nbs = data.neighbours
+    assert len(nbs) == 3 and nbs.predicted.shape == (3, 6, 4) and nbs.offsets.shape == (3, 4)
+    for j, nb in enumerate(nbs):
+        np.testing.assert_array_equal(nb.predicted, nbs.predicted[j])
+        assert np.shares_memory(nb.margins, nbs.margins)  # a view of the stack
+        assert nb.active and nb.hard is not None and not nb.hard.any()
+        assert (nb.tail_start is not None) == (j == 2)
+    assert nbs[2].tail_age == nbs.tails[2].age
+    with pytest.raises(IndexError):
+        nbs[3]
+    empty = Neighbours.of([], 6)
+    assert len(empty) == 0 and empty.predicted.shape == (0, 6, 4)
+
+
+def test_a_read_only_box_seen_before_is_not_rewritten_and_a_new_one_is() -> None:
+    """The input box is written (and handed to PIQP) only when it changed: a read-only pair
+    seen at the last update is in place already; any other pair is written."""
+    rng = np.random.default_rng(9)
+    structure = QpStructure(8, 2)
+    qp = DrhcQp(MODEL, WEIGHTS, structure)
+    data = random_data(rng, structure, mu_box=False)
+    full = (data.u_lower.copy(), data.u_upper.copy())
+    for a in full:
+        a.setflags(write=False)
+    shared = QpData(data.x0, data.target, full[0], full[1], data.neighbours, data.d_min)
+    qp.update(shared)
+    first = qp.solve(data.x0)
+    qp.update(random_data(rng, structure, mu_box=True))  # a tight, writable box
+    tight = qp.matrices()["x_l"][qp.iu : qp.ix]  # type: ignore[index]
+    assert (tight > -3.0).any()
+    qp.update(shared)  # the read-only pair again, but not the last one seen: written
+    np.testing.assert_array_equal(qp.matrices()["x_l"][qp.iu : qp.ix], full[0].ravel())  # type: ignore[index]
+    qp.update(shared)  # seen last: left in place
+    np.testing.assert_array_equal(qp.matrices()["x_u"][qp.iu : qp.ix], full[1].ravel())  # type: ignore[index]
+    again = qp.solve(data.x0)
+    np.testing.assert_allclose(again.inputs, first.inputs, atol=1e-6)

@@ -336,14 +336,15 @@ def test_require_finite_raises_on_every_array() -> None:
         arr.flat[0] = np.nan
         with pytest.raises(ValueError, match="non-finite"):
             _require_finite(_replace(data, **{name: arr}))
-    nb = data.neighbours[0]
-    for name in ("predicted", "offset", "normals", "margins"):
-        arr = getattr(nb, name).copy()
-        arr.flat[-1] = np.inf
-        setattr(nb, name, arr)
+    nbs = data.neighbours
+    for name in ("predicted", "offsets", "normals", "margins"):
+        good = getattr(nbs, name)
+        arr = good.copy()
+        arr[0].flat[-1] = np.inf  # neighbour 0's last value
+        setattr(nbs, name, arr)
         with pytest.raises(ValueError, match="non-finite"):
             _require_finite(data)
-        arr.flat[-1] = 0.0
+        setattr(nbs, name, good)
     with pytest.raises(ValueError, match="non-finite"):
         _require_finite(_replace(data, d_min=float("nan")))
 

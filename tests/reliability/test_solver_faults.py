@@ -25,7 +25,7 @@ import orchestrator.sim as sim_module
 from agents.controller import Controller, HeldPlan, Problem, Situation
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
-from agents.qp import DrhcQp, FaultKind, QpData, QpStructure, SolverFault
+from agents.qp import DrhcQp, FaultKind, Neighbours, QpData, QpStructure, SolverFault
 from agents.vehicle import StepOutput
 from bus.codec import decode, encode
 from bus.messages import PlanMsg, VehicleMode
@@ -273,7 +273,8 @@ def test_the_assertion_in_front_of_the_solver_stops_a_non_finite_value(
     qp = DrhcQp(m.model, m.controller.weights, QpStructure(5, 0))
     spy = _SpySolver(qp.solver)
     qp.solver = spy  # type: ignore[assignment]
-    good = QpData(np.zeros(4), np.zeros((5, 4)), -np.ones((5, 2)), np.ones((5, 2)), [], 4.0)
+    box = np.ones((5, 2))
+    good = QpData(np.zeros(4), np.zeros((5, 4)), -box, box, Neighbours.of([], 5), 4.0)
     qp.update(good)
     assert spy.calls == ["setup"]
     bad_target = np.zeros((5, 4))

@@ -188,7 +188,8 @@ class Controller:
         lo.setflags(write=False)
         hi.setflags(write=False)
         self._full_box = (lo, hi)
-        self._prediction = Prediction.of(c.model, c.horizon)
+        # over 2H steps: a stale plan's extrapolation reaches up to H + its age past its end
+        self._prediction = Prediction.of(c.model, 2 * c.horizon)
 
     def _qp(self, tails: tuple[int, ...]) -> DrhcQp:
         """The QP of this tail set (one fixed structure each, built on first use)."""
@@ -207,7 +208,8 @@ class Controller:
         velocity guess at the start."""
         c = self.config
         if self._prev_states is not None and self._prev_step is not None:
-            return align(c.model, self._prev_states, k - self._prev_step, c.horizon)
+            shift = k - self._prev_step
+            return align(c.model, self._prev_states, shift, c.horizon, None, self._prediction)
         taus = np.arange(1, c.horizon + 1)[:, None] * c.model.dt
         guess = np.tile(x, (c.horizon, 1))
         guess[:, :2] += taus * x[2:]
@@ -273,7 +275,7 @@ class Controller:
                 held.append(None)
                 continue
             age = s.k - plan.step
-            align(model, plan.states, age, H, out=preds[i])
+            align(model, plan.states, age, H, preds[i], self._prediction)
             shift: FloatArray | None = None
             if c.use_tube and j in tube_set and j in s.lost and c.lost_after is not None:
                 centre, halves[i] = self._lost_box(j, plan, s.k)

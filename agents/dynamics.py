@@ -126,4 +126,5 @@ def braking_input(model: DiscreteModel, v: FloatArray) -> FloatArray:
     a_vv = model.A[2, 2]
     b_v = model.B[2, 0]
     stop = -(a_vv * v) / b_v  # input that gives v+ = 0
-    return np.asarray(np.clip(stop, -model.u_max, model.u_max), dtype=np.float64)
+    u_max = model.u_max
+    return np.minimum(np.maximum(stop, -u_max), u_max)  # (np.clip, without its wrapper)

@@ -22,9 +22,11 @@ def align(
     age: int,
     horizon: int,
     out: FloatArray | None = None,
+    prediction: Prediction | None = None,
 ) -> FloatArray:
     """Predicted states at our steps ``k+1..k+horizon`` from a plan of age ``age`` (steps)
-    with states ``(Hp+1, 4)``. Shape ``(horizon, 4)``, written into ``out`` when given."""
+    with states ``(Hp+1, 4)``. Shape ``(horizon, 4)``, written into ``out`` when given.
+    ``prediction`` (of the model) extrapolates in one product when it reaches far enough."""
     hp = states.shape[0] - 1
     first = age + 1
     if out is None:
@@ -33,10 +35,15 @@ def align(
     if covered:
         out[:covered] = states[first : first + covered]
     if covered < horizon:
-        # zero-input extrapolation from the plan's end up to our first uncovered step
-        A = model.A
+        # zero-input extrapolation from the plan's end: A^(skip+1) .. A^(skip+m) x_end
+        skip, m = max(0, first + covered - hp - 1), horizon - covered
         x = states[hp]
-        for _ in range(max(0, first + covered - hp - 1)):
+        if prediction is not None and prediction.phi.shape[0] >= NX * (skip + m):
+            powers = prediction.phi[NX * skip : NX * (skip + m)]
+            out[covered:] = (powers @ x).reshape(m, NX)
+            return out
+        A = model.A
+        for _ in range(skip):
             x = A @ x
         for i in range(covered, horizon):
             x = np.matmul(A, x, out=out[i])

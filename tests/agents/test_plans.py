@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.dynamics import Prediction, discretize
-from agents.plans import shifted
+from agents.plans import align, shifted
 
 MODEL = discretize(0.5, 0.1, 3.0, 6.0)
 
@@ -26,3 +26,23 @@ def test_shifted_with_a_prediction_is_the_loop(seed: int, shift: int, H: int) ->
     np.testing.assert_array_equal(got[1][: got[2]], inputs[shift:])
     np.testing.assert_allclose(got[0], want[0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(got[1], want[1], rtol=1e-12, atol=1e-12)
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    age=st.integers(0, 40),
+    H=st.integers(2, 20),
+    hp=st.integers(1, 20),
+    reach=st.integers(1, 60),
+)
+@settings(max_examples=120, deadline=None)
+def test_align_extrapolates_the_same_with_a_prediction(
+    seed: int, age: int, H: int, hp: int, reach: int
+) -> None:
+    """Zero-input extrapolation past the plan's end by the stacked powers of A equals the
+    loop (a prediction too short for it falls back to the loop)."""
+    rng = np.random.default_rng(seed)
+    states = rng.normal(size=(hp + 1, 4)) * 5.0
+    want = align(MODEL, states, age, H)
+    got = align(MODEL, states, age, H, None, Prediction.of(MODEL, reach))
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

@@ -127,4 +127,4 @@ def braking_input(model: DiscreteModel, v: FloatArray) -> FloatArray:
     b_v = model.B[2, 0]
     stop = -(a_vv * v) / b_v  # input that gives v+ = 0
     u_max = model.u_max
-    return np.minimum(np.maximum(stop, -u_max), u_max)  # (np.clip, without its wrapper)
+    return np.asarray(np.minimum(np.maximum(stop, -u_max), u_max))  # (np.clip's wrapper costs)

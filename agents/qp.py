@@ -301,6 +301,7 @@ class DrhcQp:
             raise ValueError(f"tail index out of range: {structure.tails}")
         self.model, self.weights, self.structure = model, weights, structure
         self._S2 = 2.0 * np.diag(weights.S)  # (4,) the formation weight's diagonal, doubled
+        self._m2Q, self._m2P = -2.0 * weights.Q, -2.0 * weights.P  # tracking: c = -2 Q xt
         self.H, self.N, self.L = H, N, L
         self._tail_slot = {f: i for i, f in enumerate(structure.tails)}
 
@@ -583,7 +584,7 @@ class DrhcQp:
         vector is written in place into the arrays PIQP was set up with, then PIQP's own
         ``update`` (or, the first time, ``setup``) gets them; the rows' upper bounds (+inf)
         only at the setup, they never change."""
-        H, w = self.H, self.weights
+        H = self.H
         nbs = data.neighbours
         if len(nbs) != self.N or nbs.predicted.shape[1:] != (H, NX):
             raise ValueError(
@@ -606,8 +607,8 @@ class DrhcQp:
             self._box = box
 
         # linear cost: tracking, written straight into c (x block viewed as (H, 4))
-        np.multiply(data.target[:-1] @ w.Q, -2.0, out=self._cx_run)
-        np.multiply(w.P @ data.target[-1], -2.0, out=self._cx_end)
+        np.matmul(data.target[:-1], self._m2Q, out=self._cx_run)  # (Q, P symmetric)
+        np.matmul(self._m2P, data.target[-1], out=self._cx_end)
         if self.N:
             self._write_rows(data)
         p_values, signature = self._cost_values(data)
@@ -738,9 +739,7 @@ class DrhcQp:
         H = self.H
         u = z[self.iu : self.ix]
         inputs = u.reshape(H, NU).copy()
-        states = np.empty((H + 1, NX))
-        states[0] = x0
-        states[1:] = z[self.ix : self.isl].reshape(H, NX)
+        states = np.concatenate((x0[None, :], z[self.ix : self.isl].reshape(H, NX)))
         slack = z[self.isl : self.itail]
         finite = bool(np.isfinite(z).all())
         solved = status == piqp.PIQP_SOLVED

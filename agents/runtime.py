@@ -54,6 +54,7 @@ import numpy.typing as npt
 from agents.actuator import Actuator, watchdog_row
 from agents.dynamics import DiscreteModel
 from agents.mission import Mission, channel_params, mission_for
+from agents.profiling import from_env
 from agents.vehicle import VehicleNode
 from bus.channel import DualChannel
 from bus.codec import DecodeError, decode, encode
@@ -147,7 +148,18 @@ def initial_state_at(
 
 
 def run_vehicle(opts: VehicleOptions) -> int:
-    """Run one vehicle until the end of the scenario or a stop; returns the exit code."""
+    """Run one vehicle until the end of the scenario or a stop; returns the exit code. With
+    ``FLEET_PROFILE_DIR`` set, under a CPU profile of every thread (:mod:`agents.profiling`)."""
+    profiling = from_env()
+    try:
+        return _run_vehicle(opts)
+    finally:
+        if profiling is not None:
+            profiles, directory = profiling
+            profiles.dump(directory, opts.vehicle)
+
+
+def _run_vehicle(opts: VehicleOptions) -> int:
     _set_parent_death_signal()
     if opts.parent_pid is not None and os.getppid() != opts.parent_pid:
         return EXIT_ORPHANED  # the parent died before we could ask to be told
@@ -258,6 +270,7 @@ class _Vehicle:
     k: int | None = None  # the step whose measurement `x` is current (its input not yet applied)
     x: FloatArray = field(default_factory=lambda: np.zeros(4))
     done: bool = False  # the actuator ran the last step (or stopped)
+    awaiting: bool = False  # the control loop waits for a measurement (wake it at the tick)
     last_row: TelemetryMsg | None = None  # the latest telemetry row published
     hang: threading.Event = field(default_factory=threading.Event)
 
@@ -359,13 +372,14 @@ class _Vehicle:
                     x = model.step(x, u)
                 k = end
                 self.k, self.x = k, x.copy()
-                self.cond.notify_all()
+                if self.awaiting:  # else it sleeps until its phase, and reads k then
+                    self.cond.notify_all()
             if k >= steps or self.stop.event.is_set():
                 return
 
     def _drain_control(self) -> None:
         me = self.opts.vehicle
-        while True:
+        while not self.control.empty():  # (an empty queue is the usual case: no raise then)
             try:
                 payload = self.control.get_nowait()
             except queue.Empty:
@@ -381,23 +395,35 @@ class _Vehicle:
             elif isinstance(msg, HangCmd) and msg.vehicle == me:
                 self.hang.set()
 
-    def _with_link_model_counters(self, row: TelemetryMsg) -> TelemetryMsg:
-        """``row`` plus the copies the channels' duplication and reordering models injected
-        (cumulative, both channels; only once there are any), so that a live run can check
-        that every injected duplicate was counted."""
-        stats = self.channel.stats()
-        duplicated = stats.fast.duplicated + stats.slow.duplicated
-        reordered = stats.fast.reordered + stats.slow.reordered
-        if not duplicated and not reordered:
+    def _with_runtime_counters(self, row: TelemetryMsg) -> TelemetryMsg:
+        """``row`` plus the counters only the runtime knows, each only once it is not zero (in
+        one copy of the row, or none): the actuator's ``watchdog_steps`` (and
+        ``watchdog_brake_from``); the copies the channels' duplication and reordering models
+        injected (``rx_duplicated``, ``rx_reordered``: cumulative, both channels, so that a
+        live run can check that every injected duplicate was counted); what the flood cap
+        (bus/rx_cap.py) dropped (``rx_overflow``) and clipped (``rx_truncated``)."""
+        extra: dict[str, int] = {}
+        if self.actuator.watchdog_steps:
+            extra["watchdog_steps"] = self.actuator.watchdog_steps
+            if self.actuator.brake_from is not None:
+                extra["watchdog_brake_from"] = self.actuator.brake_from
+        duplicated, reordered = self.channel.injected()
+        if duplicated or reordered:
+            extra["rx_duplicated"] = duplicated
+            extra["rx_reordered"] = reordered
+        budget = self.channel.rx_budget
+        if any(budget.overflow.values()) or any(budget.truncated.values()):
+            extra["rx_overflow"] = sum(budget.overflow.values())
+            extra["rx_truncated"] = sum(budget.truncated.values())
+        if not extra:
             return row
-        counters = {**row.counters, "rx_duplicated": duplicated, "rx_reordered": reordered}
-        return replace(row, counters=counters)
+        return replace(row, counters={**row.counters, **extra})
 
     def _drain_presence(self, node: VehicleNode) -> None:
         """Hand the liveliness changes of the other vehicles to the node (tokens withdrawn
         when a process dies: its neighbours declare it lost at once, see
         :meth:`VehicleNode.on_presence`)."""
-        while True:
+        while not self.presence.empty():
             try:
                 key, alive, at = self.presence.get_nowait()
             except queue.Empty:
@@ -416,12 +442,29 @@ class _Vehicle:
                     return None
                 if self.k is not None and (after is None or self.k > after):
                     return self.k, self.x.copy()
-                self.cond.wait(_WAIT_SLICE)
+                self.awaiting = True
+                try:
+                    self.cond.wait(_WAIT_SLICE)
+                finally:
+                    self.awaiting = False
+
+    def _sleep_until_phase(self, wall: float) -> None:
+        """Sleep until wall-clock time ``wall`` (the next step's phase), or until the run is
+        over. Only the end of the run (or a stop) wakes it, not the measurement of the tick:
+        the measurement is read once awake, so a vehicle with a phase wakes once per step."""
+        with self.cond:
+            while not (self.stop.event.is_set() or self.done):
+                left = wall - time.time()
+                if left <= 0:
+                    return
+                self.cond.wait(min(left, _WAIT_SLICE))
 
     def _control_loop(self, node: VehicleNode) -> None:
         dt = self.scenario.timing.dt
         last: int | None = None
         while True:
+            if self.phase > 0.0 and last is not None:
+                self._sleep_until_phase(self.epoch + (last + 1) * self.period + self.phase)
             got = self._next_measurement(last)
             if got is None:
                 return
@@ -443,23 +486,7 @@ class _Vehicle:
                 node.on_payload(rx.channel, rx.sender, rx.payload, rx.released_at)
             node.deadline_misses = self.actuator.watchdog_steps
             out = node.control(k, t_k, x, step_late_ms=max(0.0, late) * 1e3)
-            row = out.telemetry
-            if self.actuator.watchdog_steps:
-                counters = {**row.counters, "watchdog_steps": self.actuator.watchdog_steps}
-                if self.actuator.brake_from is not None:
-                    counters["watchdog_brake_from"] = self.actuator.brake_from
-                row = replace(row, counters=counters)
-            row = self._with_link_model_counters(row)
-            budget = self.channel.rx_budget  # flood cap (bus/rx_cap.py): what it dropped
-            if any(budget.overflow.values()) or any(budget.truncated.values()):
-                row = replace(
-                    row,
-                    counters={
-                        **row.counters,
-                        "rx_overflow": sum(budget.overflow.values()),
-                        "rx_truncated": sum(budget.truncated.values()),
-                    },
-                )
+            row = self._with_runtime_counters(out.telemetry)
             with self.cond:
                 accepted = self.k == k and not self.done
                 if accepted:

@@ -25,6 +25,9 @@ from bus.messages import Channel, PlanMsg, TelemetryMsg, VehicleMode
 FloatArray = npt.NDArray[np.float64]
 
 _CHANNELS = tuple(Channel)  # in definition order: fast, slow
+_DECODED_MAX = 64
+"""Decoded plans kept for their second copy (see :meth:`VehicleNode.on_payload`): more than
+the plans of every neighbour in flight on the slow channel (its latency over ``dt``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +60,8 @@ class VehicleNode:
     _seq: int = field(default=0, init=False)
     _k: int = field(default=0, init=False)
     _fast_latency_ms: list[float] = field(default_factory=list, init=False)
+    # payload -> its decoded plan, until the other channel's copy of it arrives
+    _decoded: dict[bytes, PlanMsg] = field(default_factory=dict, init=False)
     # stall of the host (process faults, issue 4): see begin_step
     stalls: int = field(default=0, init=False)
     _begun: int | None = field(default=None, init=False)  # k of the last begin_step
@@ -91,15 +96,28 @@ class VehicleNode:
             self.detector.departed(neighbour, now)
 
     def on_payload(self, channel: Channel, sender: int, payload: bytes, now: float) -> bool:
-        """Take one received payload from ``sender``'s ``channel`` key. True when accepted."""
-        try:
-            msg = decode(payload)
-        except DecodeError as err:
-            self.reject(err.reason)
-            return False
-        if not isinstance(msg, PlanMsg):
-            self.reject(RejectReason.SCHEMA)
-            return False
+        """Take one received payload from ``sender``'s ``channel`` key. True when accepted.
+
+        A sender publishes each plan on both channels, so most plans arrive twice as the same
+        bytes: the first copy's decoded plan (immutable, its arrays read-only) is kept until
+        the second arrives and taken for it, as decoding it again would give (``decode`` is a
+        function of the bytes alone); at most :data:`_DECODED_MAX`, the oldest dropped first."""
+        decoded = self._decoded
+        msg = decoded.pop(payload, None) if type(payload) is bytes else None
+        if msg is None:
+            try:
+                fresh = decode(payload)
+            except DecodeError as err:
+                self.reject(err.reason)
+                return False
+            if not isinstance(fresh, PlanMsg):
+                self.reject(RejectReason.SCHEMA)
+                return False
+            msg = fresh
+            if type(payload) is bytes:
+                if len(decoded) >= _DECODED_MAX:
+                    del decoded[next(iter(decoded))]
+                decoded[payload] = msg
         return self.on_plan(channel, sender, msg, now)
 
     def on_plan(self, channel: Channel, sender: int, msg: PlanMsg, now: float) -> bool:
@@ -185,7 +203,7 @@ class VehicleNode:
         arriving late, e.g. on the slow channel) must have a smaller ``seq``. A plan breaking
         that carries a seq no real plan of this boot has: accepting it would make every later
         real plan look old."""
-        for ch in Channel:
+        for ch in _CHANNELS:
             held = self._plans.get((sender, ch))
             if held is None or held.boot != msg.boot:
                 continue

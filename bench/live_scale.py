@@ -7,7 +7,10 @@ For each fleet size the run launches, side by side and sharing the same load:
 2-4 grid neighbours, cruising, the fast channel of a middle vehicle failed from 10 s to 30 s),
 a bare timing loop at the same period (``bench.timing_loop``: the host's own deadline misses)
 and a raw Zenoh publisher/subscriber pair through the fleet's router (``bench.zenoh_ping``).
-While it runs, ``/proc`` is sampled for CPU time and resident memory of every process.
+While it runs, ``/proc`` is sampled for CPU time and resident memory of every process. "CPU
+per vehicle" is a process's whole CPU time over the run's duration (start-up included: imports,
+building the controller); "steady" is the CPU time between the first and the last sample of
+each vehicle during the run over that interval, the per-step cost alone.
 """
 
 from __future__ import annotations
@@ -125,6 +128,8 @@ class ScaleResult:
     solve_s: float  # mean per vehicle, from telemetry solve times
     rss_vehicle_mb: float  # mean of each vehicle's peak
     wall_s: float
+    steady_vehicle: float = float("nan")  # CPU s per s of each vehicle while running, mean
+    steady_bus: float = float("nan")  # of which in the Zenoh runtime's threads
 
 
 def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> ScaleResult:
@@ -161,6 +166,8 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
     cpu: dict[int, float] = {}
     bus: dict[int, float] = {}
     rss: dict[int, float] = {}
+    first: dict[int, tuple[float, float, float]] = {}  # pid -> (monotonic s, cpu s, bus s)
+    latest: dict[int, tuple[float, float, float]] = {}
     try:
         assert fleet.stdout is not None
         for line in fleet.stdout:
@@ -213,6 +220,10 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
                     b = _bus_cpu_s(int(pid))
                     if b is not None:
                         bus[int(pid)] = b
+                    if c is not None and b is not None:
+                        sample = (time.monotonic(), c, b)
+                        first.setdefault(int(pid), sample)
+                        latest[int(pid)] = sample
                     if r is not None:
                         rss[int(pid)] = max(rss.get(int(pid), 0.0), r)
             for _line in fleet.stdout:  # drain progress output between samples
@@ -231,6 +242,11 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
     pids = json.loads((out / "processes.json").read_text())
     vehicle_pids = [int(p) for p in pids["vehicles"].values()]
     orch = int(pids["orchestrator"])
+    steady = [
+        ((latest[p][1] - first[p][1]) / span, (latest[p][2] - first[p][2]) / span)
+        for p in vehicle_pids
+        if p in first and (span := latest[p][0] - first[p][0]) > 0
+    ]
     solve_total = 0.0
     with (out / "telemetry.jsonl").open() as f:
         for line in f:
@@ -250,6 +266,8 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
         solve_s=solve_total / n,
         rss_vehicle_mb=sum(rss.get(p, 0.0) for p in vehicle_pids) / n,
         wall_s=wall,
+        steady_vehicle=sum(c for c, _ in steady) / len(steady) if steady else float("nan"),
+        steady_bus=sum(b for _, b in steady) / len(steady) if steady else float("nan"),
     )
 
 
@@ -270,6 +288,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
         "CPU per vehicle %",
         "of which bus %",
         "of which solve %",
+        "steady CPU per vehicle % (bus)",
         "orchestrator CPU %",
         "of which router %",
         "RSS per vehicle MB",
@@ -295,6 +314,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
             f"{100 * r.cpu_vehicle_s / dur:.1f}",
             f"{100 * r.cpu_bus_s / dur:.1f}",
             f"{100 * r.solve_s / dur:.1f}",
+            f"{100 * r.steady_vehicle:.2f} ({100 * r.steady_bus:.2f})",
             f"{100 * r.cpu_orchestrator_s / dur:.1f}",
             f"{100 * r.cpu_router_s / dur:.1f}",
             f"{r.rss_vehicle_mb:.0f}",

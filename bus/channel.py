@@ -136,6 +136,10 @@ class _Counters:
         )
 
 
+def _released_at(r: Received) -> float:
+    return r.released_at
+
+
 class DualChannel:
     """Vehicle ``me``'s fast and slow plan channels.
 
@@ -172,6 +176,9 @@ class DualChannel:
         self._neighbours = neighbour_ids
         self._clock = clock
         self._own_keys = {ch: keys.plan(me, ch) for ch in _CHANNELS}  # validates `me`
+        # (sender, channel) of every key subscribed to: what keys.parse_plan_key returns for
+        # exactly these keys (and for no other key it returns a neighbour for)
+        self._sources = {keys.plan(n, ch): (n, ch) for n in neighbour_ids for ch in _CHANNELS}
         fast_rng, slow_rng = rng.spawn(2)
         self._nominal = {Channel.FAST: fast, Channel.SLOW: slow}
         self._lock = threading.Lock()
@@ -229,12 +236,12 @@ class DualChannel:
     # -- receive -------------------------------------------------------------------------------
 
     def _on_sample(self, key: str, payload: bytes) -> None:
-        parsed = self._keys.parse_plan_key(key)
+        parsed = self._sources.get(key) if type(key) is str else None
         now = self._clock()
         with self._lock:
             if self._closed:
                 return
-            if parsed is None or parsed[0] not in self._neighbours:
+            if parsed is None:  # not a neighbour's plan key
                 self._rx_ignored += 1
                 return
             sender, ch = parsed
@@ -260,13 +267,17 @@ class DualChannel:
             batches = []
             for ch in _CHANNELS:
                 due = self._lines[ch].pop_due_timed(now)
+                if not due:
+                    continue
                 self._counters[ch].released += len(due)
                 for _, (sender, payload) in due:
                     self.rx_budget.released(sender, ch, len(payload))
                 batches.append(
                     [Received(ch, sender, payload, t) for t, (sender, payload) in due],
                 )
-        return list(heapq.merge(*batches, key=lambda r: r.released_at))
+        if len(batches) < 2:  # one channel released something: already in release order
+            return batches[0] if batches else []
+        return list(heapq.merge(*batches, key=_released_at))
 
     def next_release(self) -> float | None:
         """Earliest release time (s) of anything in flight on either channel, or None."""
@@ -380,6 +391,14 @@ class DualChannel:
                 slow=self._counters[Channel.SLOW].snapshot(self._lines[Channel.SLOW]),
                 rx_ignored=self._rx_ignored,
             )
+
+    def injected(self) -> tuple[int, int]:
+        """``(duplicated, reordered)``: the copies the link models injected and postponed so
+        far, both channels together (the same sums as from :meth:`stats`, without building
+        the snapshot: the live runtime reads them every step)."""
+        with self._lock:
+            fast, slow = self._lines[Channel.FAST], self._lines[Channel.SLOW]
+            return fast.duplicated + slow.duplicated, fast.reordered + slow.reordered
 
     def close(self) -> None:
         """Close the subscriptions (idempotent). Afterwards nothing more arrives, :meth:`send`

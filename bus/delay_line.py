@@ -185,7 +185,9 @@ class DelayLine(Generic[T]):
     def push(self, item: T, now: float) -> bool:
         """Offer ``item`` at time ``now`` (s). Returns False if the link lost it, True if it is
         queued for release (once, or twice when duplicated: see :attr:`duplicated`)."""
-        if isinstance(now, bool) or not isinstance(now, numbers.Real) or not math.isfinite(now):
+        if type(now) is not float and (isinstance(now, bool) or not isinstance(now, numbers.Real)):
+            raise ValueError(f"now must be a finite number, got {now!r}")
+        if not math.isfinite(now):
             raise ValueError(f"now must be a finite number, got {now!r}")
         rng = self._rng
         if self._loss > 0.0 and rng.random() < self._loss:

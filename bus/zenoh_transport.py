@@ -71,6 +71,7 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+_PUT = zenoh.SampleKind.PUT
 
 LivelinessHandler = Callable[[str, bool], None]
 """Called with (key, alive) when a matching liveliness token appears (True) or goes (False)."""
@@ -356,7 +357,7 @@ class ZenohTransport:
         for an invalid key expression."""
 
         def deliver(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if sample.kind == _PUT:
                 handler(str(sample.key_expr), sample.payload.to_bytes())
 
         return self._subscribe(key_expr, deliver, liveliness=False)

@@ -13,8 +13,9 @@ import pytest
 
 from agents.controller import Decision, Situation
 from agents.mission import mission_for
-from agents.vehicle import VehicleNode
-from bus.messages import Channel, PlanMsg, VehicleMode
+from agents.vehicle import _DECODED_MAX, VehicleNode
+from bus.codec import decode, encode
+from bus.messages import Channel, PlanMsg, StopMsg, VehicleMode
 from orchestrator.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
@@ -254,3 +255,46 @@ def test_an_older_step_with_a_newer_seq_is_a_forgery() -> None:
     forged = replace(plan(15, 15, 15 * DT), seq=2**40)
     assert not node.on_plan(Channel.SLOW, 2, forged, 20 * DT + 0.02)
     assert node.rejected == {"future": 1}
+
+
+def test_the_second_copy_of_a_payload_takes_the_first_ones_decoded_plan() -> None:
+    node = node_at(30)
+    now = 30 * DT + 0.01
+    payload = encode(plan(30, 30, 30 * DT))
+    assert node.on_payload(Channel.FAST, 2, payload, now)
+    assert node._decoded  # kept for its slow copy
+    assert node.on_payload(Channel.SLOW, 2, bytes(bytearray(payload)), now + 0.45)
+    assert not node._decoded  # taken
+    fast, slow = node._plans[(2, Channel.FAST)], node._plans[(2, Channel.SLOW)]
+    assert slow is fast  # the same immutable plan
+    again = decode(payload)
+    assert (again.sender, again.boot, again.seq, again.step, again.sent_at) == (
+        slow.sender,
+        slow.boot,
+        slow.seq,
+        slow.step,
+        slow.sent_at,
+    )
+    assert np.array_equal(again.states, slow.states) and not slow.states.flags.writeable
+    assert node.received == 2 and node.rejected.total() == 0
+    # a third copy (a duplicate) is decoded again and judged like any other
+    assert not node.on_payload(Channel.SLOW, 2, payload, now + 0.46)
+    assert node.rejected == {"duplicate": 1}
+
+
+def test_payloads_that_fail_decoding_are_rejected_every_time() -> None:
+    node = node_at(30)
+    for _ in range(2):
+        assert not node.on_payload(Channel.FAST, 2, b"\xc1 not msgpack", 3.0)
+        assert not node.on_payload(Channel.FAST, 2, encode(StopMsg("no plan")), 3.0)
+    assert node.rejected == {"malformed": 2, "schema": 2}
+    assert not node._decoded
+
+
+def test_the_decoded_plans_kept_are_bounded() -> None:
+    node = node_at(30)
+    for seq in range(_DECODED_MAX + 10):
+        p = replace(plan(30, 30, 30 * DT), seq=seq)
+        node.on_payload(Channel.SLOW, 2, encode(p), 30 * DT)  # never a second copy
+    assert len(node._decoded) == _DECODED_MAX
+    assert min(m.seq for m in node._decoded.values()) == 10  # the oldest went first

@@ -353,6 +353,26 @@ def test_duplicates_and_reordering_are_data_and_counted() -> None:
     f.close()
 
 
+def test_injected_is_the_sum_of_both_channels_link_model_counts() -> None:
+    f = Fleet(
+        ChannelParams(0.0, duplicate=0.3, reorder=0.2),
+        ChannelParams(0.2, duplicate=0.5, reorder=0.4),
+        seed=5,
+    )
+    assert f.v[2].injected() == (0, 0)
+    for i in range(100):
+        f.clock.t = 10.0 + 0.1 * i
+        f.v[1].send(i.to_bytes(2, "big"))
+        f.v[2].poll()
+    s = f.v[2].stats()
+    assert f.v[2].injected() == (
+        s.fast.duplicated + s.slow.duplicated,
+        s.fast.reordered + s.slow.reordered,
+    )
+    assert s.fast.duplicated > 0 and s.slow.duplicated > 0 and s.slow.reordered > 0
+    f.close()
+
+
 def test_degrade_sets_duplication_and_restore_brings_back_nominal(fleet: Fleet) -> None:
     fleet.v[2].degrade(FAST, latency=0.5, loss=0.1, duplicate=1.0, reorder=0.3)
     assert fleet.v[2].params(FAST) == ChannelParams(0.5, loss=0.1, duplicate=1.0, reorder=0.3)
@@ -477,8 +497,10 @@ def test_unexpected_keys_are_ignored_and_counted() -> None:
     handler(KEYS.plan(6, FAST), b"not a neighbour")
     handler(KEYS.telemetry(5), b"not a plan key")
     handler(KeyBuilder("other").plan(5, FAST), b"other namespace")
+    handler(KEYS.plan(5, FAST).replace("/5/", "/05/"), b"not a canonical id")
+    handler(KEYS.plan(5, FAST) + "/more", b"one chunk too many")
     assert ch.poll() == []
-    assert ch.stats() == ChannelStats(rx_ignored=3)
+    assert ch.stats() == ChannelStats(rx_ignored=5)
 
 
 def test_handlers_from_many_threads_while_polling() -> None:

@@ -61,6 +61,21 @@ def test_push_rejects_non_finite_time(now: float) -> None:
     assert len(line) == 0
 
 
+@pytest.mark.parametrize("now", [True, "1.0", None, 1j])
+def test_push_rejects_a_time_that_is_not_a_real_number(now: object) -> None:
+    line: DelayLine[int] = DelayLine(0.1)
+    with pytest.raises(ValueError, match="now"):
+        line.push(1, now)  # type: ignore[arg-type]
+    assert len(line) == 0
+
+
+@pytest.mark.parametrize("now", [1, np.float64(1.0), np.int64(1)])
+def test_push_accepts_any_real_time(now: float) -> None:
+    line: DelayLine[int] = DelayLine(0.1)
+    assert line.push(1, now)
+    assert line.pop_due(1.1) == [1]
+
+
 # -- behaviour ---------------------------------------------------------------------------------
 
 

@@ -73,6 +73,7 @@ from agents.qp import (
     QpWeights,
     SolverFault,
     Tail,
+    all_finite,
 )
 from agents.tube import Tube, free_reach, latch_offset, lost_reach, support
 from orchestrator.scenario import Algorithm
@@ -270,7 +271,7 @@ class Controller:
         held: list[tuple[HeldPlan, int, FloatArray | None] | None] = []
         for i, j in enumerate(c.neighbours):
             plan = s.plans.get(j)
-            if plan is None or not np.isfinite(plan.states).all():
+            if plan is None or not all_finite(plan.states):
                 # the codec rejects non-finite payloads; this guards the solver regardless
                 held.append(None)
                 continue
@@ -591,7 +592,7 @@ class Controller:
         degraded: bool = False,
         rejected: QpResult | None = None,
     ) -> Decision:
-        if not (np.isfinite(states).all() and np.isfinite(inputs).all()):
+        if not (all_finite(states) and all_finite(inputs)):
             raise AssertionError("a non-finite plan reached commit")
         self._prev_step, self._prev_states, self._prev_inputs = k, states, inputs
         if problem in (Problem.P1, Problem.P3):
@@ -696,8 +697,7 @@ def _normals(diff: FloatArray, x: FloatArray, pred: FloatArray) -> FloatArray:
     ours minus theirs (m, (..., H, 2), one neighbour or several stacked, ``pred`` their
     predictions (..., H, 4)); where the two (nearly) coincide, the direction from the
     neighbour's first predicted position to our measured one ``x[:2]``."""
-    d0, d1 = diff[..., 0], diff[..., 1]
-    dist = np.sqrt(d0 * d0 + d1 * d1)[..., None]  # m, the row norms (as np.linalg.norm)
+    dist = np.sqrt(np.add.reduce(diff * diff, axis=-1))[..., None]  # m, as np.linalg.norm
     if dist.min() > 1e-6:
         return np.asarray(diff / dist)  # the usual case: every row has its own direction
     if diff.ndim == 3:

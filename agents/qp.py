@@ -709,7 +709,7 @@ class DrhcQp:
             bounds = np.concatenate((self.h_u, self.x_l, self.x_u))
             if np.isnan(bounds).any():
                 raise ValueError("non-finite value in front of the solver: refusing to call PIQP")
-        if not np.isfinite(np.concatenate(finite, axis=None)).all():
+        if not all_finite(np.concatenate(finite, axis=None)):
             raise ValueError("non-finite value in front of the solver: refusing to call PIQP")
 
     def solve(self, x0: FloatArray, fault: FaultKind | None = None) -> QpResult:
@@ -741,7 +741,7 @@ class DrhcQp:
         inputs = u.reshape(H, NU).copy()
         states = np.concatenate((x0[None, :], z[self.ix : self.isl].reshape(H, NX)))
         slack = z[self.isl : self.itail]
-        finite = bool(np.isfinite(z).all())
+        finite = all_finite(z)
         solved = status == piqp.PIQP_SOLVED
         ok = solved and finite
         name = "solved" if solved else str(status).rsplit(".", 1)[-1].lower()
@@ -800,6 +800,12 @@ class DrhcQp:
         return result, time.perf_counter() - t0
 
 
+def all_finite(values: FloatArray) -> bool:
+    """True when no value is NaN or infinite: one pass, a sum (NaN and +-inf propagate into
+    it; a sum of finite values overflows only near 1e308, which is no usable value either)."""
+    return math.isfinite(np.add.reduce(values, axis=None))
+
+
 def piqp_solver(max_iter: int = 60) -> piqp.SparseSolver:
     """A PIQP sparse solver with the settings every QP here is solved with (the controller's
     and the benchmarks' replays alike)."""
@@ -829,5 +835,5 @@ def _require_finite(data: QpData) -> None:
         for j, tail in nbs.tails.items():
             if on[j]:
                 arrays += (tail.start, tail.target)
-    if not np.isfinite(np.concatenate(arrays, axis=None)).all() or not math.isfinite(data.d_min):
+    if not all_finite(np.concatenate(arrays, axis=None)) or not math.isfinite(data.d_min):
         raise ValueError("non-finite QP data: refusing to hand it to the solver")

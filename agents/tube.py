@@ -88,7 +88,7 @@ def half_widths(g: FloatArray, bounds: FloatArray) -> FloatArray:
 def support(h: FloatArray, direction: FloatArray) -> FloatArray:
     """Support of boxes with half-widths ``h`` (..., 2) in unit directions (..., 2): the margin
     (m) to add to ``d_min`` so that the nearest point of the box keeps the distance."""
-    return np.asarray(np.abs(direction[..., 0]) * h[..., 0] + np.abs(direction[..., 1]) * h[..., 1])
+    return np.asarray(np.add.reduce(np.abs(direction) * h, axis=-1))
 
 
 @dataclass

@@ -16,7 +16,9 @@ applied input.
 Problem 1: every neighbour heard on the fast channel (plans of age 1, no tube, the full input
 box). Problem 3: neighbour 0's fast channel is silent (the detector's grace period is over
 before step 0), so the node uses its slow-channel plan at age 5 with a tail of length
-``L = min(10, H)``, tube margins, and the rate limit 19f (``mu = 0.3``) on the input box.
+``L = min(10, H)``, tube margins, and the rate limit 19f (``mu = 0.3``) on the input box. Every
+neighbour's plans then say they were made under 19f (their ``r`` flag: they reconfigured too),
+so each gets the 19f tube of its plan's age -- the costlier case; in Problem 1 none does.
 
 Timed per step: the whole step (``control`` + ``encode``), the wall time inside PIQP's solve
 call (``Decision.solver_ms``) and the controller's own step (``Decision.solve_ms``). Overhead is
@@ -230,8 +232,9 @@ def case_scenario(case: Case, base: Scenario | None = None) -> Scenario:
     return parse_scenario(data, f"<bench {case.label}>")
 
 
-def _plan(scene: _Scene, j: int, step: int, horizon: int) -> PlanMsg:
-    """Neighbour ``j``'s plan made at ``step``: its true states at ``step..step+H``."""
+def _plan(scene: _Scene, j: int, step: int, horizon: int, rate_limited: bool) -> PlanMsg:
+    """Neighbour ``j``'s plan made at ``step``: its true states at ``step..step+H``, its ``r``
+    flag ``rate_limited``."""
     states = scene.neighbour(j, np.arange(step, step + horizon + 1, dtype=np.float64))
     states.setflags(write=False)  # as decoded plans are
     return PlanMsg(
@@ -242,6 +245,7 @@ def _plan(scene: _Scene, j: int, step: int, horizon: int) -> PlanMsg:
         sent_at=step * scene.dt,
         states=states,
         inputs=np.zeros((horizon, 2)),
+        rate_limited=rate_limited,
     )
 
 
@@ -256,6 +260,9 @@ def _fly(
     node = VehicleNode(mission, boot=1000 + ME, start=-DETECTOR_HEADSTART)
     scene = _Scene(case.n_neighbours, dt)
     faulty = {0} if case.problem == "P3" else set()
+    # Problem 3: every neighbour reconfigured too, its plans made under (19f) (the costlier
+    # case: each gets the 19f tube of its plan's age); Problem 1: nobody rate-limited
+    rated = case.problem == "P3"
     x = START.copy()
     clock = time.perf_counter
     for k in range(steps):
@@ -263,8 +270,8 @@ def _fly(
         node.begin_step(k, now)
         for j in range(case.n_neighbours):  # what the channels release by t_k (untimed)
             if j not in faulty:
-                node.on_plan(Channel.FAST, j + 2, _plan(scene, j, k - 1, H), now)
-            node.on_plan(Channel.SLOW, j + 2, _plan(scene, j, k - TAIL_AGE, H), now)
+                node.on_plan(Channel.FAST, j + 2, _plan(scene, j, k - 1, H, rated), now)
+            node.on_plan(Channel.SLOW, j + 2, _plan(scene, j, k - TAIL_AGE, H, rated), now)
 
         t0 = clock()
         out = node.control(k, now, x)

@@ -324,3 +324,21 @@ def test_a_read_only_box_seen_before_is_not_rewritten_and_a_new_one_is() -> None
     np.testing.assert_array_equal(qp.matrices()["x_u"][qp.iu : qp.ix], full[1].ravel())  # type: ignore[index]
     again = qp.solve(data.x0)
     np.testing.assert_allclose(again.inputs, first.inputs, atol=1e-6)
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    size=st.integers(0, 300),
+    bad=st.sampled_from([np.nan, np.inf, -np.inf, None]),
+)
+@settings(max_examples=100, deadline=None)
+def test_all_finite_finds_any_nan_or_inf(seed: int, size: int, bad: float | None) -> None:
+    """The solver guard's one-pass check agrees with ``np.isfinite(...).all()`` on values of
+    any sign and magnitude up to 1e300, wherever a NaN or infinity sits."""
+    from agents.qp import all_finite
+
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=size) * 10.0 ** rng.uniform(-300, 300, size)
+    if bad is not None and size:
+        values[rng.integers(size)] = bad
+    assert all_finite(values) == bool(np.isfinite(values).all())

@@ -225,7 +225,11 @@ class VehicleNode:
             for p in (plans.get(key), previous.get(key)):
                 if p is not None and p.step < k and (best is None or p.step > best.step):
                     best = p
-        return None if best is None else HeldPlan(best.step, best.states)
+        if best is None:
+            return None
+        # the plan's r flag goes with it: a plan its sender made without (19f) bounds nothing
+        # of its replans since, and the controller bounds it by its reachable box instead
+        return HeldPlan(best.step, best.states, best.rate_limited)
 
     def begin_step(self, k: int, now: float) -> bool:
         """Start step ``k`` at ``now`` (s); call it before feeding the step's payloads (else

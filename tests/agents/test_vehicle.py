@@ -236,6 +236,19 @@ def test_freshest_prefers_the_fast_channel_on_a_tie() -> None:
     assert node._freshest(3, 30) is None
 
 
+def test_the_controller_gets_each_plans_rate_limit_flag() -> None:
+    """The plan's ``r`` flag goes to the controller with it (a faulty neighbour's plan made
+    before its own detection is bounded by its reachable box, not by the 19f tube)."""
+    seen = _capture(node := node_at(30))
+    x = node.mission.initial_state()
+    for flag, step in ((False, 29), (True, 30)):
+        sent = replace(plan(step, step, step * DT), rate_limited=flag)
+        assert node.on_plan(Channel.SLOW, 2, sent, step * DT + 0.01)
+        node.control(step + 1, (step + 1) * DT, x)
+        held = seen[-1].plans[2]
+        assert held is not None and held.step == step and held.rate_limited is flag
+
+
 def test_an_older_slow_plan_from_before_a_skipped_step_is_not_a_forgery() -> None:
     """The sender skipped a step (a late control loop) after step 15: its fast plan of step 20
     carries seq 19. Its slow plan of step 15, seq 15, arrives five steps late: older, with a

@@ -34,7 +34,7 @@ def machine_table() -> Table:
     return table
 
 
-SECTIONS = ("controller", "sim", "solvers", "campaign", "scale")
+SECTIONS = ("controller", "solvers", "sim", "campaign", "scale")
 """The five tables, in the order they print; ``--only`` picks some."""
 
 
@@ -84,14 +84,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         console.print(f"max objective gap over all cases: {gap:.1e} (PIQP {verdict} with the")
         console.print(f"reference at {GAP_LIMIT:.0e}; compared on steps both solved)\n")
 
-    if "sim" in args.only:
-        console.print(sim_table(run_sim_bench(paper_cases(), runs=args.runs)))
-
     if "solvers" in args.only:
         solver_results = run_solver_bench(args.quick)
         console.print(solver_table(solver_results))
         for line in verdict_lines(solver_results):
             console.print(f"  {line}")
+
+    if "sim" in args.only:
+        console.print(sim_table(run_sim_bench(paper_cases(), runs=args.runs)))
 
     if "campaign" in args.only:
         runs = args.campaign_runs if args.campaign_runs is not None else (12 if args.quick else 100)

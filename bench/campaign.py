@@ -56,7 +56,7 @@ def run_campaign_bench(
 
 def campaign_table(result: CampaignBench) -> Table:
     table = Table(
-        title=f"Monte Carlo campaign throughput ({result.runs} runs of campaign_triangle, both"
+        title=f"4. Monte Carlo campaign throughput ({result.runs} runs of campaign_triangle, both"
         " algorithms per run)",
         title_justify="left",
         caption="baseline: the same campaign in-process, one run after the other",

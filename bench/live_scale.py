@@ -273,7 +273,7 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
 
 def scale_table(results: list[ScaleResult]) -> Table:
     t = Table(
-        title="3. Fleet scale, live: dt = 0.1 s, grid formation, fault 10-30 s",
+        title="5. Fleet scale, live: dt = 0.1 s, grid formation, fault 10-30 s",
         title_justify="left",
     )
     for col in (

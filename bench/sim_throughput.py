@@ -153,7 +153,7 @@ def sim_table(cases: list[SimCase]) -> Table:
     runs = len(cases[0].wall_s) if cases else 0
     name = cases[0].scenario.name if cases else ""
     table = Table(
-        title=f"2. Simulated-time runner throughput: {name} (median of {runs} runs each)",
+        title=f"3. Simulated-time runner throughput: {name} (median of {runs} runs each)",
         title_justify="left",
     )
     for i, col in enumerate(COLUMNS):

@@ -645,7 +645,7 @@ def _e(x: float) -> str:
 def solver_table(results: Sequence[SolverResult]) -> Table:
     """The comparison as a rich Table, one row per (kind, horizon, solver)."""
     table = Table(
-        title="Solver comparison on recorded closed-loop QPs (paper_triangle, Algorithm 2): "
+        title="2. Solver comparison on recorded closed-loop QPs (paper_triangle, Algorithm 2): "
         "time of the solver calls per QP (warm: setup on the first QP of a sequence, update + "
         "solve after; Clarabel: fresh; DAQP: incl. the per-step condensing); gap |f - f_ref| / "
         "max(1, |f_ref|) to Clarabel at 1e-11",

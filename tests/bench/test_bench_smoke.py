@@ -78,8 +78,10 @@ def test_sim_bench_tiny() -> None:
 def test_main_runs(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--quick", "--steps", "3", "--runs", "1", "--only", "controller,sim,solvers"]) == 0
     out = capsys.readouterr().out
-    for needle in ("Machine", "piqp", "1. Per-step controller QP", "2. Simulated-time runner"):
+    needles = ("1. Per-step controller QP", "2. Solver comparison", "3. Simulated-time runner")
+    for needle in ("Machine", "piqp", *needles):
         assert needle in out
+    assert [out.index(n) for n in needles] == sorted(out.index(n) for n in needles)  # in order
     assert "agrees" in out
 
 

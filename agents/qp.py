@@ -23,7 +23,7 @@ Constraints: exact ZOH dynamics (equalities), the input box (tightened to the ra
 the caller in Problem 3), the velocity box, and per neighbour and step the linearized collision
 avoidance ``n^T (p_tau - pj_tau) >= d_min + margin_tau``, hard at ``tau = 1`` (the executed step)
 and softened by slack on later steps so the QP stays feasible. The caller may make later rows
-hard too (:attr:`NeighbourTerm.hard`: the slack's coefficient in that row is set to zero, the
+hard too (:attr:`Neighbours.hard`: the slack's coefficient in that row is set to zero, the
 pattern is unchanged); the controller does so for the rows its previous plan already satisfies,
 which keeps the problem feasible by construction (see ``agents/controller.py``).
 

@@ -246,8 +246,8 @@ class Controller:
         tails: tuple[int, ...],
         rated: frozenset[int] = frozenset(),
     ) -> Neighbours:
-        """The QP's per-neighbour data, stacked: predictions aligned to our steps ``k+1..k+H`` (m, m/s),
-        collision normals from our previous plan, tube margins (m) and, for the tail
+        """The QP's per-neighbour data, stacked: predictions aligned to our steps ``k+1..k+H``
+        (m, m/s), collision normals from our previous plan, tube margins (m) and, for the tail
         neighbours, the tail's start and targets. ``tube_set`` are the neighbours with a tube
         (faulty or lost), ``rated`` the healthy ones whose plans obey (19f): they get the same
         19f tube of their plan's age (no tail). One pass aligns every plan into a stacked
@@ -264,7 +264,7 @@ class Controller:
             return Neighbours.of([], H)
         own_pos = self._own_previous(s.k, x)[:, :2]
         n = len(c.neighbours)
-        preds = np.zeros((n, H, NX))  # the terms' predictions (views of it)
+        preds = np.zeros((n, H, NX))  # m, m/s: the predictions (zero for a missing plan)
         halves = np.zeros((n, H, 2))  # m, half-widths of each box (zero: no tube, the point)
         # per neighbour: plan, age and the box centre's offset from the prediction (None:
         # centred on it)

@@ -13,7 +13,7 @@ Two threads share the vehicle:
   :class:`agents.actuator.Actuator` chooses (the command made at step ``k``; without one the
   held plan for one step, then braking: its watchdog), then hands the measurement ``x_k+1`` to
   the control loop. It also takes the orchestrator's control commands (stop, channel faults,
-  hang) and watches the parent. A step run without a fresh command is a deadline miss and gets
+  hang). A step run without a fresh command is a deadline miss and gets
   a telemetry row of its own (``problem`` "watchdog"). When the host stalls (SIGSTOP, a frozen
   machine), the steps it missed are integrated on resume with the same watchdog rule (what a
   separate actuator would have done meanwhile: brake), each with its row, so the vehicle never
@@ -27,32 +27,30 @@ Two threads share the vehicle:
 Exactly one telemetry row per step, from one of the two, in step order.
 
 The process exits cleanly on a stop command, SIGINT or SIGTERM, and by itself when the
-orchestrator dies (parent-death signal, a changed parent pid, or the orchestrator's liveliness
-token disappearing). ``--ignore-sigterm`` (tests of the shutdown escalation only) makes it ignore
+orchestrator dies (the orchestrator's liveliness token disappearing, or
+:class:`agents.lifeline.Lifeline`: the parent-death signal or a changed parent pid, with a
+watchdog that ends an orphan wedged in its shutdown). ``--ignore-sigterm`` (tests of the shutdown escalation only) makes it ignore
 SIGTERM and the stop command, so that only SIGKILL ends it before the scenario does.
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
-import os
 import queue
 import secrets
-import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from types import FrameType
 
 import numpy as np
 import numpy.typing as npt
 
 from agents.actuator import Actuator, watchdog_row
 from agents.dynamics import DiscreteModel
+from agents.lifeline import EXIT_OK, EXIT_ORPHANED, Lifeline
 from agents.mission import Mission, channel_params, mission_for
 from agents.profiling import from_env
 from agents.vehicle import VehicleNode
@@ -66,8 +64,6 @@ from orchestrator.scenario import Scenario, load_scenario
 
 FloatArray = npt.NDArray[np.float64]
 
-EXIT_OK = 0
-EXIT_ORPHANED = 3  # the orchestrator died
 EXIT_NO_START = 4  # no start command arrived in time
 
 _WAIT_SLICE = 0.1  # s of wall time between two checks of the stop flag while waiting
@@ -108,30 +104,25 @@ def control_phase(scenario: Scenario, vehicle: int, stagger: float) -> float:
     return ids.index(vehicle) / len(ids) * stagger
 
 
-def _set_parent_death_signal() -> None:
-    """Ask Linux to send SIGTERM when the parent dies (no-op elsewhere)."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        PR_SET_PDEATHSIG = 1
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
 class _Stop:
-    """Why the loop must end (set from signal handlers, Zenoh callbacks and the actuator)."""
+    """Why the loop must end (set from the lifeline, Zenoh callbacks, the actuator and the
+    control loop). The first reason is the one kept, and the one written to stderr (the
+    vehicle's log), so that a log says why its vehicle stopped."""
 
-    def __init__(self) -> None:
+    def __init__(self, name: str) -> None:
+        self.name = name
         self.event = threading.Event()
         self.reason = ""
         self.code = EXIT_OK
+        self._lock = threading.Lock()
 
     def set(self, reason: str, code: int = EXIT_OK) -> None:
-        if not self.event.is_set():
+        with self._lock:
+            if self.event.is_set():
+                return
             self.reason, self.code = reason, code
             self.event.set()
+        print(f"{self.name}: stopping: {reason} (exit code {code})", file=sys.stderr, flush=True)
 
 
 def initial_state_at(
@@ -160,17 +151,17 @@ def run_vehicle(opts: VehicleOptions) -> int:
 
 
 def _run_vehicle(opts: VehicleOptions) -> int:
-    _set_parent_death_signal()
-    if opts.parent_pid is not None and os.getppid() != opts.parent_pid:
+    stop = _Stop(f"vehicle {opts.vehicle}")
+    lifeline = Lifeline(stop.set, opts.parent_pid, ignore_sigterm=opts.ignore_sigterm)
+    if not lifeline.start():
         return EXIT_ORPHANED  # the parent died before we could ask to be told
-    stop = _Stop()
+    try:
+        return _fly(opts, stop)
+    finally:
+        lifeline.close()
 
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop.set(f"signal {signal.Signals(signum).name}")
 
-    signal.signal(signal.SIGTERM, signal.SIG_IGN if opts.ignore_sigterm else on_signal)
-    signal.signal(signal.SIGINT, on_signal)
-
+def _fly(opts: VehicleOptions, stop: _Stop) -> int:
     scenario = load_scenario(opts.scenario)
     if opts.algorithm:
         scenario = scenario.with_algorithm(opts.algorithm)
@@ -232,9 +223,6 @@ def _wait_for_start(
 ) -> StartMsg | None:
     deadline = time.monotonic() + opts.start_timeout
     while not stop.event.is_set() and time.monotonic() < deadline:
-        if opts.parent_pid is not None and os.getppid() != opts.parent_pid:
-            stop.set("parent died", EXIT_ORPHANED)
-            return None
         try:
             payload = control.get(timeout=0.1)
         except queue.Empty:
@@ -304,7 +292,8 @@ class _Vehicle:
         try:
             self._control_loop(node)
         finally:
-            self.stop.set("control loop ended")  # no-op when already set (keeps the reason)
+            # no-op when already set (keeps the first reason)
+            self.stop.set("scenario over" if self.done else "control loop ended")
             with self.cond:
                 self.cond.notify_all()
             plant.join(timeout=5.0)
@@ -346,8 +335,6 @@ class _Vehicle:
             if not self._wait_until(self.epoch + (k + 1) * self.period):
                 return
             self._drain_control()
-            if self.opts.parent_pid is not None and os.getppid() != self.opts.parent_pid:
-                self.stop.set("parent died", EXIT_ORPHANED)
             # every boundary passed since the last one (more than one after a stall)
             elapsed = int((time.time() - self.epoch) / self.period + 1e-9)
             end = min(steps, max(k + 1, elapsed))

@@ -213,6 +213,11 @@ class ProcessTracker:
         self.children.append(child)
         self._remember(child.pid)
 
+    def adopt(self, pid: int) -> None:
+        """A process spawned by one of ours (it may outlive its parent): killed, by PID, on
+        cleanup if it is still the very process seen now."""
+        self._remember(pid)
+
     def watch(self, out: Path) -> None:
         """Track the PIDs that ``out/processes.json`` lists, now and later."""
         with self._lock:

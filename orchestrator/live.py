@@ -32,7 +32,6 @@ import queue
 import signal
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from collections.abc import Callable, Mapping
@@ -116,8 +115,7 @@ class LiveRun:
         self.on_tick = on_tick
         self.keys = KeyBuilder(opts.namespace or f"f{uuid.uuid4().hex[:10]}")
         self.state = FleetState.from_scenario(scenario)
-        self.stop_requested = threading.Event()
-        self.stop_reason = ""
+        self.stop_reason = ""  # why the run stops ("": it does not, yet); see request_stop
         self.telemetry: list[TelemetryMsg] = []
         self.exits: list[dict[str, object]] = []  # vehicle exits during the run (not normal)
         self.ends: list[dict[str, object]] = []  # normal ends: after the last step, or stopped
@@ -145,10 +143,17 @@ class LiveRun:
         return (time.time() - self.epoch) * self.opts.speed
 
     # ------------------------------------------------------------------ commands
+    @property
+    def stop_requested(self) -> bool:
+        return bool(self.stop_reason)
+
     def request_stop(self, reason: str) -> None:
-        if not self.stop_requested.is_set():
+        """Ask for an orderly stop (``reason`` not empty); the first reason is kept. Only the
+        main thread calls it (the keys, and the signal handlers, which run there), so a plain
+        attribute is enough: no lock that a signal arriving inside another request would find
+        held by its own thread."""
+        if not self.stop_reason:
             self.stop_reason = reason
-            self.stop_requested.set()
 
     def set_channel(self, vid: int, channel: Channel, failed: bool, source: str) -> None:
         assert self._transport is not None
@@ -311,7 +316,7 @@ class LiveRun:
                 self._spawn(vid)
                 self.state.set_process(vid, ProcessState.STARTING, -1.0)
             self._wait_ready()
-            if not self.stop_requested.is_set():
+            if not self.stop_requested:
                 self._start()
                 self._main_loop()
         finally:
@@ -324,7 +329,7 @@ class LiveRun:
         deadline = time.monotonic() + READY_TIMEOUT_S
         want = set(self.scenario.vehicle_ids)
         while ready != want:
-            if self.stop_requested.is_set():
+            if self.stop_requested:
                 return
             if time.monotonic() > deadline:
                 raise LiveError(
@@ -360,7 +365,7 @@ class LiveRun:
         pending_process = sorted(self.process_faults, key=lambda ev: ev.at)
         last_step = sc.steps - 1
         done_at: float | None = None
-        while not self.stop_requested.is_set():
+        while not self.stop_requested:
             t = self.now()
             self._drain()
             # late joiners (restarted vehicles) and lost start messages: repeat the start

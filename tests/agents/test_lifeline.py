@@ -129,48 +129,46 @@ def _orphan_exit(grandparent: Proc, child: int) -> int:
 
 @pytest.mark.integration
 @linux_only
-def test_an_orphan_stops_in_order_when_its_parent_is_killed(tracker: ProcessTracker) -> None:
-    grandparent, parent, child = _family(tracker, "orderly")
-    os.kill(parent, signal.SIGKILL)
-    assert _orphan_exit(grandparent, child) == EXIT_ORPHANED, grandparent.output()
-    assert f"stop: parent died {EXIT_ORPHANED}" in grandparent.lines(), grandparent.output()
+class TestInRealProcesses:
+    """The family of processes above; the test kills the parent or signals the child."""
 
+    def test_an_orphan_stops_in_order_when_its_parent_is_killed(
+        self, tracker: ProcessTracker
+    ) -> None:
+        grandparent, parent, child = _family(tracker, "orderly")
+        os.kill(parent, signal.SIGKILL)
+        assert _orphan_exit(grandparent, child) == EXIT_ORPHANED, grandparent.output()
+        assert f"stop: parent died {EXIT_ORPHANED}" in grandparent.lines(), grandparent.output()
 
-@pytest.mark.integration
-@linux_only
-def test_a_wedged_orphan_is_ended_by_its_watchdog_with_every_threads_traceback(
-    tracker: ProcessTracker,
-) -> None:
-    grandparent, parent, child = _family(tracker, "wedged")
-    os.kill(parent, signal.SIGKILL)
-    # faulthandler's exit code, after the stop was asked for and the grace ran out
-    assert _orphan_exit(grandparent, child) == 1, grandparent.output()
-    out = grandparent.output()
-    assert f"stop: parent died {EXIT_ORPHANED}" in out
-    assert "Timeout (0:00:01)!" in out, out
-    assert "most recent call first" in out, out
+    def test_a_wedged_orphan_is_ended_by_its_watchdog_with_every_threads_traceback(
+        self, tracker: ProcessTracker
+    ) -> None:
+        grandparent, parent, child = _family(tracker, "wedged")
+        os.kill(parent, signal.SIGKILL)
+        # faulthandler's exit code, after the stop was asked for and the grace ran out
+        assert _orphan_exit(grandparent, child) == 1, grandparent.output()
+        out = grandparent.output()
+        assert f"stop: parent died {EXIT_ORPHANED}" in out
+        assert "Timeout (0:00:01)!" in out, out
+        assert "most recent call first" in out, out
 
+    def test_sigterm_with_the_parent_alive_is_an_orderly_stop(
+        self, tracker: ProcessTracker
+    ) -> None:
+        grandparent, parent, child = _family(tracker, "orderly")
+        os.kill(child, signal.SIGTERM)
+        grandparent.wait_line(
+            lambda line: line == f"stop: signal SIGTERM {EXIT_OK}", DEADLINE_S, "the SIGTERM stop"
+        )
+        os.kill(parent, signal.SIGKILL)  # the child exited 0 already: the grandparent reaps it
+        assert _orphan_exit(grandparent, child) == EXIT_OK, grandparent.output()
 
-@pytest.mark.integration
-@linux_only
-def test_sigterm_with_the_parent_alive_is_an_orderly_stop(tracker: ProcessTracker) -> None:
-    grandparent, parent, child = _family(tracker, "orderly")
-    os.kill(child, signal.SIGTERM)
-    grandparent.wait_line(
-        lambda line: line == f"stop: signal SIGTERM {EXIT_OK}", DEADLINE_S, "the SIGTERM stop"
-    )
-    os.kill(parent, signal.SIGKILL)  # the child exited 0 already: the grandparent reaps it
-    assert _orphan_exit(grandparent, child) == EXIT_OK, grandparent.output()
-
-
-@pytest.mark.integration
-@linux_only
-def test_a_stubborn_process_ignores_sigterm_but_not_its_orphaning(
-    tracker: ProcessTracker,
-) -> None:
-    grandparent, parent, child = _family(tracker, "stubborn")
-    os.kill(child, signal.SIGTERM)
-    os.kill(parent, signal.SIGKILL)
-    assert _orphan_exit(grandparent, child) == EXIT_ORPHANED, grandparent.output()
-    stops = [line for line in grandparent.lines() if line.startswith("stop: ")]
-    assert stops == [f"stop: parent died {EXIT_ORPHANED}"], grandparent.output()
+    def test_a_stubborn_process_ignores_sigterm_but_not_its_orphaning(
+        self, tracker: ProcessTracker
+    ) -> None:
+        grandparent, parent, child = _family(tracker, "stubborn")
+        os.kill(child, signal.SIGTERM)
+        os.kill(parent, signal.SIGKILL)
+        assert _orphan_exit(grandparent, child) == EXIT_ORPHANED, grandparent.output()
+        stops = [line for line in grandparent.lines() if line.startswith("stop: ")]
+        assert stops == [f"stop: parent died {EXIT_ORPHANED}"], grandparent.output()

@@ -5,7 +5,8 @@
 For each fleet size the run launches, side by side and sharing the same load:
 ``fleet live`` on a generated grid formation (rows of 4, 7 m apart, every vehicle linked to its
 2-4 grid neighbours, cruising, the fast channel of a middle vehicle failed from 10 s to 30 s),
-a bare timing loop at the same period (``bench.timing_loop``: the host's own deadline misses)
+a bare timing loop at the same period (``bench.timing_loop``: the host's own deadline misses,
+at each of the fleet's control phases: the worst of a fleet of do-nothing vehicles)
 and a raw Zenoh publisher/subscriber pair through the fleet's router (``bench.zenoh_ping``).
 While it runs, ``/proc`` is sampled for CPU time and resident memory of every process. "CPU
 per vehicle" is a process's whole CPU time over the run's duration (start-up included: imports,
@@ -25,9 +26,11 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from rich.table import Table
 
+from agents.runtime import control_phase
 from bus.messages import Channel, FaultAction
 from bus.zenoh_config import free_port
 from orchestrator.scenario import (
@@ -118,7 +121,7 @@ class ScaleResult:
     duration: float
     ready_s: float  # wall s from launching `fleet live` to its first progress line
     summary: dict[str, object]
-    baseline: dict[str, float]
+    baseline: dict[str, Any]  # bench.timing_loop's output
     ping: dict[str, float]
     stagger: float  # fraction of the step the control phases are spread over
     cpu_vehicle_s: float  # mean CPU seconds per vehicle process
@@ -185,6 +188,7 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
                     str(sc.timing.dt),
                     str(window),
                     str(workdir / f"loop_{tag}.json"),
+                    ",".join(repr(control_phase(sc, v, stagger)) for v in sc.vehicle_ids),
                 ],
                 cwd=ROOT,
             ),
@@ -281,7 +285,7 @@ def scale_table(results: list[ScaleResult]) -> Table:
         "stagger",
         "steps",
         "deadline misses (fleet)",
-        "bare loop misses",
+        "bare loop misses: worst phase (phase 0)",
         "fast latency p50/p99 ms",
         "raw zenoh p50/p99 ms",
         "solve p50/p99 ms",
@@ -307,7 +311,8 @@ def scale_table(results: list[ScaleResult]) -> Table:
             f"{r.stagger:g}",
             str(s.get("steps")),
             str(s.get("deadline_misses")),
-            f"{r.baseline['misses']} (p99 late {r.baseline['late_ms_p99']:.1f} ms)",
+            f"{r.baseline['worst_misses']} ({r.baseline['misses']}; phase 0 p99 late"
+            f" {r.baseline['late_ms_p99']:.1f} ms)",
             f"{lat.get('p50', 0):.2f} / {lat.get('p99', 0):.2f}",
             f"{r.ping.get('p50_ms') or 0:.2f} / {r.ping.get('p99_ms') or 0:.2f}",
             f"{solve.get('p50', 0):.2f} / {solve.get('p99', 0):.2f}",

@@ -18,9 +18,11 @@ Rules:
   :attr:`FleetState.unknown_dropped`.
 - **Events.** Each accepted message is diffed with the previous one of the same boot (a new boot
   is diffed with a fresh, normal vehicle): own fast channel failed / recovered (``fast_ok``), each
-  neighbour entering / leaving ``V_F`` (not while the vehicle blames its own channel, which puts
-  every neighbour in ``V_F``), each neighbour lost / heard again, failsafe, back to normal; any
-  other mode change is logged as such.
+  neighbour entering / leaving ``V_F``, each neighbour lost / heard again, failsafe, back to
+  normal; any other mode change is logged as such. ``V_F`` is diffed with the set last reported
+  (:attr:`VehicleView.reported_faulty`), and not while the vehicle blames its own channel (which
+  puts every neighbour in ``V_F``): a neighbour that failed meanwhile is reported on the row of
+  the recovery, one still faulty from before is not reported again.
 - **Distances.** A pair's current distance is computed from the latest true states of both
   vehicles when their steps differ by at most one (otherwise ``None``: one of them is silent).
   The minima (per pair and fleet-wide) only count states of the *same* step, so a half-updated
@@ -106,6 +108,7 @@ class VehicleView:
     received: int = 0  # accepted telemetry messages
     old_boot_dropped: int = 0
     stale_dropped: int = 0
+    reported_faulty: frozenset[int] = frozenset()  # V_F as last reported in the events
 
     @property
     def mode(self) -> VehicleMode | None:
@@ -245,6 +248,7 @@ class FleetState:
             view.boot = msg.boot
             view.boots_seen += 1
             view.last_step = None
+            view.reported_faulty = frozenset()
             previous = None
         elif view.last_step is not None and msg.step <= view.last_step:
             view.stale_dropped += 1
@@ -265,17 +269,16 @@ class FleetState:
             self.t = max(self.t, msg.t)
             self.step = max(self.step, msg.step)
             self._update_desired()
-        self._diff(previous, msg)
+        self._diff(view, previous, msg)
         self._update_distances(msg.sender)
         return True
 
     # ---- internals ----------------------------------------------------------------------------
 
-    def _diff(self, prev: TelemetryMsg | None, msg: TelemetryMsg) -> None:
+    def _diff(self, view: VehicleView, prev: TelemetryMsg | None, msg: TelemetryMsg) -> None:
         vid = msg.sender
         prev_mode = VehicleMode.NORMAL if prev is None else prev.mode
         prev_own = False if prev is None else not prev.fast_ok
-        prev_vf = frozenset(() if prev is None else prev.faulty_neighbours)
         prev_lost = frozenset(() if prev is None else prev.lost_neighbours)
         own = not msg.fast_ok
         vf = frozenset(msg.faulty_neighbours)
@@ -286,14 +289,16 @@ class FleetState:
             found.append(("detect", f"vehicle {vid}: own fast channel failed"))
         elif prev_own and not own:
             found.append(("recover", f"vehicle {vid}: own fast channel recovered"))
-        if not own and not prev_own:
+        if not own:
+            reported = view.reported_faulty
             found += [
                 ("detect", f"vehicle {vid} detects vehicle {j} faulty")
-                for j in sorted(vf - prev_vf)
+                for j in sorted(vf - reported)
             ]
             found += [
-                ("recover", f"vehicle {vid}: vehicle {j} recovered") for j in sorted(prev_vf - vf)
+                ("recover", f"vehicle {vid}: vehicle {j} recovered") for j in sorted(reported - vf)
             ]
+            view.reported_faulty = vf
         found += [("lost", f"vehicle {vid}: vehicle {j} lost") for j in sorted(lost - prev_lost)]
         found += [
             ("recover", f"vehicle {vid}: vehicle {j} heard again") for j in sorted(prev_lost - lost)

@@ -163,6 +163,40 @@ def test_detections_and_recoveries_logged_from_vf_diffs(triangle: Scenario) -> N
     assert all(e.t == pytest.approx(7.0) for e in list(s.events)[2:])
 
 
+def test_a_neighbour_that_failed_while_the_vehicle_blamed_itself_is_reported_on_recovery(
+    triangle: Scenario,
+) -> None:
+    # seen in a loaded CI run: vehicle 1's own fast channel timed out (a false alarm), vehicle 2
+    # failed meanwhile, and the row of 1's recovery already holds 2 in V_F
+    s = FleetState.from_scenario(triangle)
+    s.on_telemetry(tm(1, 22, (0, 0)))
+    s.on_telemetry(tm(1, 23, (0, 0), mode=VehicleMode.FAULTY, vf=(2, 3), fast_ok=False))
+    s.on_telemetry(tm(1, 29, (0, 0), mode=VehicleMode.NEIGHBOUR_FAULTY, vf=(2,)))
+    s.on_telemetry(tm(1, 30, (0, 0), mode=VehicleMode.NEIGHBOUR_FAULTY, vf=(2,)))
+    assert texts(s) == [
+        "vehicle 1: own fast channel failed",
+        "vehicle 1: own fast channel recovered",
+        "vehicle 1 detects vehicle 2 faulty",
+    ]
+
+
+def test_a_neighbour_still_faulty_after_an_own_fault_is_not_reported_again(
+    triangle: Scenario,
+) -> None:
+    s = FleetState.from_scenario(triangle)
+    s.on_telemetry(tm(1, 10, (0, 0), mode=VehicleMode.NEIGHBOUR_FAULTY, vf=(2,)))
+    s.on_telemetry(tm(1, 11, (0, 0), mode=VehicleMode.FAULTY, vf=(2, 3), fast_ok=False))
+    s.on_telemetry(tm(1, 12, (0, 0), mode=VehicleMode.NEIGHBOUR_FAULTY, vf=(2,)))
+    s.on_telemetry(tm(1, 13, (0, 0)))
+    assert texts(s) == [
+        "vehicle 1 detects vehicle 2 faulty",
+        "vehicle 1: own fast channel failed",
+        "vehicle 1: own fast channel recovered",
+        "vehicle 1: vehicle 2 recovered",
+        "vehicle 1 back to normal",
+    ]
+
+
 def test_lost_failsafe_and_other_mode_changes_logged(square: Scenario) -> None:
     s = FleetState.from_scenario(square)
     s.on_telemetry(tm(3, 0, (8, 8)))

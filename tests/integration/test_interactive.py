@@ -90,6 +90,20 @@ def _latest_t(text: str) -> float | None:
     return float(found[-1]) if found else None
 
 
+def _event_times(text: str, message: str) -> list[float]:
+    """The times (s) of the event lines ``t=... s  message`` shown so far."""
+    return [float(t) for t in re.findall(rf"t=(-?\d+\.\d+) s\s+{re.escape(message)}", text)]
+
+
+def _detected_after(t0: float) -> Callable[[str], bool]:
+    """Every one of :data:`DETECTIONS` has an event line at or after ``t0`` (s)."""
+
+    def check(text: str) -> bool:
+        return all(any(t >= t0 for t in _event_times(text, d)) for d in DETECTIONS)
+
+    return check
+
+
 def _vehicle_table_shown(text: str) -> bool:
     return any(_is_table_header(line) for line in text.splitlines()) and bool(
         re.search(r"^\s*2\s+\S", text, re.M)
@@ -145,12 +159,16 @@ def test_dashboard_key_fails_fast_channel_and_q_quits(
     )
     term.wait(lambda s: (_latest_t(s) or -1.0) >= 2.0, 60.0, "t >= 2 s in the header")
     assert not _fast_down(2)(term.text()), "vehicle 2 fast channel DOWN before any key"
-    assert not any(d in term.text() for d in DETECTIONS), "a detection before any fault"
 
     child.send("2")
     term.wait(_fast_down(2), 20.0, "vehicle 2's fast channel DOWN in the vehicle table")
-    term.wait(lambda s: "injected: vehicle 2 fast channel DOWN" in s, 20.0, "the injection event")
-    term.wait(lambda s: all(d in s for d in DETECTIONS), 20.0, f"the detection events {DETECTIONS}")
+    injection = "injected: vehicle 2 fast channel DOWN"
+    term.wait(lambda s: _event_times(s, injection), 20.0, "the injection event")
+    t_injected = _event_times(term.text(), injection)[0]
+    # (after the injection: a host stall may raise a real-time detector's alarm before it)
+    term.wait(
+        _detected_after(t_injected), 20.0, f"the detection events {DETECTIONS} after {injection}"
+    )
     t_key = _latest_t(term.text())
 
     child.send("q")

@@ -94,14 +94,12 @@ class Lifeline:
         self._closed = threading.Event()
         self._thread: threading.Thread | None = None
         self._pipe: tuple[int, int] | None = None
-        self.orphaned = False
 
     def start(self) -> bool:
         """Start watching; False (and nothing started) when the parent is already gone: it
         died before the parent-death signal was asked for, so nobody would send it."""
         _set_parent_death_signal()
         if self._verdict(None) is not None:
-            self.orphaned = True
             return False
         read_end, write_end = os.pipe()
         os.set_blocking(read_end, False)
@@ -120,14 +118,11 @@ class Lifeline:
         self._closed.set()
         if self._thread is not None:
             self._thread.join(timeout=2 * POLL_S + 1.0)
-        if self._pipe is not None and not self._thread_alive():
+        if self._pipe is not None and not (self._thread and self._thread.is_alive()):
             signal.set_wakeup_fd(-1)
             for fd in self._pipe:
                 os.close(fd)
             self._pipe = None
-
-    def _thread_alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
 
     def _verdict(self, signum: int | None) -> tuple[str, int] | None:
         return classify(signum, os.getppid(), self._parent_pid, ignore_sigterm=self._ignore_sigterm)
@@ -146,7 +141,6 @@ class Lifeline:
                     continue
                 reason, code = verdict
                 if code == EXIT_ORPHANED:
-                    self.orphaned = True
                     faulthandler.dump_traceback_later(self._grace_s, exit=True, file=sys.stderr)
                     self._request_stop(reason, code)
                     return

@@ -13,8 +13,8 @@ Two threads share the vehicle:
   :class:`agents.actuator.Actuator` chooses (the command made at step ``k``; without one the
   held plan for one step, then braking: its watchdog), then hands the measurement ``x_k+1`` to
   the control loop. It also takes the orchestrator's control commands (stop, channel faults,
-  hang). A step run without a fresh command is a deadline miss and gets
-  a telemetry row of its own (``problem`` "watchdog"). When the host stalls (SIGSTOP, a frozen
+  hang). A step run without a fresh command is a deadline miss and gets a telemetry row of its
+  own (``problem`` "watchdog"). When the host stalls (SIGSTOP, a frozen
   machine), the steps it missed are integrated on resume with the same watchdog rule (what a
   separate actuator would have done meanwhile: brake), each with its row, so the vehicle never
   drifts off the fleet's grid and the orchestrator's ground truth has no hole.
@@ -29,8 +29,9 @@ Exactly one telemetry row per step, from one of the two, in step order.
 The process exits cleanly on a stop command, SIGINT or SIGTERM, and by itself when the
 orchestrator dies (the orchestrator's liveliness token disappearing, or
 :class:`agents.lifeline.Lifeline`: the parent-death signal or a changed parent pid, with a
-watchdog that ends an orphan wedged in its shutdown). ``--ignore-sigterm`` (tests of the shutdown escalation only) makes it ignore
-SIGTERM and the stop command, so that only SIGKILL ends it before the scenario does.
+watchdog that ends an orphan wedged in its shutdown). ``--ignore-sigterm`` (tests of the
+shutdown escalation only) makes it ignore SIGTERM and the stop command, so that only SIGKILL
+ends it before the scenario does.
 """
 
 from __future__ import annotations

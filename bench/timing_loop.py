@@ -2,7 +2,7 @@
 
 ``python -m bench.timing_loop PERIOD DURATION OUT.json [PHASES]`` sleeps, in each period, to
 each of the fleet's control phases (``PHASES``: comma-separated fractions of the period, the
-vehicles' :func:`agents.runtime.control_phase`; default ``0``) and counts, per phase, a miss
+vehicles' :func:`agents.runtime.control_phase`; phase 0 is always among them) and counts, per phase, a miss
 whenever it wakes later than that phase's slack, ``(1 - f)`` periods: a vehicle that starts
 computing at phase ``f`` misses its deadline when a stall holds it that long, even if it does
 no work. So the loop meets the host's stalls (and the fleet's load, which it shares) as a fleet
@@ -20,11 +20,12 @@ import time
 
 def main() -> int:
     period, duration, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
-    phases = sorted({float(f) for f in (sys.argv[4] if len(sys.argv) > 4 else "0").split(",")})
+    given = sys.argv[4].split(",") if len(sys.argv) > 4 else []
+    phases = sorted({0.0, *(float(f) for f in given)})  # phase 0 always: the old figure
     epoch = time.time()
     steps = int(duration / period)
     misses = dict.fromkeys(phases, 0)
-    late_ms: list[float] = []  # of phase 0 (the first phase), one per step
+    late_ms: list[float] = []  # of phase 0, one per step
     for k in range(steps):
         for f in phases:
             target = epoch + (k + f) * period
@@ -32,7 +33,7 @@ def main() -> int:
             if wait > 0:
                 time.sleep(wait)
             late = time.time() - target
-            if f == phases[0]:
+            if f == 0.0:
                 late_ms.append(late * 1e3)
             if late > (1.0 - f) * period:
                 misses[f] += 1
@@ -40,7 +41,7 @@ def main() -> int:
     result = {
         "steps": steps,
         "phases": len(phases),
-        "misses": misses[phases[0]] if phases[0] == 0.0 else None,
+        "misses": misses[0.0],
         "worst_misses": max(misses.values()),
         "late_ms_p50": late_ms[len(late_ms) // 2],
         "late_ms_p99": late_ms[int(len(late_ms) * 0.99)],

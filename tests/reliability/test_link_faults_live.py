@@ -107,7 +107,13 @@ def test_duplicates_and_reordering_live(tracker: ProcessTracker, tmp_path: Path)
         f" stamps checked, {len(backwards)} going backwards; min distance {s['min_distance']:.3f} m"
     )
     assert sum(injected.values()) > 0 and sum(reordered.values()) > 0  # the models did act
-    assert counted == injected
+    for v in sc.vehicle_ids:
+        if _final_counters(s, v).get("stalls", 0):
+            # the host stalled this vehicle (VehicleNode.begin_step): every plan sent before
+            # it resumed is rejected STALE before the duplicate check, a copy among them too
+            assert counted[v] <= injected[v] <= counted[v] + late[v], (v, counted, injected, late)
+        else:
+            assert counted[v] == injected[v], (v, counted, injected)
     assert backwards == []
     assert s["min_distance"] >= sc.safety.d_min
 

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from agents.runtime import MAX_STAGGER, VehicleOptions, run_vehicle
-from orchestrator.scenario import ScenarioError
+from orchestrator.scenario import Algorithm, ScenarioError
 
 
 def parse_args(argv: list[str] | None = None) -> VehicleOptions:
@@ -16,7 +16,7 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     p.add_argument("--vehicle", type=int, required=True)
     p.add_argument("--connect", action="append", required=True, help="router endpoint")
     p.add_argument("--namespace", required=True)
-    p.add_argument("--algorithm", choices=["naive", "reconfigurable"])
+    p.add_argument("--algorithm", choices=[a.value for a in Algorithm])
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--parent-pid", type=int)
     p.add_argument("--allow-remote", action="store_true")

@@ -66,6 +66,7 @@ class Algorithm(StrEnum):
     """Which controller the vehicles run."""
 
     NAIVE = "naive"  # paper Algorithm 1: plain distributed MPC, no fault handling
+    PAPER = "paper"  # paper Algorithm 2 exactly as written: constant d*mu tubes, no strengthening
     RECONFIGURABLE = "reconfigurable"  # paper Algorithm 2: fault detection + tube reconfiguration
 
 

@@ -438,7 +438,7 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "unknown-algorithm",
         edited((("algorithm",), "clever")),
         "algorithm",
-        'must be one of: "naive", "reconfigurable" (got \'clever\')',
+        'must be one of: "naive", "paper", "reconfigurable" (got \'clever\')',
     ),
     (
         "unknown-channel",

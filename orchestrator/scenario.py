@@ -28,6 +28,7 @@ from typing import Any, NoReturn, TypeVar
 from bus.messages import Channel, FaultAction, FaultCmd
 
 __all__ = [
+    "SPACING_TOL",
     "TIME_EPS",
     "Algorithm",
     "Campaign",
@@ -60,6 +61,10 @@ TIME_EPS = 1e-9
 
 MIN_NEIGHBOURS = 2
 """Every vehicle needs at least this many neighbours so a fault can be isolated (paper III.A)."""
+
+SPACING_TOL = 1e-9
+"""m: tolerance of the checks that commanded slots keep ``safety.d_min`` (exactly ``d_min`` is
+accepted; only floating-point noise below it is forgiven)."""
 
 
 class Algorithm(StrEnum):
@@ -707,6 +712,7 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
     ids = {v.id for v in vehicles}
     links = _parse_links(top["links"], ids)
     formations = _parse_formations(top["formations"], ids)
+    _check_linked_slots(formations, links, safety)
     faults = _parse_faults(top["faults"], ids, timing) if top.has("faults") else ()
     process_faults = _parse_process_faults(top["faults"], ids, timing) if top.has("faults") else ()
     campaign = (
@@ -940,6 +946,41 @@ def _parse_formations(raw: Any, ids: set[int]) -> tuple[Formation, ...]:
             )
         formations.append(Formation(at=at, slots=tuple(sorted(slots.items()))))
     return tuple(formations)
+
+
+def _apart(distance: float, d_min: float) -> tuple[str, str]:
+    """``distance`` and ``d_min`` (m) with 2 decimals, or as many more as it takes to tell them
+    apart (a distance just below ``d_min`` must not print as ``d_min`` itself)."""
+    for digits in range(2, 13):
+        shown = (f"{distance:.{digits}f}", f"{d_min:.{digits}f}")
+        if shown[0] != shown[1]:
+            break
+    return shown
+
+
+def _check_linked_slots(
+    formations: tuple[Formation, ...], links: tuple[Link, ...], safety: Safety
+) -> None:
+    """Every formation keeps the slots of each linked pair at least ``safety.d_min`` apart
+    (within :data:`SPACING_TOL`): a formation that commands linked vehicles closer cannot be
+    flown safely. The closest offending pair is reported (the first link on a tie). Unlinked
+    pairs may be closer: the safety claim is about linked pairs."""
+    for index, formation in enumerate(formations):
+        slots = formation.as_dict()
+        closest: tuple[float, Link] | None = None
+        for link in links:
+            (xi, yi), (xj, yj) = slots[link.i], slots[link.j]
+            distance = math.hypot(xi - xj, yi - yj)
+            if closest is None or distance < closest[0]:
+                closest = (distance, link)
+        if closest is not None and closest[0] < safety.d_min - SPACING_TOL:
+            distance, link = closest
+            shown, limit = _apart(distance, safety.d_min)
+            _fail(
+                f"formations[{index}].slots",
+                f"vehicles {link.i} and {link.j} are linked but their slots are {shown} m apart,"
+                f" below safety.d_min = {limit} m",
+            )
 
 
 _DEGRADE_KEYS = ("latency", "loss", "duplicate", "reorder")

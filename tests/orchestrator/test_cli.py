@@ -120,6 +120,15 @@ def test_link_to_missing_vehicle(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "vehicle 7 is not defined" in line
 
 
+def test_linked_slots_closer_than_d_min(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the 5 m triangle with vehicle 2's slot moved to 3.5 m from vehicle 1's (they are linked)
+    path = write(tmp_path, edit("2 = [7.5, 2.165064]", "2 = [6.0, 2.165064]"))
+    line = check_rejects(path, "formations[1].slots", capsys)
+    assert line.endswith(
+        "vehicles 1 and 2 are linked but their slots are 3.50 m apart, below safety.d_min = 4.00 m"
+    )
+
+
 def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", str(tmp_path / "nope.toml")]) == 2
     assert capsys.readouterr().err.startswith(f"error: {tmp_path / 'nope.toml'}: <file>: ")

@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import pickle
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from bus.messages import Channel, FaultAction, FaultCmd
 from orchestrator.scenario import (
+    SPACING_TOL,
     Algorithm,
     FaultEvent,
     Link,
@@ -304,6 +307,20 @@ def test_boundary_values_accepted() -> None:
     assert sc.timing.duration == 0.1
     assert sc.steps == 1
     assert sc.faults[0].at == 0.1
+
+
+def test_linked_slots_exactly_d_min_apart_are_accepted() -> None:
+    sc = parse_scenario(edited((("formations", 1, "slots", "2"), [4.0, 0.0])))
+    assert sc.formations[1].offset(2) == (4.0, 0.0)
+    # floating-point noise below d_min is within the tolerance
+    parse_scenario(edited((("formations", 1, "slots", "2"), [4.0 - SPACING_TOL / 10, 0.0])))
+
+
+def test_unlinked_slots_may_be_closer_than_d_min() -> None:
+    # vehicles 3 and 4 are not linked: their slots 1 m apart are allowed
+    sc = parse_scenario(edited((("formations", 1, "slots", "4"), [21.0, 0.0])))
+    assert (3, 4) not in sc.edges
+    assert math.dist(sc.formations[1].offset(3), sc.formations[1].offset(4)) == 1.0
 
 
 # ---- rejections -----------------------------------------------------------------------------
@@ -606,6 +623,12 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "vehicles",
         "vehicles 3 and 4 start 3 m apart, closer than safety.d_min = 4 m",
     ),
+    (
+        "linked-vehicles-too-close",
+        edited((("vehicles", 0, "position"), [3.0, 0.0])),  # vehicle 2, linked to 1
+        "vehicles",
+        "vehicles 1 and 2 start 3 m apart, closer than safety.d_min = 4 m",
+    ),
     # links
     (
         "link-undefined-vehicle",
@@ -703,6 +726,30 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         edited((("formations", 0, "slots"), [[0.0, 0.0]])),
         "formations[0].slots",
         "must be a table (got list [[0.0, 0.0]])",
+    ),
+    (
+        "formation-linked-slots-too-close",
+        edited((("formations", 1, "slots", "2"), [3.5, 0.0])),
+        "formations[1].slots",
+        "vehicles 1 and 2 are linked but their slots are 3.50 m apart, below safety.d_min = 4.00 m",
+    ),
+    (
+        "formation-linked-slots-just-below-d-min",
+        edited((("formations", 0, "slots", "2"), [4.0 - 1e-8, 0.0])),
+        "formations[0].slots",
+        "vehicles 1 and 2 are linked but their slots are 3.99999999 m apart, below"
+        " safety.d_min = 4.00000000 m",
+    ),
+    (
+        "formation-closest-linked-pair-named",
+        # 1-2 at 3.5 m, 1-4 at 3 m (both linked), 3-4 at 2 m (not linked)
+        edited(
+            (("formations", 1, "slots", "2"), [3.5, 0.0]),
+            (("formations", 1, "slots", "3"), [0.0, 5.0]),
+            (("formations", 1, "slots", "4"), [0.0, 3.0]),
+        ),
+        "formations[1].slots",
+        "vehicles 1 and 4 are linked but their slots are 3.00 m apart",
     ),
     # faults
     (
@@ -1044,6 +1091,87 @@ def test_removing_any_edge_is_rejected_iff_a_vertex_drops_below_two(
         assert len(sc.edges) == len(edges) - 1
     else:
         assert rejection(graph_scenario(ids, remaining)).path == "links"
+
+
+# ---- random formations against d_min -------------------------------------------------------------
+
+D_MIN = 4.0  # m: safety.d_min of full()
+TOO_CLOSE = re.compile(
+    r"vehicles (\d+) and (\d+) are linked but their slots are ([0-9.]+) m apart,"
+    r" below safety\.d_min = ([0-9.]+) m"
+)
+Slots = dict[int, tuple[float, float]]
+LinkedFormations = tuple[list[tuple[int, int]], list[Slots]]
+
+
+@st.composite
+def linked_formations(draw: st.DrawFn) -> LinkedFormations:
+    """3-6 vehicles (ids 1..n) linked in a ring in random order plus random chords, and 1-3
+    formations of random slots (m): on a 0.5 m grid, so that some pairs are exactly d_min
+    apart, or anywhere in a 24 m square."""
+    n = draw(st.integers(3, 6))
+    order = draw(st.permutations(range(1, n + 1)))
+    ring = {(min(a, b), max(a, b)) for a, b in zip(order, [*order[1:], order[0]], strict=True)}
+    chords = sorted(set(itertools.combinations(range(1, n + 1), 2)) - ring)
+    extra = draw(st.lists(st.sampled_from(chords), unique=True)) if chords else []
+    coordinate = st.one_of(
+        st.integers(-24, 24).map(lambda half_metres: half_metres / 2),
+        st.floats(-12.0, 12.0, allow_nan=False, allow_infinity=False),
+    )
+    slots = st.fixed_dictionaries({vid: st.tuples(coordinate, coordinate) for vid in order})
+    formations = draw(st.lists(slots, min_size=1, max_size=3))
+    for formation in formations:
+        for a, b in [*ring, *extra]:
+            # the tolerance band is tested on its own
+            assume(not D_MIN - SPACING_TOL <= math.dist(formation[a], formation[b]) < D_MIN)
+    return [*sorted(ring), *extra], formations
+
+
+def formation_scenario(links: list[tuple[int, int]], formations: list[Slots]) -> dict[str, Any]:
+    """full() with vehicles 1..n 10 m apart on a line, ``links`` and ``formations`` (at 0, 1,
+    2 s), no fault script."""
+    data = full()
+    del data["faults"]
+    ids = sorted(formations[0])
+    data["vehicles"] = [{"id": vid, "position": [10.0 * vid, 0.0]} for vid in ids]
+    data["links"] = [{"between": [a, b]} for a, b in links]
+    data["formations"] = [
+        {"at": float(k), "slots": {str(vid): list(p) for vid, p in slots.items()}}
+        for k, slots in enumerate(formations)
+    ]
+    return data
+
+
+@given(linked_formations())
+def test_random_formations_are_accepted_iff_linked_slots_keep_d_min(
+    case: LinkedFormations,
+) -> None:
+    links, formations = case
+
+    def too_close(slots: Slots) -> list[float]:
+        return [
+            math.dist(slots[a], slots[b]) for a, b in links if math.dist(slots[a], slots[b]) < D_MIN
+        ]
+
+    bad = [k for k, slots in enumerate(formations) if too_close(slots)]
+    data = formation_scenario(links, formations)
+    if not bad:
+        sc = parse_scenario(data)
+        assert len(sc.formations) == len(formations)
+        return
+    error = rejection(data)
+    first = bad[0]
+    assert error.path == f"formations[{first}].slots"
+    match = TOO_CLOSE.fullmatch(error.reason)
+    assert match is not None, error.reason
+    i, j = int(match[1]), int(match[2])
+    assert (i, j) in {(min(a, b), max(a, b)) for a, b in links}
+    slots = formations[first]
+    distance = math.dist(slots[i], slots[j])
+    assert distance < D_MIN  # the pair named is really too close
+    assert distance == min(too_close(slots))  # and the closest one
+    assert abs(float(match[3]) - distance) <= 0.005
+    assert float(match[4]) == D_MIN
 
 
 # ---- documentation ----------------------------------------------------------------------------

@@ -51,6 +51,51 @@ def distance_stats(ids: Sequence[int], positions: FloatArray, d_min: float) -> D
     )
 
 
+@dataclass(frozen=True, slots=True)
+class LinkedDistanceStats:
+    """Distance figures of the linked pairs (the paper's safety claim) and of the others."""
+
+    min_distance_linked: float  # m, over linked pairs and recorded steps; inf without links
+    steps_below_d_min_linked: int  # steps at which some linked pair is closer than d_min
+    min_distance_unlinked: float | None  # m, over the other pairs; None when all are linked
+
+
+def linked_distance_stats(
+    ids: Sequence[int],
+    positions: FloatArray,
+    d_min: float,
+    links: Iterable[tuple[int, int]],
+) -> LinkedDistanceStats:
+    """Distance figures split by the interaction graph: ``links`` are the linked pairs
+    (``(i, j)`` in either order), every other pair of ``ids`` is unlinked. ``positions`` is
+    ``(T, N, 2)`` in m, in the order of ``ids``; ``d_min`` in m. ValueError for a link to an
+    id not in ``ids`` or to itself."""
+    index = {vid: n for n, vid in enumerate(ids)}
+    linked: set[tuple[int, int]] = set()
+    for i, j in links:
+        if i not in index or j not in index or i == j:
+            raise ValueError(f"link ({i}, {j}) is not a pair of the vehicles {list(ids)}")
+        linked.add((min(index[i], index[j]), max(index[i], index[j])))
+    dist = pair_distances(positions)
+    below = np.zeros(dist.shape[0], dtype=bool)
+    min_linked = float("inf")
+    min_unlinked: float | None = None
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            series = dist[:, a, b]
+            if (a, b) in linked:
+                min_linked = min(min_linked, float(series.min()))
+                below |= series < d_min
+            else:
+                low = float(series.min())
+                min_unlinked = low if min_unlinked is None else min(min_unlinked, low)
+    return LinkedDistanceStats(
+        min_distance_linked=min_linked,
+        steps_below_d_min_linked=int(below.sum()),
+        min_distance_unlinked=min_unlinked,
+    )
+
+
 def formation_errors(
     scenario: Scenario, ids: Sequence[int], positions: FloatArray, times: FloatArray
 ) -> FloatArray:

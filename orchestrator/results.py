@@ -29,6 +29,7 @@ from orchestrator.metrics import (
     detector_series,
     distance_stats,
     formation_errors,
+    linked_distance_stats,
     percentiles_ms,
     rms,
 )
@@ -92,6 +93,7 @@ def summarize(record: RunRecord) -> dict[str, Any]:
     scenario = record.scenario
     d_min = scenario.safety.d_min
     stats = distance_stats(record.ids, record.positions, d_min)
+    linked = linked_distance_stats(record.ids, record.positions, d_min, scenario.edges)
     errors = formation_error_series(record)
     final_error = float(errors[-1].max()) if errors.size else 0.0
     live = record.mode == "live"
@@ -119,6 +121,11 @@ def summarize(record: RunRecord) -> dict[str, Any]:
             pair: _num(value) for pair, value in sorted(stats.min_distance_pairs.items())
         },
         "steps_below_d_min": stats.steps_below_d_min,
+        "min_distance_linked": _num(linked.min_distance_linked),
+        "steps_below_d_min_linked": linked.steps_below_d_min_linked,
+        "min_distance_unlinked": (
+            None if linked.min_distance_unlinked is None else _num(linked.min_distance_unlinked)
+        ),
         "formation_error_rms": _num(rms(errors)),
         "formation_error_final": _num(final_error),
         "detections": [

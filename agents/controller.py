@@ -75,7 +75,7 @@ from agents.qp import (
     Tail,
     all_finite,
 )
-from agents.tube import Tube, free_reach, latch_offset, lost_reach, support
+from agents.tube import Tube, free_reach, latch_offset, lost_reach, paper_half_widths, support
 from orchestrator.scenario import Algorithm
 
 FloatArray = npt.NDArray[np.float64]
@@ -179,6 +179,7 @@ class Controller:
     _prediction: Prediction = field(init=False)  # the model over the horizon (rollouts)
     _offsets_of: Mapping[int, FloatArray] | None = field(default=None, init=False)
     _offsets_stacked: FloatArray = field(init=False)  # (N, 4) of ``_offsets_of``
+    _paper_tubes: dict[int, FloatArray] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         c = self.config
@@ -245,6 +246,7 @@ class Controller:
         tube_set: frozenset[int],
         tails: tuple[int, ...],
         rated: frozenset[int] = frozenset(),
+        paper: bool = False,
     ) -> Neighbours:
         """The QP's per-neighbour data, stacked: predictions aligned to our steps ``k+1..k+H``
         (m, m/s), collision normals from our previous plan, tube margins (m) and, for the tail
@@ -278,7 +280,10 @@ class Controller:
             age = s.k - plan.step
             align(model, plan.states, age, H, preds[i], self._prediction)
             shift: FloatArray | None = None
-            if c.use_tube and j in tube_set and j in s.lost and c.lost_after is not None:
+            if paper:
+                if c.use_tube and j in tube_set:
+                    halves[i] = self._paper_tube(age)
+            elif c.use_tube and j in tube_set and j in s.lost and c.lost_after is not None:
                 centre, halves[i] = self._lost_box(j, plan, s.k)
                 preds[i, :, :2] = centre
             elif c.use_tube and j in tube_set and plan.rate_limited is False:
@@ -323,6 +328,16 @@ class Controller:
                 tail_of[i] = Tail(a, plan.states[-1], tt)
         hard = np.zeros((n, H), dtype=bool)
         return Neighbours(preds, self._offsets(s), normals, margins, active, hard, tail_of)
+
+    def _paper_tube(self, age: int) -> FloatArray:
+        """The paper's constant ``d mu`` tube of a plan of age ``age`` (cached per age)."""
+        h = self._paper_tubes.get(age)
+        if h is None:
+            c = self.config
+            h = self._paper_tubes[age] = paper_half_widths(
+                c.model, age, c.horizon, np.full(2, c.mu)
+            )
+        return h
 
     def _offsets(self, s: Situation) -> FloatArray:
         """The formation offsets of the neighbours, stacked (N, 4), read-only: rebuilt only
@@ -382,6 +397,19 @@ class Controller:
         u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
         return u_lo, u_hi
 
+    def _healthy_mask(self, tube_set: frozenset[int]) -> npt.NDArray[np.bool_]:
+        """(N,) True for the neighbours outside ``tube_set`` (neither faulty nor lost)."""
+        return np.array([j not in tube_set for j in self.config.neighbours], dtype=bool)
+
+    def _rated_mask(self, s: Situation) -> npt.NDArray[np.bool_]:
+        """(N,) True for the neighbours bounded by the 19f tube of their plan's age: not lost,
+        with a plan that obeyed (19f) (or does not say)."""
+        out = np.zeros(len(self.config.neighbours), dtype=bool)
+        for i, j in enumerate(self.config.neighbours):
+            plan = s.plans.get(j)
+            out[i] = j not in s.lost and plan is not None and plan.rate_limited is not False
+        return out
+
     def _rated(self, s: Situation, tube_set: frozenset[int], rate_limited: bool) -> frozenset[int]:
         """The healthy neighbours that get the 19f tube of their plan's age: while we are
         rate-limited, every neighbour outside ``tube_set`` whose plan says it obeyed (19f)
@@ -401,7 +429,15 @@ class Controller:
             if j not in tube_set and plan is not None and plan.rate_limited is not False
         )
 
-    def _harden(self, x: FloatArray, k: int, nbs: Neighbours, d_min: float) -> None:
+    def _harden(
+        self,
+        x: FloatArray,
+        k: int,
+        nbs: Neighbours,
+        d_min: float,
+        relaxable: npt.NDArray[np.bool_],
+        healthy: npt.NDArray[np.bool_],
+    ) -> None:
         """Make hard every collision row our previous plan (the centre of the rate box, rolled
         out from ``x`` and extended by braking) already satisfies, if it satisfies every
         executed-step row (else nothing changes). That plan is then a feasible point of the
@@ -421,6 +457,13 @@ class Controller:
         rows = np.einsum("nhk,nhk->nh", nbs.normals, states[None, 1:, :2] - nbs.predicted[:, :, :2])
         rows -= nbs.margins
         rows -= d_min
+        if relaxable.any():
+            # beyond the committed region, a healthy neighbour's row the previous plan does not
+            # keep asks only d_min of the prediction: no push away from a formation the tube
+            # will admit once the row comes closer (the tube shrinks with every replan)
+            commit = np.where(healthy, COMMIT_MARGIN, FAULTY_COMMIT_MARGIN)[:, None]
+            far = (rows < 0.0) & (nbs.margins > commit) & relaxable[:, None]
+            nbs.margins[far] = 0.0
         if (rows[nbs.active, 0] < 0.0).any():
             return  # the previous plan breaks an executed row: no certificate this step
         hard = np.greater_equal(rows, 0.0, out=nbs.hard)
@@ -435,6 +478,8 @@ class Controller:
         self._solver_s = self._solver_update_s = 0.0
         H, model = c.horizon, c.model
         ages = {j: s.k - p.step for j, p in s.plans.items() if p is not None}
+        if c.algorithm == Algorithm.PAPER:
+            return self._paper_step(x, s, t0, ages)
         reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
         everyone_lost = bool(c.neighbours) and s.lost >= self._everyone
 
@@ -456,10 +501,10 @@ class Controller:
         tube_set = (s.faulty | s.lost) if reconfigure else frozenset()
         tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
         qp = self._qp(tails)
-        rate_limited = reconfigure and self._prev_inputs is not None
+        rate_limited = reconfigurable and self._prev_inputs is not None
         nbs = self._terms(x, s, tube_set, tails, self._rated(s, tube_set, rate_limited))
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
-        d_min = c.d_min + ROW_EPS if reconfigure else c.d_min  # Problem 1 as the paper's
+        d_min = c.d_min + ROW_EPS if reconfigurable else c.d_min  # Problem 1 as the paper's
         retreat = reconfigure and _relax_unreachable_rows(
             model,
             x,
@@ -470,7 +515,7 @@ class Controller:
             d_min,
         )
         if rate_limited:
-            self._harden(x, s.k, nbs, d_min)
+            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._healthy_mask(tube_set))
         result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, nbs, d_min), s.k)
         if result.ok:
             return self._commit(
@@ -507,6 +552,58 @@ class Controller:
         # the last solved plan has run out (or there never was one): the failsafe, not latched
         return self._failsafe(x, s, t0, ages, result)
 
+    def _paper_step(self, x: FloatArray, s: Situation, t0: float, ages: dict[int, int]) -> Decision:
+        """Algorithm 2 exactly as the paper writes it: Problem 1, or Problem 3 for a vehicle
+        involved in a fault (its own, or a neighbour in ``V_F``; a lost neighbour is a faulty
+        one): the constant ``d mu`` tube around the faulty neighbours only, their tails, and
+        19f for this vehicle. No tube for healthy neighbours, no hardened rows, no retreat, no
+        failsafe, no reach boxes; a failed solve follows the shifted plan, then brakes."""
+        c = self.config
+        H, model = c.horizon, c.model
+        tube_set = s.faulty | s.lost
+        reconfigure = bool(tube_set or s.own_fault)
+        tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
+        rate_limited = reconfigure and self._prev_inputs is not None
+        nbs = self._terms(x, s, tube_set, tails, paper=True)
+        u_lo, u_hi = self._rate_box(s.k, rate_limited)
+        result = self._solve(self._qp(tails), QpData(x, s.target, u_lo, u_hi, nbs, c.d_min), s.k)
+        problem = Problem.P3 if reconfigure else Problem.P1
+        if result.ok:
+            return self._commit(
+                s.k,
+                result.states,
+                result.inputs,
+                problem,
+                "solved",
+                t0,
+                result.iterations,
+                rate_limited,
+                ages,
+                result.max_slack,
+            )
+        self.qp_failures += 1
+        kept = 0
+        if self._solved_inputs is not None and self._solved_step is not None:
+            states, inputs, kept = shifted(
+                model, x, self._solved_inputs, s.k - self._solved_step, H
+            )
+        if kept == 0:
+            states, inputs = braking_rollout(model, x, H)
+        return self._commit(
+            s.k,
+            states,
+            inputs,
+            Problem.FALLBACK if kept else Problem.FAILSAFE,
+            result.status if kept else f"braking:{result.status}",
+            t0,
+            result.iterations,
+            rate_limited,
+            ages,
+            0.0,
+            degraded=True,
+            rejected=result,
+        )
+
     def _failsafe(
         self,
         x: FloatArray,
@@ -526,7 +623,9 @@ class Controller:
         tube_set = (s.faulty | s.lost) if c.algorithm == Algorithm.RECONFIGURABLE else frozenset()
         # 19f protects the neighbours that may predict us from a stale plan: those faulty but
         # not lost (a lost one hears nothing), and all of them when our own fast channel failed
-        rate_limited = bool(s.own_fault or (s.faulty - s.lost)) and self._prev_inputs is not None
+        rate_limited = self._prev_inputs is not None and (
+            c.algorithm == Algorithm.RECONFIGURABLE or bool(s.own_fault or (s.faulty - s.lost))
+        )
         # Algorithm 2's safety rules (tubes for rate-limited neighbours, hardened rows, the row
         # epsilon) only there: Algorithm 1's failsafe stays what it was
         reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
@@ -537,7 +636,7 @@ class Controller:
         every = list(range(len(c.neighbours)))
         retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], nbs, every, d_min)
         if rate_limited and reconfigurable:
-            self._harden(x, s.k, nbs, d_min)
+            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._healthy_mask(tube_set))
         if self._failsafe_qp is None:
             w = c.weights
             weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
@@ -630,6 +729,9 @@ class Controller:
 
 
 _RETREAT_EPS = 1e-3  # m: how far inside the best reachable value a relaxed row is put
+COMMIT_MARGIN = 0.5  # m: a healthy neighbour's tube margin up to which a row is committed
+# (kept as a tube row, soft when violated); see Controller._harden
+FAULTY_COMMIT_MARGIN = 2.0  # m: the same for a faulty neighbour's 19f tube
 ROW_EPS = 1e-6  # m added to d_min in every collision row: a row kept to the solver's accuracy
 # (about 1e-8 m here) then keeps d_min itself, not d_min minus a rounding error
 

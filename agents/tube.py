@@ -123,6 +123,21 @@ class Tube:
         return h
 
 
+def paper_half_widths(model: DiscreteModel, age: int, horizon: int, mu: FloatArray) -> FloatArray:
+    """The paper's tube (eqs. 16-17 as written): every input of a plan of age ``age`` deviates
+    by at most the constant ``age * mu`` (capped at the full range) over the whole horizon.
+    Half-widths (m) at our steps ``k + 1 .. k + H``, shape ``(H, 2)``. Unlike
+    :meth:`Tube.over_horizon` it does not grow with the distance from the plan's stamp, so it
+    holds the true positions only while the neighbour's replans stay within ``age * mu`` of
+    the stale plan at every step (the paper's reading of the chain of 19f)."""
+    steps = age + horizon
+    g = position_response(model, steps)
+    full = 2.0 * model.u_max
+    bounds = np.full((steps, 2), min(age * mu[0], full))
+    bounds[:, 1] = min(age * mu[1], full)
+    return half_widths(g, bounds)[age + 1 : age + 1 + horizon]
+
+
 # ---- lost neighbours: full range until the failsafe latch, the braking envelope after --------
 
 

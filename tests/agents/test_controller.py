@@ -142,13 +142,16 @@ def test_a_neighbour_of_a_lost_vehicle_latches_the_failsafe_qp(mission: Mission)
     lost = frozenset({2})
     d = ctl.step(x, situation(mission, 21, plans, faulty=lost, lost=lost))
     assert d.problem == Problem.FAILSAFE and d.latched and d.status == "solved"
-    assert not d.rate_limited  # only a lost neighbour: nobody predicts us from a stale plan
+    assert not d.rate_limited  # the first step: no previous plan to stay close to
     assert not d.degraded
-    # it comes to rest near where braking would stop, and stays latched while 2 is lost
+    # it comes to rest near where braking would stop, and stays latched while 2 is lost;
+    # every later plan obeys 19f (the compatibility constraint of every mode); 3 stays fresh
     for k in range(22, 70):
         x = mission.model.step(x, d.applied)
+        plans[3] = hover_plan(mission, (5, 8.66), k - 1)
         d = ctl.step(x, situation(mission, k, plans, faulty=lost, lost=lost))
         assert d.problem == Problem.FAILSAFE and d.status == "solved", k
+        assert d.rate_limited
     assert np.hypot(*x[2:]) < 1e-2
     # 2 is heard again (slow channel, age 5) but still in V_F (the detector's hysteresis);
     # 3, healthy, is heard fresh as ever

@@ -143,8 +143,9 @@ def test_lost_neighbour_survivors_latch_the_failsafe_and_come_to_rest(
         assert rows[declared - 1][1] != "failsafe"
         assert all(p == "failsafe" and r.mode == VehicleMode.FAILSAFE for r, p in rows[declared:])
         # the failsafe QP solved every step: no fallback, no braking for want of a solution
+        # (a retreat from the growing box is a solve: under 19f the brake is gradual)
         assert sum(p == "fallback" for _, p in rows) == 0, vid
-        assert all(r.qp_status == "solved" for r, _ in rows), vid
+        assert all(r.qp_status in ("solved", "solved:retreat") for r, _ in rows), vid
         final = rows[-1][0]
         assert np.hypot(*final.state[2:]) < 0.01, vid  # at rest
         two_s_ago = rows[-1 - round(2.0 / dt)][0]

@@ -6,6 +6,7 @@
     fleet compare SCENARIO [--out DIR]
     fleet check SCENARIO...
     fleet campaign SCENARIO [--runs N] [--seed S] [--jobs J] [--out DIR] [--index I]
+                   [--all-algorithms-first K]
 
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
 it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
@@ -318,14 +319,21 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--index",
         type=int,
-        help="re-fly only run INDEX of the campaign and write both runs' files into OUT/run-INDEX",
+        help="re-fly only run INDEX of the campaign and write its runs' files into OUT/run-INDEX",
+    )
+    p.add_argument(
+        "--all-algorithms-first",
+        type=_seed,
+        metavar="K",
+        help="family campaigns: fly algorithm 1 and the paper variant on the first K draws only"
+        " (default: the campaign file's all_algorithms_first, 1000)",
     )
 
 
 def _run_campaign(args: argparse.Namespace, console: Console) -> int:
-    from orchestrator.campaign import cli_campaign
+    from orchestrator.campaign_cli import campaign_command
 
-    return cli_campaign(args, console)
+    return campaign_command(args, console)
 
 
 # ---- registry ---------------------------------------------------------------------------------

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 from bus.messages import Channel, FaultAction, FaultCmd
+from orchestrator.family_spec import FamilySpec, FamilySpecError, parse_family_spec
 
 __all__ = [
     "SPACING_TOL",
@@ -272,6 +273,10 @@ class Campaign:
     formation schedule is ``formations[0]`` followed, from the drawn command time, by
     ``formations[0]`` scaled and rotated about its slots' centroid (later formations of the
     file are not flown).
+
+    With ``families`` (the ``[campaign.families]`` table, :mod:`orchestrator.family_spec`) every
+    run builds a new fleet, formations and fault script instead (:mod:`orchestrator.families`);
+    only ``fault_time``, ``delay_steps``, ``fast_loss`` and ``slow_loss`` are then read.
     """
 
     fault_time: tuple[float, float]  # s, within [0, timing.duration]
@@ -283,6 +288,7 @@ class Campaign:
     formation_scale: tuple[float, float] | None = None  # factor > 0 on formations[0]
     formation_rotation: tuple[float, float] | None = None  # degrees (counter-clockwise)
     command_time: tuple[float, float] | None = None  # s, (0, duration]; with scale/rotation
+    families: FamilySpec | None = None  # [campaign.families]: draw scenario families
 
     OPTIONAL_RANGES = (
         "delay_steps",
@@ -296,15 +302,16 @@ class Campaign:
     def to_dict(self) -> dict[str, Any]:
         """The table in the file's layout (``faulty`` as the list of ids; unset ranges left
         out), so that parsing it gives this campaign back."""
-        out: dict[str, Any] = {
-            "fault_time": list(self.fault_time),
-            "faulty": list(self.faulty),
-            "faulty_count": list(self.faulty_count),
-        }
+        out: dict[str, Any] = {"fault_time": list(self.fault_time)}
+        if self.families is None:  # a family campaign draws its own faulty vehicles
+            out["faulty"] = list(self.faulty)
+            out["faulty_count"] = list(self.faulty_count)
         for key in self.OPTIONAL_RANGES:
             value = getattr(self, key)
             if value is not None:
                 out[key] = list(value)
+        if self.families is not None:
+            out["families"] = self.families.to_dict()
         return out
 
 
@@ -716,7 +723,7 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
     faults = _parse_faults(top["faults"], ids, timing) if top.has("faults") else ()
     process_faults = _parse_process_faults(top["faults"], ids, timing) if top.has("faults") else ()
     campaign = (
-        _parse_campaign(top["campaign"], ids, timing, safety, reconfiguration, formations)
+        _parse_campaign(top["campaign"], ids, timing, vehicle, safety, reconfiguration, formations)
         if top.has("campaign")
         else None
     )
@@ -1138,10 +1145,15 @@ def _int_range(
     return (low, high)
 
 
+_TRIANGLE_ONLY = ("faulty", "faulty_count", "formation_scale", "formation_rotation", "command_time")
+"""``[campaign]`` keys that a family campaign does not read (so they are rejected there)."""
+
+
 def _parse_campaign(
     raw: Any,
     ids: set[int],
     timing: Timing,
+    vehicle: VehicleParams,
     safety: Safety,
     reconfiguration: Reconfiguration,
     formations: tuple[Formation, ...],
@@ -1150,8 +1162,23 @@ def _parse_campaign(
         raw,
         "campaign",
         ("fault_time",),
-        ("faulty", "faulty_count", *Campaign.OPTIONAL_RANGES),
+        ("faulty", "faulty_count", *Campaign.OPTIONAL_RANGES, "families"),
     )
+    families = None
+    if t.has("families"):
+        for key in _TRIANGLE_ONLY:
+            if t.has(key):
+                _fail(t.p(key), "not used with [campaign.families] (each family draws its own)")
+        try:
+            families = parse_family_spec(
+                t["families"],
+                t.p("families"),
+                duration=timing.duration,
+                d_min=safety.d_min,
+                v_max=vehicle.v_max,
+            )
+        except FamilySpecError as exc:
+            _fail(exc.path, exc.reason)
     fault_time = _float_range(t["fault_time"], t.p("fault_time"), ge=0, le=timing.duration)
 
     faulty: tuple[int, ...] = tuple(sorted(ids))
@@ -1250,4 +1277,5 @@ def _parse_campaign(
         formation_scale=formation_scale,
         formation_rotation=formation_rotation,
         command_time=command_time,
+        families=families,
     )

@@ -18,10 +18,15 @@ from orchestrator.campaign import (
     count_false_alarms,
     draw_run,
     draw_scenario,
+    run_family_draw,
+    run_index,
 )
 from orchestrator.cli import COMMANDS, main
+from orchestrator.families import draw_family
+from orchestrator.family_spec import FAMILIES
 from orchestrator.scenario import (
     CAMPAIGN_SPACING_TOL,
+    Algorithm,
     Campaign,
     Channel,
     FaultAction,
@@ -30,6 +35,7 @@ from orchestrator.scenario import (
     load_scenario,
     parse_scenario,
 )
+from tests.orchestrator.short_families import short_families_raw
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 CAMPAIGN_TOML = SCENARIOS / "campaign_triangle.toml"
@@ -448,3 +454,63 @@ def test_the_campaign_benchmark_runs_and_agrees(short_toml: Path) -> None:
     assert result.identical
     assert result.jobs == 2 and len(result.parallel.runs) == 2
     assert campaign_table(result).row_count == 5
+
+
+# ---- family campaigns: flights ----------------------------------------------------------------
+
+FAMILY_FIGURES = {
+    "min_distance_linked",
+    "steps_below_d_min_linked",
+    "collision_free",
+    "qp_failures",
+    "fallback_steps",
+    "formation_error_rms",
+    "formation_error_final",
+}
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_each_family_flies_with_every_algorithm_on_the_first_draws(family: str) -> None:
+    base = parse_scenario(short_families_raw(weights={family: 1}))
+    draw = draw_family(base, 0, 0)
+    assert draw.family == family
+    result = run_family_draw(base, draw, 1)
+    assert result["algorithms"] == ["fault-free", "algorithm 1", "paper", "algorithm 2"]
+    assert result["draw"] == draw.to_dict() and result["family"] == family
+    for label in result["algorithms"]:
+        m = result[label]
+        assert "error" not in m, m
+        assert set(m) >= FAMILY_FIGURES
+        assert m["collision_free"] == (
+            m["steps_below_d_min_linked"] == 0 and m["min_distance_linked"] >= 4.0
+        )
+    assert result["fault-free"]["detection_latency_max"] is None  # flown without the faults
+    if family == "fault-free-manoeuvre":
+        assert result["algorithm 2"] == result["fault-free"]  # the same run, flown once
+    if family == "fast":
+        assert result["algorithm 2"]["detections_missed"] == 0
+        assert result["algorithm 2"]["detection_latency_max"] is not None
+
+
+def test_later_draws_fly_fault_free_and_algorithm_2_only() -> None:
+    base = parse_scenario(short_families_raw(weights={"slow": 1}, vehicles=[3, 3]))
+    result = run_index(base, 0, 3, 2)
+    assert result["algorithms"] == ["fault-free", "algorithm 2"]
+    assert "algorithm 1" not in result and "paper" not in result
+
+
+def test_a_run_that_raises_is_an_error_not_collision_free(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from orchestrator.sim import RunRecord, run_sim
+
+    def fragile(sc: Scenario) -> RunRecord:
+        if sc.algorithm is Algorithm.PAPER:
+            raise RuntimeError("solver exploded")
+        return run_sim(sc)
+
+    monkeypatch.setattr("orchestrator.campaign.run_sim", fragile)
+    base = parse_scenario(short_families_raw(weights={"two-faulty": 1}, vehicles=[3, 3]))
+    result = run_family_draw(base, draw_family(base, 0, 0), 1)
+    assert result["paper"] == {"collision_free": False, "error": "RuntimeError: solver exploded"}
+    assert "error" not in result["algorithm 1"]

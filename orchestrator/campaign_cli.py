@@ -1,0 +1,117 @@
+"""``fleet campaign``: run a campaign and print its table, or replay one draw (``--index I``).
+
+A full campaign writes ``campaign.json`` and ``campaign_timing.json`` (and, for a family
+campaign, ``draws.csv``) into ``--out``; ``--index I`` flies draw ``I`` again with the same
+``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
+``draw.json`` and the draw's ``scenario.json`` into ``OUT/run-I``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from orchestrator.campaign import (
+    all_algorithms_first,
+    default_jobs,
+    family_case_scenarios,
+    run_draw_records,
+    run_with_progress,
+)
+from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
+from orchestrator.campaign_report import (
+    CAMPAIGN_FILE,
+    campaign_report,
+    render_campaign_table,
+    write_campaign,
+)
+from orchestrator.families import draw_family, family_scenario
+from orchestrator.family_report import (
+    DRAWS_FILE,
+    family_labels,
+    family_report,
+    render_family_table,
+    write_draws_csv,
+)
+from orchestrator.results import write_json
+from orchestrator.scenario import Scenario, load_scenario
+from orchestrator.sim import RunRecord, run_sim
+
+__all__ = ["campaign_command"]
+
+
+def _replay(
+    scenario: Scenario, seed: int, index: int, first: int, out: Path, console: Console
+) -> None:
+    from orchestrator.compare import compare_records, render_compare_table
+
+    records: dict[str, RunRecord]
+    if campaign_of(scenario).families is not None:
+        fdraw = draw_family(scenario, seed, index)
+        flown = family_scenario(scenario, fdraw)
+        cases = family_case_scenarios(flown, family_labels(index, first))
+        records = {label: run_sim(case) for label, case in cases.items()}
+        drawn = fdraw.to_dict()
+    else:
+        draw = draw_run(scenario, seed, index)
+        flown = draw_scenario(scenario, draw)
+        records = run_draw_records(scenario, draw)
+        drawn = draw.to_dict()
+    run_dir = out / f"run-{index}"
+    result = compare_records(records, run_dir)
+    write_json(run_dir / "draw.json", drawn)
+    write_json(run_dir / "scenario.json", flown.to_dict())
+    console.print(f"draw {index}: {drawn}")
+    console.print(render_compare_table(result))
+    console.print(f"results: {run_dir}")
+
+
+def campaign_command(args: Any, console: Console) -> int:
+    """``fleet campaign`` (arguments from :mod:`orchestrator.cli`); returns the exit code."""
+    scenario = load_scenario(args.scenario)
+    c = campaign_of(scenario, str(args.scenario))
+    seed = scenario.seed if args.seed is None else args.seed
+    out = args.out if args.out is not None else Path("runs") / "campaign" / scenario.name
+    first = all_algorithms_first(scenario, args.all_algorithms_first)
+    if not console.is_terminal:
+        console = Console(highlight=False, width=max(console.width, 160), file=console.file)
+    if args.index is not None:
+        if args.index < 0:
+            console.print("error: --index must be >= 0")
+            return 2
+        _replay(scenario, seed, args.index, first, out, console)
+        return 0
+    jobs = args.jobs if args.jobs is not None else default_jobs()
+    what = (
+        f"family draws (fault-free and algorithm 2; algorithm 1 and paper on the first {first})"
+        if c.families is not None
+        else "runs x 2 algorithms"
+    )
+    console.print(
+        f"campaign {scenario.name}: {args.runs} {what}, seed {seed},"
+        f" {min(jobs, args.runs)} worker process(es)"
+    )
+    result = run_with_progress(scenario, args.runs, seed, jobs, console, first)
+    if c.families is not None:
+        report = family_report(scenario, seed, first, result.runs)
+        write_campaign(out, report, result)
+        write_draws_csv(out, result.runs)
+        console.print(render_family_table(report))
+    else:
+        report = campaign_report(scenario, seed, result.runs)
+        write_campaign(out, report, result)
+        console.print(render_campaign_table(report))
+    for label, indices in report["not_collision_free"].items():
+        if indices:
+            shown = ", ".join(map(str, indices[:20])) + (" ..." if len(indices) > 20 else "")
+            console.print(f"{label}: not collision-free in runs {shown}")
+    console.print(
+        f"wall time {result.wall_s:.1f} s on {result.jobs} worker(s)"
+        f" ({len(result.runs) / result.wall_s:.2f} runs/s); replay a run with --index I"
+    )
+    console.print(f"results: {out / CAMPAIGN_FILE}")
+    if c.families is not None:
+        console.print(f"per draw: {out / DRAWS_FILE}")
+    return 0

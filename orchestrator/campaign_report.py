@@ -1,0 +1,222 @@
+"""The triangle-style campaign's report: aggregation per slow-channel delay, ``campaign.json``,
+``campaign_timing.json`` and the terminal table (Algorithm 1 against Algorithm 2).
+
+Distances and formation errors in m, detection latencies in s. Deterministic except the timing
+file (wall clock).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.table import Table
+from rich.text import Text
+
+from orchestrator.campaign_draws import campaign_of
+from orchestrator.campaign_metrics import num as _num
+from orchestrator.results import write_json
+from orchestrator.scenario import Algorithm, Scenario
+
+__all__ = [
+    "ALGORITHMS",
+    "CAMPAIGN_FILE",
+    "TIMING_FILE",
+    "CampaignResult",
+    "aggregate",
+    "campaign_report",
+    "fmt_m",
+    "mean",
+    "rate_cell",
+    "render_campaign_table",
+    "write_campaign",
+    "write_timing",
+]
+
+CAMPAIGN_FILE = "campaign.json"
+TIMING_FILE = "campaign_timing.json"
+
+ALGORITHMS: dict[str, Algorithm] = {
+    "algorithm 1": Algorithm.NAIVE,
+    "algorithm 2": Algorithm.RECONFIGURABLE,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignResult:
+    """What :func:`orchestrator.campaign.run_campaign` returns: the per-run results and the
+    wall-clock figures (s)."""
+
+    runs: list[dict[str, Any]]  # sorted by index
+    wall_s: float
+    run_wall_s: list[float]  # per run (both algorithms), by index
+    jobs: int
+
+
+def mean(values: Sequence[float]) -> float | None:
+    """The mean, rounded to 6 decimals; ``None`` for no values."""
+    return _num(sum(values) / len(values)) if values else None
+
+
+def _group(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {"runs": len(runs)}
+    for label in ALGORITHMS:
+        rows = [r[label] for r in runs]
+        ok = [row for row in rows if "error" not in row]
+        free = sum(1 for row in rows if row["collision_free"])
+        latencies = [row["detection_latency_max"] for row in ok if row["detection_latency_max"]]
+        distances = [row["min_distance"] for row in ok if row["min_distance"] is not None]
+        out[label] = {
+            "collision_free": free,
+            "collision_free_rate": _num(free / len(rows)) if rows else None,
+            "errors": len(rows) - len(ok),
+            "min_distance_min": _num(min(distances)) if distances else None,
+            "min_distance_mean": mean(distances),
+            "formation_error_rms_mean": mean([row["formation_error_rms"] for row in ok]),
+            "detection_latency_mean": mean(latencies),
+            "detection_latency_max": _num(max(latencies)) if latencies else None,
+            "detections_missed": sum(row["detections_missed"] for row in ok),
+            "false_alarms": sum(row["false_alarms"] for row in ok),
+            "runs_with_false_alarms": sum(1 for row in ok if row["false_alarms"] > 0),
+            "qp_failures": sum(row["qp_failures"] for row in ok),
+            "fallback_steps": sum(row["fallback_steps"] for row in ok),
+            "retreat_steps": sum(row.get("retreat_steps", 0) for row in ok),
+        }
+    return out
+
+
+def aggregate(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Per slow-channel delay (steps) and over all runs: collision-free counts and rates, mean
+    formation error, detection latency, false alarms and fallbacks per algorithm."""
+    delays = sorted({int(r["draw"]["delay_steps"]) for r in runs})
+    by_delay = []
+    for d in delays:
+        group = _group([r for r in runs if r["draw"]["delay_steps"] == d])
+        by_delay.append({"delay_steps": d, **group})
+    return {"by_delay": by_delay, "all": _group(runs)}
+
+
+def campaign_report(
+    scenario: Scenario, seed: int, runs: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """The content of ``campaign.json`` (deterministic: no wall-clock figure)."""
+    c = campaign_of(scenario)
+    failing = {
+        label: [r["index"] for r in runs if not r[label]["collision_free"]] for label in ALGORITHMS
+    }
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "run_count": len(runs),
+        "d_min": _num(scenario.safety.d_min),
+        "dt": _num(scenario.timing.dt),
+        "campaign": c.to_dict(),
+        "algorithms": {label: alg.value for label, alg in ALGORITHMS.items()},
+        "summary": aggregate(runs),
+        "not_collision_free": failing,
+        "runs": list(runs),
+    }
+
+
+def write_campaign(out_dir: Path, report: Mapping[str, Any], result: CampaignResult) -> None:
+    """Write ``campaign.json`` and ``campaign_timing.json`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / CAMPAIGN_FILE, report)
+    write_timing(out_dir, result)
+
+
+def write_timing(out_dir: Path, result: CampaignResult) -> None:
+    """Write ``campaign_timing.json`` (wall clock, not reproducible) into ``out_dir``."""
+    walls = np.asarray(result.run_wall_s, dtype=np.float64)
+    write_json(
+        out_dir / TIMING_FILE,
+        {
+            "note": "wall clock, not reproducible",
+            "jobs": result.jobs,
+            "runs": len(result.runs),
+            "wall_s": round(result.wall_s, 3),
+            "runs_per_s": round(len(result.runs) / result.wall_s, 3) if result.wall_s else None,
+            "run_wall_s": {
+                "p50": round(float(np.percentile(walls, 50)), 3),
+                "p99": round(float(np.percentile(walls, 99)), 3),
+                "max": round(float(walls.max()), 3),
+                "sum": round(float(walls.sum()), 3),
+            },
+        },
+    )
+
+
+def rate_cell(group: Mapping[str, Any], runs: int) -> Text:
+    """``"97.5 % (39/40)"``, green when every run was collision-free."""
+    free = group["collision_free"]
+    rate = 100.0 * free / runs if runs else 0.0
+    style = "green" if free == runs else "red"
+    return Text(f"{rate:5.1f} % ({free}/{runs})", style=style)
+
+
+def fmt_m(value: float | None) -> str:
+    """A distance (m) with 3 decimals, ``–`` for none."""
+    return "–" if value is None else f"{value:.3f}"
+
+
+def _s(value: float | None) -> str:
+    return "–" if value is None else f"{value:.2f}"
+
+
+def render_campaign_table(report: Mapping[str, Any]) -> Table:
+    """The RMADER-style table: per delay, collision-free rate and mean formation error of both
+    algorithms, plus detection latency and false alarms."""
+    summary = report["summary"]
+    table = Table(
+        title=(
+            f"{report['scenario']}: {report['run_count']} runs, seed {report['seed']},"
+            f" d_min = {report['d_min']:g} m"
+        ),
+        caption=(
+            "collision-free: no pair below d_min over the whole run; form err: mean over runs of"
+            " the RMS formation error (m); min dist: worst run (m); detection: mean / max over"
+            " runs of each run's slowest detection (s); false alarms: total (runs with any),"
+            " Alg. 1 / Alg. 2; fallback: steps on the shifted previous plan, Alg. 1 / Alg. 2"
+        ),
+    )
+    table.add_column("delay\n[steps]", justify="right")
+    table.add_column("runs", justify="right")
+    table.add_column("Alg. 1\ncollision-free", justify="right", no_wrap=True)
+    table.add_column("Alg. 1\nform err", justify="right")
+    table.add_column("Alg. 1\nmin dist", justify="right")
+    table.add_column("Alg. 2\ncollision-free", justify="right", no_wrap=True)
+    table.add_column("Alg. 2\nform err", justify="right")
+    table.add_column("Alg. 2\nmin dist", justify="right")
+    table.add_column("detection\nmean / max", justify="right", no_wrap=True)
+    table.add_column("false alarms\nA1 / A2", justify="right", no_wrap=True)
+    table.add_column("fallback\nA1 / A2", justify="right", no_wrap=True)
+
+    def row(label: str, group: Mapping[str, Any], end_section: bool = False) -> None:
+        a1, a2 = group["algorithm 1"], group["algorithm 2"]
+        n = group["runs"]
+        table.add_row(
+            label,
+            str(n),
+            rate_cell(a1, n),
+            fmt_m(a1["formation_error_rms_mean"]),
+            fmt_m(a1["min_distance_min"]),
+            rate_cell(a2, n),
+            fmt_m(a2["formation_error_rms_mean"]),
+            fmt_m(a2["min_distance_min"]),
+            f"{_s(a2['detection_latency_mean'])} / {_s(a2['detection_latency_max'])}"
+            + (f" ({a2['detections_missed']} missed)" if a2["detections_missed"] else ""),
+            f"{a1['false_alarms']} ({a1['runs_with_false_alarms']}) /"
+            f" {a2['false_alarms']} ({a2['runs_with_false_alarms']})",
+            f"{a1['fallback_steps']} / {a2['fallback_steps']}",
+            end_section=end_section,
+        )
+
+    groups = summary["by_delay"]
+    for n, group in enumerate(groups):
+        row(str(group["delay_steps"]), group, end_section=n == len(groups) - 1)
+    row("all", summary["all"])
+    return table

@@ -1,0 +1,237 @@
+"""The family campaign's report: per family and algorithm aggregates, ``campaign.json``,
+``draws.csv`` (one row per draw and algorithm) and the terminal table.
+
+Each run (:func:`orchestrator.campaign.run_family_draw`) holds ``index``, ``family``, ``draw``,
+``algorithms`` (the labels flown, in :data:`FAMILY_CASES` order) and one figures dict per label
+(:func:`orchestrator.campaign_metrics.run_metrics`, or ``{collision_free: False, error}``).
+Distances and formation errors in m. Deterministic (no wall-clock figure).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from rich.console import JustifyMethod
+from rich.table import Table
+
+from orchestrator.campaign_draws import campaign_of
+from orchestrator.campaign_metrics import num
+from orchestrator.campaign_report import fmt_m, mean, rate_cell
+from orchestrator.family_spec import FAMILIES
+from orchestrator.scenario import Algorithm, Scenario
+
+__all__ = [
+    "ALWAYS_FLOWN",
+    "DRAWS_FILE",
+    "FAMILY_CASES",
+    "family_aggregate",
+    "family_labels",
+    "family_report",
+    "render_family_table",
+    "write_draws_csv",
+]
+
+DRAWS_FILE = "draws.csv"
+
+FAMILY_CASES: dict[str, tuple[Algorithm, bool]] = {
+    "fault-free": (Algorithm.RECONFIGURABLE, False),  # the draw without its fault script
+    "algorithm 1": (Algorithm.NAIVE, True),
+    "paper": (Algorithm.PAPER, True),
+    "algorithm 2": (Algorithm.RECONFIGURABLE, True),
+}
+"""Label -> (algorithm, with the draw's faults), in table order."""
+
+ALWAYS_FLOWN = ("fault-free", "algorithm 2")
+"""Labels flown on every draw; the others only on the first ``all_algorithms_first`` draws."""
+
+CSV_COLUMNS = (
+    "index",
+    "family",
+    "vehicles",
+    "topology",
+    "delay_steps",
+    "fast_loss",
+    "slow_loss",
+    "margin",
+    "algorithm",
+    "min_distance_linked",
+    "collision_free",
+    "qp_failures",
+    "fallback_steps",
+    "formation_error_rms",
+    "formation_error_final",
+    "error",
+)
+
+
+def family_labels(index: int, all_algorithms_first: int) -> tuple[str, ...]:
+    """The labels draw ``index`` flies, in table order."""
+    every = index < all_algorithms_first
+    return tuple(label for label in FAMILY_CASES if every or label in ALWAYS_FLOWN)
+
+
+def _cell(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    ok = [row for row in rows if "error" not in row]
+    free = sum(1 for row in rows if row["collision_free"])
+    linked = [row["min_distance_linked"] for row in ok if row["min_distance_linked"] is not None]
+    finals = [
+        row["formation_error_final"] for row in ok if row["formation_error_final"] is not None
+    ]
+    return {
+        "runs": len(rows),
+        "collision_free": free,
+        "collision_free_rate": num(free / len(rows)) if rows else None,
+        "errors": len(rows) - len(ok),
+        "min_distance_linked_min": num(min(linked)) if linked else None,
+        "qp_failures": sum(row["qp_failures"] for row in ok),
+        "fallback_steps": sum(row["fallback_steps"] for row in ok),
+        "false_alarms": sum(row["false_alarms"] for row in ok),
+        "formation_error_rms_mean": mean([row["formation_error_rms"] for row in ok]),
+        "formation_error_final_mean": mean(finals),
+        "formation_error_final_max": num(max(finals)) if finals else None,
+    }
+
+
+def _group(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {"draws": len(runs)}
+    for label in FAMILY_CASES:
+        out[label] = _cell([r[label] for r in runs if label in r["algorithms"]])
+    return out
+
+
+def family_aggregate(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Per family (in :data:`FAMILIES` order, only those drawn) and over all draws: per label
+    the draws flown, collision-free count and rate, the worst linked minimum distance, QP
+    failures, fallback steps, false alarms and the formation errors (RMS mean, final mean and
+    max: a deadlock shows in the final error)."""
+    drawn = [f for f in FAMILIES if any(r["family"] == f for r in runs)]
+    by_family = [{"family": f, **_group([r for r in runs if r["family"] == f])} for f in drawn]
+    return {"by_family": by_family, "all": _group(runs)}
+
+
+def family_report(
+    scenario: Scenario, seed: int, all_algorithms_first: int, runs: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """The content of a family campaign's ``campaign.json``."""
+    failing = {
+        label: [r["index"] for r in runs if label in r and not r[label]["collision_free"]]
+        for label in FAMILY_CASES
+    }
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "run_count": len(runs),
+        "d_min": num(scenario.safety.d_min),
+        "dt": num(scenario.timing.dt),
+        "campaign": campaign_of(scenario).to_dict(),
+        "all_algorithms_first": all_algorithms_first,
+        "cases": {
+            label: {"algorithm": alg.value, "faults": faults}
+            for label, (alg, faults) in FAMILY_CASES.items()
+        },
+        "summary": family_aggregate(runs),
+        "not_collision_free": failing,
+        "runs": list(runs),
+    }
+
+
+def draws_csv(runs: Sequence[Mapping[str, Any]]) -> str:
+    """``draws.csv``: one row per draw and label flown (:data:`CSV_COLUMNS`)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for run in runs:
+        draw = run["draw"]
+        for label in run["algorithms"]:
+            m = run[label]
+            writer.writerow(
+                [
+                    run["index"],
+                    run["family"],
+                    draw["vehicles"],
+                    draw["topology"],
+                    draw["delay_steps"],
+                    draw["fast_loss"],
+                    draw["slow_loss"],
+                    draw["margin"],
+                    label,
+                    *(
+                        "" if m.get(key) is None else m[key]
+                        for key in (
+                            "min_distance_linked",
+                            "collision_free",
+                            "qp_failures",
+                            "fallback_steps",
+                            "formation_error_rms",
+                            "formation_error_final",
+                            "error",
+                        )
+                    ),
+                ]
+            )
+    return buffer.getvalue()
+
+
+def write_draws_csv(out_dir: Path, runs: Sequence[Mapping[str, Any]]) -> Path:
+    """Write ``draws.csv`` into ``out_dir``; returns its path."""
+    path = Path(out_dir) / DRAWS_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(draws_csv(runs), encoding="utf-8")
+    return path
+
+
+def render_family_table(report: Mapping[str, Any]) -> Table:
+    """One section per family (and one for all draws), one row per algorithm label."""
+    summary = report["summary"]
+    table = Table(
+        title=(
+            f"{report['scenario']}: {report['run_count']} draws, seed {report['seed']},"
+            f" d_min = {report['d_min']:g} m; algorithm 1 and paper on the first"
+            f" {report['all_algorithms_first']} draws"
+        ),
+        caption=(
+            "collision-free: no linked pair below d_min over the whole run; min dist: worst"
+            " linked minimum distance (m); form err: mean RMS formation error, final: mean /"
+            " max final formation error (m); QP fail and fallback steps: totals"
+        ),
+    )
+    columns: tuple[tuple[str, JustifyMethod], ...] = (
+        ("family", "left"),
+        ("algorithm", "left"),
+        ("runs", "right"),
+        ("collision-free", "right"),
+        ("min dist\nlinked", "right"),
+        ("QP fail", "right"),
+        ("fallback", "right"),
+        ("form err\nRMS", "right"),
+        ("final err\nmean / max", "right"),
+    )
+    for name, justify in columns:
+        table.add_column(name, justify=justify, no_wrap=True)
+
+    def section(name: str, group: Mapping[str, Any]) -> None:
+        labels = [label for label in FAMILY_CASES if group[label]["runs"]]
+        for n, label in enumerate(labels):
+            cell = group[label]
+            table.add_row(
+                f"{name} ({group['draws']})" if n == 0 else "",
+                label,
+                str(cell["runs"]),
+                rate_cell(cell, cell["runs"]),
+                fmt_m(cell["min_distance_linked_min"]),
+                str(cell["qp_failures"]),
+                str(cell["fallback_steps"]),
+                fmt_m(cell["formation_error_rms_mean"]),
+                f"{fmt_m(cell['formation_error_final_mean'])} /"
+                f" {fmt_m(cell['formation_error_final_max'])}",
+                end_section=n == len(labels) - 1,
+            )
+
+    for group in summary["by_family"]:
+        section(group["family"], group)
+    section("all", summary["all"])
+    return table

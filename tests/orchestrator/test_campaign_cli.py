@@ -1,0 +1,90 @@
+"""``fleet campaign`` on a family campaign (orchestrator/campaign_cli.py): the report files, the
+table, worker processes against in-process, and ``--index I`` replay."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from orchestrator.campaign import run_campaign
+from orchestrator.cli import main
+from orchestrator.families import draw_family, family_scenario
+from orchestrator.family_report import DRAWS_FILE
+from orchestrator.scenario import load_scenario, parse_scenario
+from tests.orchestrator.short_families import FAMILIES_TOML, short_families_toml
+
+
+@pytest.fixture(scope="module")
+def short_toml(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return short_families_toml(tmp_path_factory.mktemp("families") / "short.toml")
+
+
+def test_family_campaign_writes_json_csv_and_the_table(
+    short_toml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["campaign", str(short_toml), "--runs", "3", "--seed", "2", "--jobs", "2"]
+    assert main([*args, "--all-algorithms-first", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    report = json.loads((tmp_path / "campaign.json").read_text())
+    assert report["run_count"] == 3 and report["all_algorithms_first"] == 1
+    runs = report["runs"]
+    assert [r["algorithms"] for r in runs] == [
+        ["fault-free", "algorithm 1", "paper", "algorithm 2"],
+        ["fault-free", "algorithm 2"],
+        ["fault-free", "algorithm 2"],
+    ]
+    sc = load_scenario(short_toml)
+    assert [r["draw"] for r in runs] == [draw_family(sc, 2, i).to_dict() for i in range(3)]
+    assert sum(g["draws"] for g in report["summary"]["by_family"]) == 3
+
+    # the workers give what one process gives
+    again = run_campaign(sc, 3, 2, jobs=1, first=1)
+    assert json.loads(json.dumps(again.runs)) == runs
+
+    with (tmp_path / DRAWS_FILE).open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 + 2 + 2
+    assert [(r["index"], r["algorithm"]) for r in rows[:5]] == [
+        ("0", "fault-free"),
+        ("0", "algorithm 1"),
+        ("0", "paper"),
+        ("0", "algorithm 2"),
+        ("1", "fault-free"),
+    ]
+    assert rows[0]["family"] == runs[0]["family"]
+    assert float(rows[3]["min_distance_linked"]) == runs[0]["algorithm 2"]["min_distance_linked"]
+
+    for word in ("fault-free", "algorithm 1", "paper", "algorithm 2", "all (3)", runs[0]["family"]):
+        assert word in out
+    assert (tmp_path / "campaign_timing.json").exists()
+
+    # --index replays a draw with the labels the campaign flew for it, to the same figures
+    replay = ["campaign", str(short_toml), "--seed", "2", "--index", "1", "--out", str(tmp_path)]
+    assert main([*replay, "--all-algorithms-first", "1"]) == 0
+    capsys.readouterr()
+    compare = json.loads((tmp_path / "run-1" / "compare.json").read_text())
+    assert compare["case_order"] == ["fault-free", "algorithm 2"]
+    for label in compare["case_order"]:
+        for key in ("formation_error_rms", "formation_error_final", "qp_failures"):
+            assert compare["cases"][label][key] == runs[1][label][key]
+
+
+def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The shipped file, as a user would: draw 1 of seed 1 (the file's seed), all four cases."""
+    args = ["campaign", str(FAMILIES_TOML), "--runs", "3", "--index", "1", "--out", str(tmp_path)]
+    assert main(args) == 0
+    capsys.readouterr()
+    run_dir = tmp_path / "run-1"
+    sc = load_scenario(FAMILIES_TOML)
+    draw = draw_family(sc, 1, 1)
+    assert json.loads((run_dir / "draw.json").read_text()) == draw.to_dict()
+    flown = parse_scenario(json.loads((run_dir / "scenario.json").read_text()))
+    assert flown == family_scenario(sc, draw)
+    compare = json.loads((run_dir / "compare.json").read_text())
+    assert compare["case_order"] == ["fault-free", "algorithm 1", "paper", "algorithm 2"]
+    assert compare["cases"]["fault-free"]["faults"] is False
+    assert compare["cases"]["paper"]["algorithm"] == "paper"
+    assert not (tmp_path / "campaign.json").exists()  # a replay flies one draw only

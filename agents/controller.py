@@ -458,9 +458,9 @@ class Controller:
         rows -= nbs.margins
         rows -= d_min
         if relaxable.any():
-            # beyond the committed region, a healthy neighbour's row the previous plan does not
-            # keep asks only d_min of the prediction: no push away from a formation the tube
-            # will admit once the row comes closer (the tube shrinks with every replan)
+            # beyond the committed region, a row the previous plan does not keep asks only
+            # d_min of the prediction: no push away from a formation the tube will admit once
+            # the row comes closer (the tube shrinks with every replan)
             commit = np.where(healthy, COMMIT_MARGIN, FAULTY_COMMIT_MARGIN)[:, None]
             far = (rows < 0.0) & (nbs.margins > commit) & relaxable[:, None]
             nbs.margins[far] = 0.0
@@ -634,6 +634,13 @@ class Controller:
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
         d_min = c.d_min + ROW_EPS if reconfigurable else c.d_min
         every = list(range(len(c.neighbours)))
+        if rate_limited and reconfigurable:
+            probe = replace(nbs, margins=nbs.margins.copy())
+            if _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], probe, every, d_min):
+                # a row no input of the 19f box keeps (inside a lost neighbour's growing box):
+                # escape with the whole input box; the plan says it broke 19f (its r flag)
+                rate_limited = False
+                u_lo, u_hi = self._full_box
         retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], nbs, every, d_min)
         if rate_limited and reconfigurable:
             self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._healthy_mask(tube_set))
@@ -644,6 +651,8 @@ class Controller:
         result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, nbs, d_min), s.k)
         latched = self.failsafe_latched
         if result.ok:
+            if retreat:
+                self._rest = None  # pushed off its course: come to rest where the retreat ends
             return self._commit(
                 s.k,
                 result.states,
@@ -731,7 +740,7 @@ class Controller:
 _RETREAT_EPS = 1e-3  # m: how far inside the best reachable value a relaxed row is put
 COMMIT_MARGIN = 0.5  # m: a healthy neighbour's tube margin up to which a row is committed
 # (kept as a tube row, soft when violated); see Controller._harden
-FAULTY_COMMIT_MARGIN = 2.0  # m: the same for a faulty neighbour's 19f tube
+FAULTY_COMMIT_MARGIN = 1.0  # m: the same for a faulty neighbour's 19f tube
 ROW_EPS = 1e-6  # m added to d_min in every collision row: a row kept to the solver's accuracy
 # (about 1e-8 m here) then keeps d_min itself, not d_min minus a rounding error
 

@@ -436,7 +436,7 @@ class Condenser:
     def hessian(self, P: sp.spmatrix) -> FloatArray:
         """``T'PT`` (dense, symmetric); also keeps ``PT`` for :meth:`condense`."""
         PT = np.asarray(P @ self.T)
-        H = self.T.T @ PT
+        H = np.asarray(self.T.T @ PT, dtype=np.float64)
         self._PT, self._H = PT, 0.5 * (H + H.T)
         return self._H
 

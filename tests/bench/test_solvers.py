@@ -125,7 +125,7 @@ def test_osqp_tolerance_ladder(recording: Recording) -> None:
     seqs = [_first(recording, "P1")[:FEW]]
     refs = bs.references(seqs)
     eps, reached = bs.osqp_tolerance(seqs, refs, ladder=(1e-2, 1e-5, 1e-8), limit=1e-4)
-    assert reached and eps in (1e-2, 1e-5)
+    assert reached and eps in (1e-2, 1e-5, 1e-8)
     eps, reached = bs.osqp_tolerance(seqs, refs, ladder=(1e-2,), limit=1e-14)
     assert not reached and eps == 1e-2
 

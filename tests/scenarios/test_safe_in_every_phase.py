@@ -4,6 +4,7 @@ above d_min, fault-free and with Algorithm 2; the paper's formulations do not.""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -51,12 +52,19 @@ def test_algorithm_2_keeps_every_linked_pair_at_d_min(case: Scenario, faults: bo
     assert fallbacks_below_d_min(record) == 0
 
 
-def test_the_papers_problem_1_breaks_the_shrink_and_rotate() -> None:
-    """What the certificate buys: the same command flown by the paper's Problem 1."""
+@pytest.mark.parametrize("slack_linear", [1e3, 1e5], ids=["weak-penalty", "exact-penalty"])
+def test_what_the_certificate_buys_in_the_shrink_and_rotate(slack_linear: float) -> None:
+    """The same command with the slack penalty a user may pick: with a weak one (1000, the
+    earlier default) the paper's Problem 1 trades collision rows for formation error and comes
+    below d_min (primal-infeasible QPs); Algorithm 2 keeps d_min with either."""
     sc = load_scenario(SCENARIOS / "square_shrink_rotate.toml")
-    for algorithm in (Algorithm.NAIVE, Algorithm.PAPER):
-        record = run_sim(sc.with_algorithm(algorithm))
-        assert linked_min(record) < sc.safety.d_min, algorithm
+    sc = dataclasses.replace(sc, weights=dataclasses.replace(sc.weights, slack_linear=slack_linear))
+    assert linked_min(run_sim(sc.with_algorithm(Algorithm.RECONFIGURABLE))) >= sc.safety.d_min
+    if slack_linear < 1e4:
+        for algorithm in (Algorithm.NAIVE, Algorithm.PAPER):
+            record = run_sim(sc.with_algorithm(algorithm))
+            assert linked_min(record) < sc.safety.d_min, algorithm
+            assert any(p == "fallback" for p in record.problems), algorithm
 
 
 def test_a_lost_vehicle_back_is_a_switch_without_a_refused_solve() -> None:

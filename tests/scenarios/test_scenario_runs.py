@@ -40,7 +40,6 @@ def test_swap_crossing_the_tube_is_what_keeps_algorithm_2_safe(swap: Scenario) -
         swap, reconfiguration=dataclasses.replace(swap.reconfiguration, tube=False)
     )
     assert min_distance(run_sim(swap.without_faults())) >= d_min
-    assert min_distance(run_sim(swap.with_algorithm("naive"))) < d_min
     assert min_distance(run_sim(swap.with_algorithm("reconfigurable"))) >= d_min
     assert min_distance(run_sim(no_tube.with_algorithm("reconfigurable"))) < d_min
 

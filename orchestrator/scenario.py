@@ -63,9 +63,10 @@ TIME_EPS = 1e-9
 MIN_NEIGHBOURS = 2
 """Every vehicle needs at least this many neighbours so a fault can be isolated (paper III.A)."""
 
-SPACING_TOL = 1e-9
+SPACING_TOL = 1e-6
 """m: tolerance of the checks that commanded slots keep ``safety.d_min`` (exactly ``d_min`` is
-accepted; only floating-point noise below it is forgiven)."""
+accepted; only rounding below it is forgiven: 1 um, the controller's row margin over ``d_min``,
+so a campaign's most shrunk formation and every run it draws pass the same check)."""
 
 
 class Algorithm(StrEnum):
@@ -1111,9 +1112,6 @@ def _parse_process_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[Proc
 
 # ---- [campaign] -----------------------------------------------------------------------------
 
-CAMPAIGN_SPACING_TOL = 1e-6
-"""m: tolerance of the check that the most shrunk commanded formation keeps ``d_min``."""
-
 
 def _float_range(
     raw: Any,
@@ -1238,7 +1236,7 @@ def _parse_campaign(
                     closest = (d, a, b)
         if closest is not None:
             spacing = closest[0] * formation_scale[0]
-            if spacing < safety.d_min - CAMPAIGN_SPACING_TOL:
+            if spacing < safety.d_min - SPACING_TOL:
                 _fail(
                     t.p("formation_scale") + "[0]",
                     f"commands vehicles {closest[1]} and {closest[2]} to {spacing:.6g} m apart"

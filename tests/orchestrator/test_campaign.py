@@ -25,7 +25,7 @@ from orchestrator.cli import COMMANDS, main
 from orchestrator.families import draw_family
 from orchestrator.family_spec import FAMILIES
 from orchestrator.scenario import (
-    CAMPAIGN_SPACING_TOL,
+    SPACING_TOL,
     Algorithm,
     Campaign,
     Channel,
@@ -244,7 +244,7 @@ def test_draws_stay_inside_the_ranges(scenario: Scenario, seed: int, index: int)
     assert run.formations[1].at == draw.command_time
     slots = [p for _, p in run.formations[1].slots]
     spacing = min(math.dist(a, b) for n, a in enumerate(slots) for b in slots[n + 1 :])
-    assert spacing >= scenario.safety.d_min - CAMPAIGN_SPACING_TOL
+    assert spacing >= scenario.safety.d_min - SPACING_TOL
 
 
 @settings(max_examples=30, deadline=None)

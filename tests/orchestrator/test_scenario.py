@@ -735,10 +735,10 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
     ),
     (
         "formation-linked-slots-just-below-d-min",
-        edited((("formations", 0, "slots", "2"), [4.0 - 1e-8, 0.0])),
+        edited((("formations", 0, "slots", "2"), [4.0 - 1e-5, 0.0])),
         "formations[0].slots",
-        "vehicles 1 and 2 are linked but their slots are 3.99999999 m apart, below"
-        " safety.d_min = 4.00000000 m",
+        "vehicles 1 and 2 are linked but their slots are 3.99999 m apart, below"
+        " safety.d_min = 4.00000 m",
     ),
     (
         "formation-closest-linked-pair-named",

@@ -13,12 +13,13 @@ tubes, rate box, ``DrhcQp.update``, PIQP, plan extraction, telemetry) and the pl
 (:func:`bus.codec.encode`), as the runtime does before publishing it. The plant integrates the
 applied input.
 
-Problem 1: every neighbour heard on the fast channel (plans of age 1, no tube, the full input
-box). Problem 3: neighbour 0's fast channel is silent (the detector's grace period is over
+Problem 1: every neighbour heard on the fast channel (plans of age 1); Algorithm 2 keeps its
+certificate there too (the 19f input box, the 19f tube of each plan's age, hardened rows).
+Problem 3: neighbour 0's fast channel is silent (the detector's grace period is over
 before step 0), so the node uses its slow-channel plan at age 5 with a tail of length
 ``L = min(10, H)``, tube margins, and the rate limit 19f (``mu = 0.3``) on the input box. Every
 neighbour's plans then say they were made under 19f (their ``r`` flag: they reconfigured too),
-so each gets the 19f tube of its plan's age -- the costlier case; in Problem 1 none does.
+so each gets the 19f tube of its plan's age, as in Problem 1.
 
 Timed per step: the whole step (``control`` + ``encode``), the wall time inside PIQP's solve
 call (``Decision.solver_ms``) and the controller's own step (``Decision.solve_ms``). Overhead is

@@ -103,6 +103,7 @@ class ControllerConfig:
     use_tube: bool = True  # ablation: False keeps rate limit and tails but drops the margins
     lost_after: float | None = None  # s, the detector's; bounds a lost neighbour's tube (None:
     # the unbounded full-range tube)
+    max_age: int | None = None  # steps: the oldest plan a working channel delivers (None: L)
     solve_budget_s: float | None = None  # s: a solve slower than this is discarded (overrun);
     # None in simulated runs (wall time is not part of the model, and runs stay deterministic)
     solver_fault: SolverFault | None = None  # injected solver faults (tests)
@@ -397,9 +398,22 @@ class Controller:
         u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
         return u_lo, u_hi
 
-    def _healthy_mask(self, tube_set: frozenset[int]) -> npt.NDArray[np.bool_]:
-        """(N,) True for the neighbours outside ``tube_set`` (neither faulty nor lost)."""
-        return np.array([j not in tube_set for j in self.config.neighbours], dtype=bool)
+    def _commit_margins(self, s: Situation, tube_set: frozenset[int]) -> FloatArray:
+        """(N,) m: per neighbour, the tube margin up to which a row is committed (see
+        :meth:`_harden`). A healthy neighbour's: ``COMMIT_MARGIN``. A faulty neighbour whose
+        plans still arrive (age at most ``max_age``, what a working channel delivers):
+        its whole 19f tube (infinite), which nested tubes keep feasible. One silent for longer:
+        only ``SILENT_COMMIT_MARGIN``, so its growing tube does not drive us away before the
+        detector declares it lost and its bounded box takes over."""
+        c = self.config
+        stream_age = c.max_age if c.max_age is not None else c.tail_length
+        out = np.full(len(c.neighbours), COMMIT_MARGIN)
+        for i, j in enumerate(c.neighbours):
+            if j in tube_set:
+                plan = s.plans.get(j)
+                streaming = plan is not None and s.k - plan.step <= stream_age
+                out[i] = np.inf if streaming else SILENT_COMMIT_MARGIN
+        return out
 
     def _rated_mask(self, s: Situation) -> npt.NDArray[np.bool_]:
         """(N,) True for the neighbours bounded by the 19f tube of their plan's age: not lost,
@@ -436,7 +450,7 @@ class Controller:
         nbs: Neighbours,
         d_min: float,
         relaxable: npt.NDArray[np.bool_],
-        healthy: npt.NDArray[np.bool_],
+        commit: FloatArray,
     ) -> None:
         """Make hard every collision row our previous plan (the centre of the rate box, rolled
         out from ``x`` and extended by braking) already satisfies, if it satisfies every
@@ -461,8 +475,7 @@ class Controller:
             # beyond the committed region, a row the previous plan does not keep asks only
             # d_min of the prediction: no push away from a formation the tube will admit once
             # the row comes closer (the tube shrinks with every replan)
-            commit = np.where(healthy, COMMIT_MARGIN, FAULTY_COMMIT_MARGIN)[:, None]
-            far = (rows < 0.0) & (nbs.margins > commit) & relaxable[:, None]
+            far = (rows < 0.0) & (nbs.margins > commit[:, None]) & relaxable[:, None]
             nbs.margins[far] = 0.0
         if (rows[nbs.active, 0] < 0.0).any():
             return  # the previous plan breaks an executed row: no certificate this step
@@ -515,7 +528,7 @@ class Controller:
             d_min,
         )
         if rate_limited:
-            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._healthy_mask(tube_set))
+            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._commit_margins(s, tube_set))
         result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, nbs, d_min), s.k)
         if result.ok:
             return self._commit(
@@ -643,7 +656,7 @@ class Controller:
                 u_lo, u_hi = self._full_box
         retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], nbs, every, d_min)
         if rate_limited and reconfigurable:
-            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._healthy_mask(tube_set))
+            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._commit_margins(s, tube_set))
         if self._failsafe_qp is None:
             w = c.weights
             weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
@@ -740,7 +753,7 @@ class Controller:
 _RETREAT_EPS = 1e-3  # m: how far inside the best reachable value a relaxed row is put
 COMMIT_MARGIN = 0.5  # m: a healthy neighbour's tube margin up to which a row is committed
 # (kept as a tube row, soft when violated); see Controller._harden
-FAULTY_COMMIT_MARGIN = 1.0  # m: the same for a faulty neighbour's 19f tube
+SILENT_COMMIT_MARGIN = 1.0  # m: the committed margin of a faulty neighbour silent for long
 ROW_EPS = 1e-6  # m added to d_min in every collision row: a row kept to the solver's accuracy
 # (about 1e-8 m here) then keeps d_min itself, not d_min minus a rounding error
 

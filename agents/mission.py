@@ -216,6 +216,7 @@ def mission_for(scenario: Scenario, vid: int) -> Mission:
         algorithm=scenario.algorithm,
         use_tube=rc.tube,
         lost_after=rc.lost_after,
+        max_age=rc.max_age,
     )
     detector = DetectorParams(
         t_c=scenario.channels.t_c, recovery_hold=rc.recovery_hold, lost_after=rc.lost_after

@@ -10,7 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.controller import Controller, HeldPlan, Problem, Situation
+from agents.controller import (
+    COMMIT_MARGIN,
+    SILENT_COMMIT_MARGIN,
+    Controller,
+    HeldPlan,
+    Problem,
+    Situation,
+)
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
 from orchestrator.scenario import load_scenario
@@ -393,3 +400,28 @@ def test_rows_the_previous_plan_keeps_are_hard_and_stay_kept(mission: Mission) -
                     assert g @ p >= qp.h_l[j * H + tau - 1] - 1e-6, (k, j, tau)
         x = mission.model.step(x, d.applied)
     assert seen_hard > 0
+
+
+@given(age2=st.integers(0, 25), age3=st.integers(0, 25), faulty=st.sets(st.sampled_from([2, 3])))
+@settings(max_examples=60, deadline=None)
+def test_a_streaming_faulty_neighbour_commits_its_whole_tube(
+    age2: int, age3: int, faulty: set[int]
+) -> None:
+    """Committed margins: a healthy neighbour's is COMMIT_MARGIN; a faulty one whose plan is
+    at most max_age old (its plans still arrive) commits its whole tube; one silent for longer
+    only SILENT_COMMIT_MARGIN."""
+    m = mission_for(load_scenario(SCENARIO), 1)
+    ctl = Controller(m.controller)
+    k = 30
+    ages = {2: age2, 3: age3}
+    plans: dict[int, HeldPlan | None] = {j: hover_plan(m, (0, 0), k - a) for j, a in ages.items()}
+    s = situation(m, k, plans, faulty=frozenset(faulty))
+    out = ctl._commit_margins(s, frozenset(faulty))
+    max_age = m.scenario.reconfiguration.max_age
+    for i, j in enumerate(m.neighbours):
+        if j not in faulty:
+            assert out[i] == COMMIT_MARGIN
+        elif ages[j] <= max_age:
+            assert np.isinf(out[i])
+        else:
+            assert out[i] == SILENT_COMMIT_MARGIN

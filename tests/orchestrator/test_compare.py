@@ -78,7 +78,7 @@ def test_algorithm_1_violates_d_min(result: dict[str, Any]) -> None:
     assert result["verdicts"]["algorithm 1"] is False
 
 
-def test_algorithm_2_is_safe_loose_and_converging(
+def test_algorithm_2_is_safe_loose_and_bounded(
     result: dict[str, Any], records: dict[str, RunRecord]
 ) -> None:
     case = result["cases"]["algorithm 2"]
@@ -88,11 +88,14 @@ def test_algorithm_2_is_safe_loose_and_converging(
     assert result["verdicts"]["algorithm 2"] is True
     # Loose: a larger formation error than fault-free...
     assert case["formation_error_rms"] > free["formation_error_rms"]
-    # ... but converging: smaller at the end than at mid-run.
+    # ... but bounded: over the second half, tighter than the commanded change itself (the
+    # fault-free error just after the command); the whole 19f tube of a faulty neighbour whose
+    # plans stream in is committed, so under a persistent fault it stays loose, not converging
     errors = formation_error_series(records["algorithm 2"]).max(axis=1)
-    mid = errors[len(errors) // 2]
+    commanded = float(formation_error_series(records["fault-free"]).max())
     assert case["formation_error_final"] == pytest.approx(float(errors[-1]), abs=1e-6)
-    assert case["formation_error_final"] < mid
+    assert float(errors[len(errors) // 2 :].max()) < commanded
+    assert case["formation_error_final"] < commanded
     # Every involved vehicle noticed the fault.
     assert {d["vehicle"] for d in case["detections"]} == {1, 2, 3}
     assert all(d["latency_s"] is not None for d in case["detections"])

@@ -174,7 +174,7 @@ class Controller:
     last_result: QpResult | None = field(default=None, init=False)  # and what it returned
     _solver_s: float = field(default=0.0, init=False)  # s in PIQP's solve calls this step
     _solver_update_s: float = field(default=0.0, init=False)  # s in PIQP's update calls
-    _by_tails: dict[tuple[int, ...], DrhcQp] = field(default_factory=dict, init=False)
+    _by_tails: dict[tuple[tuple[int, ...], bool], DrhcQp] = field(default_factory=dict, init=False)
     _everyone: frozenset[int] = field(init=False)
     _full_box: tuple[FloatArray, FloatArray] = field(init=False)  # (H, 2) each, read-only
     _prediction: Prediction = field(init=False)  # the model over the horizon (rollouts)
@@ -194,17 +194,40 @@ class Controller:
         # over 2H steps: a stale plan's extrapolation reaches up to H + its age past its end
         self._prediction = Prediction.of(c.model, 2 * c.horizon)
 
-    def _qp(self, tails: tuple[int, ...]) -> DrhcQp:
-        """The QP of this tail set (one fixed structure each, built on first use)."""
-        qp = self._by_tails.get(tails)
+    def _qp(self, tails: tuple[int, ...], rest: bool = False) -> DrhcQp:
+        """The QP of this tail set, with or without the terminal rest rows (one fixed structure
+        each, built on first use)."""
+        key = (tails, rest)
+        qp = self._by_tails.get(key)
         if qp is None:
             c = self.config
-            s = QpStructure(c.horizon, len(c.neighbours), tails, c.tail_length if tails else 0)
+            s = QpStructure(
+                c.horizon, len(c.neighbours), tails, c.tail_length if tails else 0, rest
+            )
             qp = self._qps.get(s)
             if qp is None:
                 qp = self._qps[s] = DrhcQp(c.model, c.weights, s)
-            self._by_tails[tails] = qp
+            self._by_tails[key] = qp
         return qp
+
+    def _terminal_rest(self, x: FloatArray, k: int, rate_limited: bool) -> bool:
+        """Whether this step's plan can be asked to end at rest (Algorithm 2's Problems 1 and
+        3): under the rate box, when the shifted previous plan's last input, which the box
+        leaves free, can stop it (then that plan, so ended, is a feasible point); without the
+        box, when braking from ``x`` comes to rest within the horizon."""
+        c = self.config
+        if c.algorithm != Algorithm.RECONFIGURABLE:
+            return False
+        m = c.model
+        if not rate_limited:
+            states, _ = braking_rollout(m, x, c.horizon)
+            return bool(np.abs(states[-1, 2:]).max() <= REST_TOL)
+        assert self._prev_inputs is not None and self._prev_step is not None
+        states, _, _ = shifted(
+            m, x, self._prev_inputs, k - self._prev_step, c.horizon, self._prediction
+        )
+        a_vv, b_v = float(m.A[2, 2]), float(m.B[2, 0])
+        return bool(np.abs(a_vv * states[-2, 2:]).max() <= b_v * m.u_max)
 
     def _own_previous(self, k: int, x: FloatArray) -> FloatArray:
         """Our previous plan aligned to steps k+1..k+H (linearization points), or a constant-
@@ -398,21 +421,21 @@ class Controller:
         u_hi[:n] = np.minimum(u_hi[:n], prev[:n] + c.mu)
         return u_lo, u_hi
 
-    def _commit_margins(self, s: Situation, tube_set: frozenset[int]) -> FloatArray:
-        """(N,) m: per neighbour, the tube margin up to which a row is committed (see
-        :meth:`_harden`). A healthy neighbour's: ``COMMIT_MARGIN``. A faulty neighbour whose
-        plans still arrive (age at most ``max_age``, what a working channel delivers):
-        its whole 19f tube (infinite), which nested tubes keep feasible. One silent for longer:
-        only ``SILENT_COMMIT_MARGIN``, so its growing tube does not drive us away before the
+    def _row_caps(self, s: Situation, tube_set: frozenset[int]) -> FloatArray:
+        """(N,) m: per neighbour, the most tube margin a row our previous plan does not keep
+        asks (see :meth:`_harden`). A healthy neighbour's: ``HEALTHY_ROW_CAP``. A faulty
+        neighbour whose plans still arrive (age at most ``max_age``, what a working channel
+        delivers): its whole 19f tube (infinite). One silent for longer: ``SILENT_ROW_CAP``,
+        so its tube, which gets wider at every new step, does not drive us away before the
         detector declares it lost and its bounded box takes over."""
         c = self.config
         stream_age = c.max_age if c.max_age is not None else c.tail_length
-        out = np.full(len(c.neighbours), COMMIT_MARGIN)
+        out = np.full(len(c.neighbours), HEALTHY_ROW_CAP)
         for i, j in enumerate(c.neighbours):
             if j in tube_set:
                 plan = s.plans.get(j)
                 streaming = plan is not None and s.k - plan.step <= stream_age
-                out[i] = np.inf if streaming else SILENT_COMMIT_MARGIN
+                out[i] = np.inf if streaming else SILENT_ROW_CAP
         return out
 
     def _rated_mask(self, s: Situation) -> npt.NDArray[np.bool_]:
@@ -450,8 +473,8 @@ class Controller:
         nbs: Neighbours,
         d_min: float,
         relaxable: npt.NDArray[np.bool_],
-        commit: FloatArray,
-    ) -> None:
+        caps: FloatArray,
+    ) -> bool:
         """Make hard every collision row our previous plan (the centre of the rate box, rolled
         out from ``x`` and extended by braking) already satisfies, if it satisfies every
         executed-step row (else nothing changes). That plan is then a feasible point of the
@@ -461,7 +484,9 @@ class Controller:
         (nested tubes, normals from the boxes' nearest points, the rate box centred on the
         previous plan) a plan that keeps a row keeps it at every later step, down to the
         executed one. Rows against a faulty neighbour's predicted tail stay soft (they depend
-        on the tail's decision variables). Writes ``nbs.hard``."""
+        on the tail's decision variables). Rows the previous plan does not keep ask at most
+        ``caps`` (m, per neighbour) of tube margin. Writes ``nbs.hard``; True when the
+        certificate holds (the previous plan keeps every executed row)."""
         c = self.config
         assert self._prev_inputs is not None and self._prev_step is not None
         H = c.horizon
@@ -472,18 +497,23 @@ class Controller:
         rows -= nbs.margins
         rows -= d_min
         if relaxable.any():
-            # beyond the committed region, a row the previous plan does not keep asks only
-            # d_min of the prediction: no push away from a formation the tube will admit once
-            # the row comes closer (the tube shrinks with every replan)
-            far = (rows < 0.0) & (nbs.margins > commit[:, None]) & relaxable[:, None]
-            nbs.margins[far] = 0.0
+            # a row the previous plan does not keep asks at most its cap (never less than the
+            # executed step's margin): no push away from a formation the tube will admit once
+            # the row comes closer, and no jump when it does (the requirement only shrinks)
+            cap = np.maximum(caps[:, None], nbs.margins[:, :1])
+            loose = (rows < 0.0) & relaxable[:, None]
+            loose[:, 0] = False
+            capped = np.minimum(nbs.margins, cap)
+            rows[loose] += nbs.margins[loose] - capped[loose]
+            nbs.margins[loose] = capped[loose]
         if (rows[nbs.active, 0] < 0.0).any():
-            return  # the previous plan breaks an executed row: no certificate this step
+            return False  # the previous plan breaks an executed row: no certificate this step
         hard = np.greater_equal(rows, 0.0, out=nbs.hard)
         hard[:, 0] = True
         for i, tail in nbs.tails.items():
             if 1 <= tail.age <= c.tail_length:
                 hard[i, H - tail.age :] = False  # on the tail
+        return True
 
     def step(self, x: FloatArray, s: Situation) -> Decision:
         c = self.config
@@ -513,7 +543,6 @@ class Controller:
         reconfigure = reconfigurable and bool(s.faulty or s.lost or s.own_fault)
         tube_set = (s.faulty | s.lost) if reconfigure else frozenset()
         tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
-        qp = self._qp(tails)
         rate_limited = reconfigurable and self._prev_inputs is not None
         nbs = self._terms(x, s, tube_set, tails, self._rated(s, tube_set, rate_limited))
         u_lo, u_hi = self._rate_box(s.k, rate_limited)
@@ -527,8 +556,10 @@ class Controller:
             [i for i, j in enumerate(c.neighbours) if j in tube_set],
             d_min,
         )
-        if rate_limited:
-            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._commit_margins(s, tube_set))
+        certified = not rate_limited or self._harden(
+            x, s.k, nbs, d_min, self._rated_mask(s), self._row_caps(s, tube_set)
+        )
+        qp = self._qp(tails, certified and self._terminal_rest(x, s.k, rate_limited))
         result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, nbs, d_min), s.k)
         if result.ok:
             return self._commit(
@@ -656,12 +687,13 @@ class Controller:
                 u_lo, u_hi = self._full_box
         retreat = _relax_unreachable_rows(model, x, u_lo[0], u_hi[0], nbs, every, d_min)
         if rate_limited and reconfigurable:
-            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._commit_margins(s, tube_set))
+            self._harden(x, s.k, nbs, d_min, self._rated_mask(s), self._row_caps(s, tube_set))
         if self._failsafe_qp is None:
             w = c.weights
             weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
             self._failsafe_qp = DrhcQp(model, weights, QpStructure(H, len(c.neighbours)))
-        result = self._solve(self._failsafe_qp, QpData(x, target, u_lo, u_hi, nbs, d_min), s.k)
+        failsafe_qp = self._failsafe_qp
+        result = self._solve(failsafe_qp, QpData(x, target, u_lo, u_hi, nbs, d_min), s.k)
         latched = self.failsafe_latched
         if result.ok:
             if retreat:
@@ -751,9 +783,10 @@ class Controller:
 
 
 _RETREAT_EPS = 1e-3  # m: how far inside the best reachable value a relaxed row is put
-COMMIT_MARGIN = 0.5  # m: a healthy neighbour's tube margin up to which a row is committed
-# (kept as a tube row, soft when violated); see Controller._harden
-SILENT_COMMIT_MARGIN = 1.0  # m: the committed margin of a faulty neighbour silent for long
+HEALTHY_ROW_CAP = 0.1  # m: the most tube margin a healthy neighbour's row asks while our
+# previous plan does not keep it; see Controller._harden
+SILENT_ROW_CAP = 1.0  # m: the same for a faulty neighbour silent for longer than max_age
+REST_TOL = 1e-6  # m/s: a plan whose last velocity is this small ends at rest
 ROW_EPS = 1e-6  # m added to d_min in every collision row: a row kept to the solver's accuracy
 # (about 1e-8 m here) then keeps d_min itself, not d_min minus a rounding error
 

@@ -114,6 +114,7 @@ class QpStructure:
     n_neighbours: int
     tails: tuple[int, ...] = ()  # indices into the neighbour list that have tail variables
     tail_length: int = 0  # L, steps
+    terminal_rest: bool = False  # two equality rows: the plan's last velocity is zero
 
 
 @dataclass(slots=True)
@@ -376,6 +377,11 @@ class DrhcQp:
             self._tail_rows.append(row)
             v, row = self._chain_rows(b, row, self.y_index(slot, 1), self.v_index(slot, 0), self.L)
             vals += v
+        if self.structure.terminal_rest:
+            last = self.x_index(self.H)
+            b.add([row, row + 1], [last + 2, last + 3])
+            vals += [1.0, 1.0]
+            row += 2
         self.n_eq = row
         pat = b.pattern((self.n_eq, self.nz))
         self.A_eq = pat.with_values(np.asarray(vals)).copy()

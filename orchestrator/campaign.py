@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -164,11 +165,25 @@ def run_index(scenario: Scenario, seed: int, index: int, first: int) -> dict[str
 # ---- running ----------------------------------------------------------------------------------
 
 _WORKER: tuple[Scenario, int, int] | None = None
+ORPHAN_POLL_S = 0.5  # s between two checks of a worker's parent pid
 
 
-def _init_worker(scenario_dict: dict[str, Any], source: str, seed: int, first: int) -> None:
+def _init_worker(
+    scenario_dict: dict[str, Any], source: str, seed: int, first: int, parent_pid: int
+) -> None:
     global _WORKER
+    threading.Thread(
+        target=_exit_when_orphaned, args=(parent_pid,), name="orphan-watch", daemon=True
+    ).start()
     _WORKER = (parse_scenario(scenario_dict, source), seed, first)
+
+
+def _exit_when_orphaned(parent_pid: int) -> None:
+    """A worker whose campaign process died (SIGKILL, SIGTERM: no cleanup ran) has nobody to
+    give its draws to: it ends within ``ORPHAN_POLL_S`` instead of finishing its draw."""
+    while os.getppid() == parent_pid:
+        time.sleep(ORPHAN_POLL_S)
+    os._exit(1)
 
 
 def _work(index: int) -> tuple[dict[str, Any], float]:
@@ -216,7 +231,7 @@ def run_campaign(
             max_workers=jobs,
             mp_context=ctx,
             initializer=_init_worker,
-            initargs=(scenario.to_dict(), scenario.name, seed, k),
+            initargs=(scenario.to_dict(), scenario.name, seed, k, os.getpid()),
         ) as pool:
             pending: set[Future[tuple[dict[str, Any], float]]] = {
                 pool.submit(_work, index) for index in range(runs)

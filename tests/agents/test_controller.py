@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.controller import (
-    COMMIT_MARGIN,
-    SILENT_COMMIT_MARGIN,
+    HEALTHY_ROW_CAP,
+    SILENT_ROW_CAP,
     Controller,
     HeldPlan,
     Problem,
@@ -116,9 +116,11 @@ def test_a_failed_solve_follows_the_shifted_plan_then_the_failsafe(mission: Miss
         assert not ctl.failsafe_latched
         gaps.append(float(np.linalg.norm(xs[:2] - obstacle)))
     assert gaps[-1] > gaps[0] + 0.5 and all(b > a for a, b in itertools.pairwise(gaps[5:]))
-    # the obstacle goes: the very next step solves the normal problem again
+    # the obstacle goes (fresh plans: a plan 35 steps old would have a tube wider than the
+    # fleet): the very next step solves the normal problem again
     xs = mission.model.step(xs, d.applied)
-    d = ctl.step(xs, situation(mission, H + 16, plans))
+    fresh = {j: hover_plan(mission, tuple(p.states[0, :2]), H + 15) for j, p in plans.items()}
+    d = ctl.step(xs, situation(mission, H + 16, fresh))
     assert d.problem == Problem.P1 and d.status == "solved" and not d.degraded
 
 
@@ -404,24 +406,55 @@ def test_rows_the_previous_plan_keeps_are_hard_and_stay_kept(mission: Mission) -
 
 @given(age2=st.integers(0, 25), age3=st.integers(0, 25), faulty=st.sets(st.sampled_from([2, 3])))
 @settings(max_examples=60, deadline=None)
-def test_a_streaming_faulty_neighbour_commits_its_whole_tube(
-    age2: int, age3: int, faulty: set[int]
-) -> None:
-    """Committed margins: a healthy neighbour's is COMMIT_MARGIN; a faulty one whose plan is
-    at most max_age old (its plans still arrive) commits its whole tube; one silent for longer
-    only SILENT_COMMIT_MARGIN."""
+def test_row_caps_follow_the_neighbours_state(age2: int, age3: int, faulty: set[int]) -> None:
+    """Row caps: a healthy neighbour's is HEALTHY_ROW_CAP; a faulty one whose plan is at most
+    max_age old (its plans still arrive) keeps its whole tube; one silent for longer only
+    SILENT_ROW_CAP."""
     m = mission_for(load_scenario(SCENARIO), 1)
     ctl = Controller(m.controller)
     k = 30
     ages = {2: age2, 3: age3}
     plans: dict[int, HeldPlan | None] = {j: hover_plan(m, (0, 0), k - a) for j, a in ages.items()}
     s = situation(m, k, plans, faulty=frozenset(faulty))
-    out = ctl._commit_margins(s, frozenset(faulty))
+    out = ctl._row_caps(s, frozenset(faulty))
     max_age = m.scenario.reconfiguration.max_age
     for i, j in enumerate(m.neighbours):
         if j not in faulty:
-            assert out[i] == COMMIT_MARGIN
+            assert out[i] == HEALTHY_ROW_CAP
         elif ages[j] <= max_age:
             assert np.isinf(out[i])
         else:
-            assert out[i] == SILENT_COMMIT_MARGIN
+            assert out[i] == SILENT_ROW_CAP
+
+
+@given(
+    vx=st.floats(-2.0, 2.0),
+    vy=st.floats(-2.0, 2.0),
+    faulty=st.sets(st.sampled_from([2, 3])),
+    steps=st.integers(1, 12),
+)
+@settings(max_examples=25, deadline=None)
+def test_algorithm_2_plans_end_at_rest_and_naive_ones_need_not(
+    vx: float, vy: float, faulty: set[int], steps: int
+) -> None:
+    """Algorithm 2's plans end at rest in every mode (the shifted plan, extended by a hold, is
+    then a feasible point of the next QP's terminal rows too); Algorithm 1's are the paper's."""
+    m = mission_for(load_scenario(SCENARIO), 1)
+    plans: dict[int, HeldPlan | None] = {
+        2: hover_plan(m, (10, 0), 0),
+        3: hover_plan(m, (5, 8.66), 0),
+    }
+    for algorithm in ("reconfigurable", "naive"):
+        ctl = Controller(m.controller.__class__(**{**_fields(m), "algorithm": algorithm}))
+        x = np.array([0.0, 0.0, vx, vy])
+        ends = []
+        for k in range(1, steps + 1):
+            d = ctl.step(
+                x, situation(m, k, plans, faulty=frozenset(faulty) if k > 3 else frozenset())
+            )
+            ends.append(float(np.abs(d.states[-1, 2:]).max()))
+            x = d.states[1]
+        if algorithm == "reconfigurable":
+            assert max(ends) <= 1e-6
+        elif abs(vx) + abs(vy) > 0.5:
+            assert max(ends) > 1e-3  # cruising: the paper's Problem 1 does not stop at H

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -88,3 +89,61 @@ def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture
     assert compare["cases"]["fault-free"]["faults"] is False
     assert compare["cases"]["paper"]["algorithm"] == "paper"
     assert not (tmp_path / "campaign.json").exists()  # a replay flies one draw only
+
+
+def _children(pid: int) -> list[int]:
+    """The live child processes of ``pid`` (from /proc)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rpartition(")")[2].split()
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.append(int(entry.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Path) -> None:
+    """SIGKILL of the campaign process runs none of its cleanup: its spawn-started workers
+    notice the orphaning themselves and end (no orphan keeps a core busy)."""
+    import signal
+    import subprocess
+    import sys
+
+    from tests.helpers import wait_until
+
+    cmd = [sys.executable, "-m", "orchestrator", "campaign", str(short_toml)]
+    cmd += ["--runs", "400", "--jobs", "2", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: list[int] = []
+    try:
+        # the two pool workers (the resource tracker is a child too: three or more)
+        wait_until(lambda: len(_children(proc.pid)) >= 3, timeout=60.0, interval=0.05)
+        workers = _children(proc.pid)
+        proc.kill()
+        proc.wait(timeout=30.0)
+        wait_until(
+            lambda: not any(_alive(w) for w in workers),
+            timeout=30.0,
+            interval=0.05,
+            message=f"orphaned workers {[w for w in workers if _alive(w)]}",
+        )
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)

@@ -17,16 +17,31 @@ by hand is not checked. The ``with_*`` / ``without_faults`` helpers keep a valid
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from enum import StrEnum
 from pathlib import Path
-from typing import Any, NoReturn, TypeVar
+from typing import Any
 
 from bus.messages import Channel, FaultAction, FaultCmd
 from orchestrator.family_spec import FamilySpec, FamilySpecError, parse_family_spec
+from orchestrator.scenario_checks import (
+    Invalid,
+    Table,
+    as_table,
+    describe,
+    fail,
+    fmt,
+    join,
+    read_enum,
+    read_float,
+    read_int,
+    read_str,
+    read_tables,
+    read_vec2,
+    slot_key,
+)
 
 __all__ = [
     "SPACING_TOL",
@@ -517,169 +532,12 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scena
     and build the :class:`Scenario`. Raises :class:`ScenarioError` for the first problem."""
     try:
         return _parse(data)
-    except _Invalid as exc:
+    except Invalid as exc:
         raise ScenarioError(source, exc.path, exc.reason) from None
 
 
-class _Invalid(Exception):
-    def __init__(self, path: str, reason: str) -> None:
-        super().__init__(path, reason)
-        self.path = path
-        self.reason = reason
-
-
-def _fail(path: str, reason: str) -> NoReturn:
-    raise _Invalid(path, reason)
-
-
-def _join(path: str, key: str) -> str:
-    return key if not path else f"{path}.{key}"
-
-
-def _describe(value: Any) -> str:
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{type(value).__name__} {text}"
-
-
-def _fmt(x: float) -> str:
-    return f"{x:g}"
-
-
-def _as_table(value: Any, path: str) -> Mapping[Any, Any]:
-    if not isinstance(value, Mapping):
-        _fail(path or "<root>", f"must be a table (got {_describe(value)})")
-    return value
-
-
-class _Table:
-    """A table whose keys were checked against the schema."""
-
-    def __init__(
-        self, value: Any, path: str, required: Sequence[str], optional: Sequence[str] = ()
-    ) -> None:
-        self.path = path
-        self.data = _as_table(value, path)
-        allowed = set(required) | set(optional)
-        for key in self.data:
-            if key not in allowed:
-                expected = ", ".join(sorted(allowed))
-                _fail(_join(path, str(key)), f"unknown key (expected one of: {expected})")
-        for key in required:
-            if key not in self.data:
-                _fail(_join(path, key), "missing required key")
-
-    def p(self, key: str) -> str:
-        return _join(self.path, key)
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def __getitem__(self, key: str) -> Any:
-        return self.data[key]
-
-
-def _check_range(
-    value: float,
-    raw: Any,
-    path: str,
-    gt: float | None,
-    ge: float | None,
-    lt: float | None,
-    le: float | None,
-) -> None:
-    lower = (gt, "(") if gt is not None else (ge, "[") if ge is not None else None
-    upper = (lt, ")") if lt is not None else (le, "]") if le is not None else None
-    ok = (
-        (gt is None or value > gt)
-        and (ge is None or value >= ge)
-        and (lt is None or value < lt)
-        and (le is None or value <= le)
-    )
-    if ok:
-        return
-    if lower is not None and upper is not None:
-        assert lower[0] is not None and upper[0] is not None
-        rule = f"in {lower[1]}{_fmt(lower[0])}, {_fmt(upper[0])}{upper[1]}"
-    elif lower is not None:
-        assert lower[0] is not None
-        rule = f"{'>' if lower[1] == '(' else '>='} {_fmt(lower[0])}"
-    else:
-        assert upper is not None and upper[0] is not None
-        rule = f"{'<' if upper[1] == ')' else '<='} {_fmt(upper[0])}"
-    _fail(path, f"must be {rule} (got {raw!r})")
-
-
-def _float(
-    raw: Any,
-    path: str,
-    *,
-    gt: float | None = None,
-    ge: float | None = None,
-    lt: float | None = None,
-    le: float | None = None,
-) -> float:
-    if isinstance(raw, bool) or not isinstance(raw, int | float):
-        _fail(path, f"must be a number (got {_describe(raw)})")
-    value = float(raw)
-    if not math.isfinite(value):
-        _fail(path, f"must be finite (got {raw!r})")
-    _check_range(value, raw, path, gt, ge, lt, le)
-    return value
-
-
-def _int(raw: Any, path: str, *, ge: int | None = None, le: int | None = None) -> int:
-    if isinstance(raw, bool) or not isinstance(raw, int):
-        _fail(path, f"must be an integer (got {_describe(raw)})")
-    _check_range(raw, raw, path, None, ge, None, le)
-    return raw
-
-
-def _str(raw: Any, path: str) -> str:
-    if not isinstance(raw, str):
-        _fail(path, f"must be a string (got {_describe(raw)})")
-    return raw
-
-
-_E = TypeVar("_E", bound=StrEnum)
-
-
-def _enum(raw: Any, path: str, cls: type[_E]) -> _E:
-    choices = ", ".join(f'"{member.value}"' for member in cls)
-    if not isinstance(raw, str):
-        _fail(path, f"must be one of: {choices} (got {_describe(raw)})")
-    try:
-        return cls(raw)
-    except ValueError:
-        _fail(path, f"must be one of: {choices} (got {raw!r})")
-
-
-def _vec2(raw: Any, path: str) -> Vec2:
-    if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
-        _fail(path, f"must be a pair of numbers [x, y] (got {_describe(raw)})")
-    return (_float(raw[0], f"{path}[0]"), _float(raw[1], f"{path}[1]"))
-
-
-def _array_of_tables(raw: Any, path: str) -> list[Mapping[Any, Any]]:
-    if isinstance(raw, str) or not isinstance(raw, Sequence):
-        _fail(path, f"must be an array of tables [[{path}]] (got {_describe(raw)})")
-    return [_as_table(item, f"{path}[{index}]") for index, item in enumerate(raw)]
-
-
-_SLOT_KEY = re.compile(r"[0-9]+")
-
-
-def _slot_key(key: Any, path: str) -> int:
-    if isinstance(key, int) and not isinstance(key, bool):
-        return key
-    if isinstance(key, str) and _SLOT_KEY.fullmatch(key):
-        return int(key)
-    _fail(path, f"slot keys must be vehicle ids (got {key!r})")
-
-
 def _parse(data: Mapping[str, Any]) -> Scenario:
-    top = _Table(
+    top = Table(
         data,
         "",
         required=(
@@ -698,13 +556,13 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
         optional=("description", "seed", "algorithm", "faults", "campaign"),
     )
 
-    name = _str(top["name"], "name")
+    name = read_str(top["name"], "name")
     if not name.strip():
-        _fail("name", f"must be a non-empty string (got {name!r})")
-    description = _str(top["description"], "description") if top.has("description") else ""
-    seed = _int(top["seed"], "seed", ge=0) if top.has("seed") else 0
+        fail("name", f"must be a non-empty string (got {name!r})")
+    description = read_str(top["description"], "description") if top.has("description") else ""
+    seed = read_int(top["seed"], "seed", ge=0) if top.has("seed") else 0
     algorithm = (
-        _enum(top["algorithm"], "algorithm", Algorithm)
+        read_enum(top["algorithm"], "algorithm", Algorithm)
         if top.has("algorithm")
         else Algorithm.RECONFIGURABLE
     )
@@ -751,21 +609,21 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
 
 
 def _parse_timing(raw: Any) -> Timing:
-    t = _Table(raw, "timing", ("dt", "horizon", "duration"))
-    dt = _float(t["dt"], t.p("dt"), gt=0)
-    horizon = _int(t["horizon"], t.p("horizon"), ge=2, le=200)
-    duration = _float(t["duration"], t.p("duration"))
+    t = Table(raw, "timing", ("dt", "horizon", "duration"))
+    dt = read_float(t["dt"], t.p("dt"), gt=0)
+    horizon = read_int(t["horizon"], t.p("horizon"), ge=2, le=200)
+    duration = read_float(t["duration"], t.p("duration"))
     if duration < dt:
-        _fail(t.p("duration"), f"must be >= timing.dt = {_fmt(dt)} (got {t['duration']!r})")
+        fail(t.p("duration"), f"must be >= timing.dt = {fmt(dt)} (got {t['duration']!r})")
     return Timing(dt=dt, horizon=horizon, duration=duration)
 
 
 def _parse_vehicle_params(raw: Any) -> VehicleParams:
-    t = _Table(raw, "vehicle", ("damping", "u_max", "v_max"))
+    t = Table(raw, "vehicle", ("damping", "u_max", "v_max"))
     return VehicleParams(
-        damping=_float(t["damping"], t.p("damping"), ge=0),
-        u_max=_float(t["u_max"], t.p("u_max"), gt=0),
-        v_max=_float(t["v_max"], t.p("v_max"), gt=0),
+        damping=read_float(t["damping"], t.p("damping"), ge=0),
+        u_max=read_float(t["u_max"], t.p("u_max"), gt=0),
+        v_max=read_float(t["v_max"], t.p("v_max"), gt=0),
     )
 
 
@@ -779,21 +637,23 @@ def _parse_weights(raw: Any) -> Weights:
         "slack_linear",
         "slack_quadratic",
     )
-    t = _Table(raw, "weights", keys)
+    t = Table(raw, "weights", keys)
     values = {
-        key: _float(t[key], t.p(key), gt=0) if key == "r" else _float(t[key], t.p(key), ge=0)
+        key: read_float(t[key], t.p(key), gt=0)
+        if key == "r"
+        else read_float(t[key], t.p(key), ge=0)
         for key in keys
     }
     return Weights(**values)
 
 
 def _parse_safety(raw: Any) -> Safety:
-    t = _Table(raw, "safety", ("d_min",))
-    return Safety(d_min=_float(t["d_min"], t.p("d_min"), gt=0))
+    t = Table(raw, "safety", ("d_min",))
+    return Safety(d_min=read_float(t["d_min"], t.p("d_min"), gt=0))
 
 
 def _parse_channels(raw: Any, timing: Timing) -> Channels:
-    t = _Table(
+    t = Table(
         raw,
         "channels",
         ("t_c", "fast_latency", "slow_latency"),
@@ -801,14 +661,14 @@ def _parse_channels(raw: Any, timing: Timing) -> Channels:
     )
 
     def zero_default(key: str, lt: float | None = None) -> float:
-        return _float(t[key], t.p(key), ge=0, lt=lt) if t.has(key) else 0.0
+        return read_float(t[key], t.p(key), ge=0, lt=lt) if t.has(key) else 0.0
 
-    t_c = _float(t["t_c"], t.p("t_c"), gt=0)
-    fast_latency = _float(t["fast_latency"], t.p("fast_latency"), ge=0)
+    t_c = read_float(t["t_c"], t.p("t_c"), gt=0)
+    fast_latency = read_float(t["fast_latency"], t.p("fast_latency"), ge=0)
     if fast_latency >= timing.dt:
-        _fail(
+        fail(
             t.p("fast_latency"),
-            f"must be < timing.dt = {_fmt(timing.dt)}: the fast channel's delay must be below"
+            f"must be < timing.dt = {fmt(timing.dt)}: the fast channel's delay must be below"
             f" one step (got {t['fast_latency']!r})",
         )
     return Channels(
@@ -816,27 +676,27 @@ def _parse_channels(raw: Any, timing: Timing) -> Channels:
         fast_latency=fast_latency,
         fast_jitter=zero_default("fast_jitter"),
         fast_loss=zero_default("fast_loss", lt=1),
-        slow_latency=_float(t["slow_latency"], t.p("slow_latency"), ge=0),
+        slow_latency=read_float(t["slow_latency"], t.p("slow_latency"), ge=0),
         slow_jitter=zero_default("slow_jitter"),
         slow_loss=zero_default("slow_loss", lt=1),
     )
 
 
 def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
-    t = _Table(raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"), ("tube",))
-    mu = _float(t["mu"], t.p("mu"), gt=0)
-    recovery_hold = _float(t["recovery_hold"], t.p("recovery_hold"), ge=0)
-    lost_after = _float(t["lost_after"], t.p("lost_after"))
+    t = Table(raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"), ("tube",))
+    mu = read_float(t["mu"], t.p("mu"), gt=0)
+    recovery_hold = read_float(t["recovery_hold"], t.p("recovery_hold"), ge=0)
+    lost_after = read_float(t["lost_after"], t.p("lost_after"))
     if lost_after <= channels.t_c:
-        _fail(
+        fail(
             t.p("lost_after"),
-            f"must be > channels.t_c = {_fmt(channels.t_c)} (got {t['lost_after']!r})",
+            f"must be > channels.t_c = {fmt(channels.t_c)} (got {t['lost_after']!r})",
         )
-    max_age = _int(t["max_age"], t.p("max_age"), ge=1)
+    max_age = read_int(t["max_age"], t.p("max_age"), ge=1)
     tube = True
     if t.has("tube"):
         if not isinstance(t["tube"], bool):
-            _fail(t.p("tube"), f"must be true or false (got {_describe(t['tube'])})")
+            fail(t.p("tube"), f"must be true or false (got {describe(t['tube'])})")
         tube = t["tube"]
     return Reconfiguration(
         mu=mu, recovery_hold=recovery_hold, lost_after=lost_after, max_age=max_age, tube=tube
@@ -844,61 +704,61 @@ def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
 
 
 def _parse_target(raw: Any) -> Target:
-    t = _Table(raw, "target", ("position",), ("velocity",))
-    position = _vec2(t["position"], t.p("position"))
-    velocity = _vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
+    t = Table(raw, "target", ("position",), ("velocity",))
+    position = read_vec2(t["position"], t.p("position"))
+    velocity = read_vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
     return Target(position=position, velocity=velocity)
 
 
 def _parse_vehicles(raw: Any, safety: Safety) -> tuple[VehicleInit, ...]:
-    entries = _array_of_tables(raw, "vehicles")
+    entries = read_tables(raw, "vehicles")
     if not entries:
-        _fail("vehicles", "must define at least one vehicle (got an empty list)")
+        fail("vehicles", "must define at least one vehicle (got an empty list)")
     seen: dict[int, int] = {}
     vehicles: list[VehicleInit] = []
     for index, entry in enumerate(entries):
-        t = _Table(entry, f"vehicles[{index}]", ("id", "position"), ("velocity",))
-        vid = _int(t["id"], t.p("id"), ge=1)
+        t = Table(entry, f"vehicles[{index}]", ("id", "position"), ("velocity",))
+        vid = read_int(t["id"], t.p("id"), ge=1)
         if vid in seen:
-            _fail(t.p("id"), f"duplicate vehicle id {vid} (already used by vehicles[{seen[vid]}])")
+            fail(t.p("id"), f"duplicate vehicle id {vid} (already used by vehicles[{seen[vid]}])")
         seen[vid] = index
-        position = _vec2(t["position"], t.p("position"))
-        velocity = _vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
+        position = read_vec2(t["position"], t.p("position"))
+        velocity = read_vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
         vehicles.append(VehicleInit(id=vid, position=position, velocity=velocity))
     vehicles.sort(key=lambda v: v.id)
     for a_index, a in enumerate(vehicles):
         for b in vehicles[a_index + 1 :]:
             distance = math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1])
             if distance < safety.d_min:
-                _fail(
+                fail(
                     "vehicles",
                     f"vehicles {a.id} and {b.id} start {distance:.6g} m apart, closer than"
-                    f" safety.d_min = {_fmt(safety.d_min)} m",
+                    f" safety.d_min = {fmt(safety.d_min)} m",
                 )
     return tuple(vehicles)
 
 
 def _parse_links(raw: Any, ids: set[int]) -> tuple[Link, ...]:
-    entries = _array_of_tables(raw, "links")
+    entries = read_tables(raw, "links")
     seen: dict[tuple[int, int], int] = {}
     links: list[Link] = []
     degree = dict.fromkeys(ids, 0)
     for index, entry in enumerate(entries):
-        t = _Table(entry, f"links[{index}]", ("between",))
+        t = Table(entry, f"links[{index}]", ("between",))
         path = t.p("between")
         between = t["between"]
         if isinstance(between, str) or not isinstance(between, Sequence) or len(between) != 2:
-            _fail(path, f"must be a pair of vehicle ids [i, j] (got {_describe(between)})")
-        a = _int(between[0], f"{path}[0]")
-        b = _int(between[1], f"{path}[1]")
+            fail(path, f"must be a pair of vehicle ids [i, j] (got {describe(between)})")
+        a = read_int(between[0], f"{path}[0]")
+        b = read_int(between[1], f"{path}[1]")
         for vid in (a, b):
             if vid not in ids:
-                _fail(path, f"vehicle {vid} is not defined")
+                fail(path, f"vehicle {vid} is not defined")
         if a == b:
-            _fail(path, f"a vehicle cannot be linked to itself (got [{a}, {b}])")
+            fail(path, f"a vehicle cannot be linked to itself (got [{a}, {b}])")
         key = (min(a, b), max(a, b))
         if key in seen:
-            _fail(
+            fail(
                 path,
                 f"duplicate link: vehicles {key[0]} and {key[1]} are already linked by"
                 f" links[{seen[key]}]",
@@ -910,7 +770,7 @@ def _parse_links(raw: Any, ids: set[int]) -> tuple[Link, ...]:
     for vid in sorted(ids):
         if degree[vid] < MIN_NEIGHBOURS:
             noun = "neighbour" if degree[vid] == 1 else "neighbours"
-            _fail(
+            fail(
                 "links",
                 f"vehicle {vid} has {degree[vid]} {noun}; fault isolation needs at least"
                 f" {MIN_NEIGHBOURS} (paper III.A)",
@@ -919,35 +779,35 @@ def _parse_links(raw: Any, ids: set[int]) -> tuple[Link, ...]:
 
 
 def _parse_formations(raw: Any, ids: set[int]) -> tuple[Formation, ...]:
-    entries = _array_of_tables(raw, "formations")
+    entries = read_tables(raw, "formations")
     if not entries:
-        _fail("formations", "must define at least one formation (got an empty list)")
+        fail("formations", "must define at least one formation (got an empty list)")
     formations: list[Formation] = []
     for index, entry in enumerate(entries):
-        t = _Table(entry, f"formations[{index}]", ("at", "slots"))
-        at = _float(t["at"], t.p("at"))
+        t = Table(entry, f"formations[{index}]", ("at", "slots"))
+        at = read_float(t["at"], t.p("at"))
         if index == 0 and at != 0.0:
-            _fail(t.p("at"), f"the first formation must be at 0 (got {t['at']!r})")
+            fail(t.p("at"), f"the first formation must be at 0 (got {t['at']!r})")
         if formations and at <= formations[-1].at:
-            _fail(
+            fail(
                 t.p("at"),
-                f"must be > formations[{index - 1}].at = {_fmt(formations[-1].at)}: formations"
+                f"must be > formations[{index - 1}].at = {fmt(formations[-1].at)}: formations"
                 f" must be strictly increasing in time (got {t['at']!r})",
             )
         slots_path = t.p("slots")
         slots: dict[int, Vec2] = {}
-        for key, value in _as_table(t["slots"], slots_path).items():
+        for key, value in as_table(t["slots"], slots_path).items():
             key_path = f"{slots_path}.{key}"
-            vid = _slot_key(key, key_path)
+            vid = slot_key(key, key_path)
             if vid not in ids:
-                _fail(key_path, f"vehicle {vid} is not defined")
+                fail(key_path, f"vehicle {vid} is not defined")
             if vid in slots:
-                _fail(key_path, f"duplicate slot for vehicle {vid}")
-            slots[vid] = _vec2(value, key_path)
+                fail(key_path, f"duplicate slot for vehicle {vid}")
+            slots[vid] = read_vec2(value, key_path)
         missing = sorted(ids - slots.keys())
         if missing:
             noun = "vehicle" if len(missing) == 1 else "vehicles"
-            _fail(
+            fail(
                 slots_path,
                 f"missing {noun} {', '.join(map(str, missing))} (every vehicle needs exactly"
                 " one slot)",
@@ -984,7 +844,7 @@ def _check_linked_slots(
         if closest is not None and closest[0] < safety.d_min - SPACING_TOL:
             distance, link = closest
             shown, limit = _apart(distance, safety.d_min)
-            _fail(
+            fail(
                 f"formations[{index}].slots",
                 f"vehicles {link.i} and {link.j} are linked but their slots are {shown} m apart,"
                 f" below safety.d_min = {limit} m",
@@ -995,43 +855,43 @@ _DEGRADE_KEYS = ("latency", "loss", "duplicate", "reorder")
 """Keys of a ``[[faults]]`` entry that only a ``degrade`` action takes."""
 
 
-def _fault_time_and_vehicle(t: _Table, timing: Timing, ids: set[int]) -> tuple[float, int]:
+def _fault_time_and_vehicle(t: Table, timing: Timing, ids: set[int]) -> tuple[float, int]:
     """A fault event's ``at`` (s, within the run) and ``vehicle`` (a defined id)."""
-    at = _float(t["at"], t.p("at"))
+    at = read_float(t["at"], t.p("at"))
     if not 0.0 <= at <= timing.duration:
-        _fail(
+        fail(
             t.p("at"),
-            f"must be in [0, timing.duration = {_fmt(timing.duration)}] (got {t['at']!r})",
+            f"must be in [0, timing.duration = {fmt(timing.duration)}] (got {t['at']!r})",
         )
-    vid = _int(t["vehicle"], t.p("vehicle"))
+    vid = read_int(t["vehicle"], t.p("vehicle"))
     if vid not in ids:
-        _fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+        fail(t.p("vehicle"), f"vehicle {vid} is not defined")
     return at, vid
 
 
 def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, ...]:
     events: list[FaultEvent] = []
-    for index, entry in enumerate(_array_of_tables(raw, "faults")):
+    for index, entry in enumerate(read_tables(raw, "faults")):
         if _process_action(entry, f"faults[{index}]") is not None:
             continue  # a process fault: _parse_process_faults
-        t = _Table(entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), _DEGRADE_KEYS)
+        t = Table(entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), _DEGRADE_KEYS)
         at, vid = _fault_time_and_vehicle(t, timing, ids)
-        channel = _enum(t["channel"], t.p("channel"), Channel)
-        action = _enum(t["action"], t.p("action"), FaultAction)
+        channel = read_enum(t["channel"], t.p("channel"), Channel)
+        action = read_enum(t["action"], t.p("action"), FaultAction)
         if action is not FaultAction.DEGRADE:
             for key in _DEGRADE_KEYS:
                 if t.has(key):
-                    _fail(t.p(key), f'only allowed with action = "degrade" (got action "{action}")')
+                    fail(t.p(key), f'only allowed with action = "degrade" (got action "{action}")')
         elif not any(t.has(key) for key in _DEGRADE_KEYS):
-            _fail(
+            fail(
                 t.path,
                 'action "degrade" needs at least one of latency, loss, duplicate, reorder'
                 " (got none)",
             )
-        latency = _float(t["latency"], t.p("latency"), ge=0) if t.has("latency") else None
-        loss = _float(t["loss"], t.p("loss"), ge=0, lt=1) if t.has("loss") else None
+        latency = read_float(t["latency"], t.p("latency"), ge=0) if t.has("latency") else None
+        loss = read_float(t["loss"], t.p("loss"), ge=0, lt=1) if t.has("loss") else None
         duplicate, reorder = (
-            _float(t[key], t.p(key), ge=0, le=1) if t.has(key) else None
+            read_float(t[key], t.p(key), ge=0, le=1) if t.has(key) else None
             for key in ("duplicate", "reorder")
         )
         events.append(
@@ -1060,7 +920,7 @@ def _process_action(entry: Mapping[Any, Any], path: str) -> ProcessAction | None
     if action in ProcessAction._value2member_map_:
         return ProcessAction(action)
     choices = ", ".join(f'"{a.value}"' for a in (*FaultAction, *ProcessAction))
-    _fail(_join(path, "action"), f"must be one of: {choices} (got {action!r})")
+    fail(join(path, "action"), f"must be one of: {choices} (got {action!r})")
 
 
 # What each process action needs the vehicle to be, and what it makes of it.
@@ -1079,17 +939,17 @@ def _parse_process_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[Proc
     ``stop`` a running or hung one, ``cont`` a stopped one, ``hang`` a running one,
     ``restart`` a killed one."""
     found: list[tuple[int, ProcessFault]] = []
-    for index, entry in enumerate(_array_of_tables(raw, "faults")):
+    for index, entry in enumerate(read_tables(raw, "faults")):
         path = f"faults[{index}]"
         action = _process_action(entry, path)
         if action is None:
             continue
         if "channel" in entry:
-            _fail(
-                _join(path, "channel"),
+            fail(
+                join(path, "channel"),
                 f'not allowed with action = "{action}" (a process fault has no channel)',
             )
-        t = _Table(entry, path, ("at", "vehicle", "action"))
+        t = Table(entry, path, ("at", "vehicle", "action"))
         at, vid = _fault_time_and_vehicle(t, timing, ids)
         found.append((index, ProcessFault(at=at, vehicle=vid, action=action)))
     found.sort(key=lambda item: item[1].at)
@@ -1099,10 +959,10 @@ def _parse_process_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[Proc
         allowed, after = _PROCESS_RULES[ev.action]
         now = state[ev.vehicle]
         if now not in allowed:
-            _fail(
+            fail(
                 f"faults[{index}].action",
                 f'"{ev.action}" needs vehicle {ev.vehicle} {" or ".join(sorted(allowed))} at'
-                f" t = {_fmt(ev.at)} s, but it is {now} then",
+                f" t = {fmt(ev.at)} s, but it is {now} then",
             )
         if ev.action is ProcessAction.STOP:
             before_stop[ev.vehicle] = now
@@ -1123,11 +983,11 @@ def _float_range(
     le: float | None = None,
 ) -> tuple[float, float]:
     if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
-        _fail(path, f"must be a range [low, high] of two numbers (got {_describe(raw)})")
-    low = _float(raw[0], f"{path}[0]", gt=gt, ge=ge, lt=lt, le=le)
-    high = _float(raw[1], f"{path}[1]", gt=gt, ge=ge, lt=lt, le=le)
+        fail(path, f"must be a range [low, high] of two numbers (got {describe(raw)})")
+    low = read_float(raw[0], f"{path}[0]", gt=gt, ge=ge, lt=lt, le=le)
+    high = read_float(raw[1], f"{path}[1]", gt=gt, ge=ge, lt=lt, le=le)
     if low > high:
-        _fail(path, f"low must be <= high (got {list(raw)!r})")
+        fail(path, f"low must be <= high (got {list(raw)!r})")
     return (low, high)
 
 
@@ -1135,11 +995,11 @@ def _int_range(
     raw: Any, path: str, *, ge: int | None = None, le: int | None = None
 ) -> tuple[int, int]:
     if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
-        _fail(path, f"must be a range [low, high] of two integers (got {_describe(raw)})")
-    low = _int(raw[0], f"{path}[0]", ge=ge, le=le)
-    high = _int(raw[1], f"{path}[1]", ge=ge, le=le)
+        fail(path, f"must be a range [low, high] of two integers (got {describe(raw)})")
+    low = read_int(raw[0], f"{path}[0]", ge=ge, le=le)
+    high = read_int(raw[1], f"{path}[1]", ge=ge, le=le)
     if low > high:
-        _fail(path, f"low must be <= high (got {list(raw)!r})")
+        fail(path, f"low must be <= high (got {list(raw)!r})")
     return (low, high)
 
 
@@ -1156,7 +1016,7 @@ def _parse_campaign(
     reconfiguration: Reconfiguration,
     formations: tuple[Formation, ...],
 ) -> Campaign:
-    t = _Table(
+    t = Table(
         raw,
         "campaign",
         ("fault_time",),
@@ -1166,7 +1026,7 @@ def _parse_campaign(
     if t.has("families"):
         for key in _TRIANGLE_ONLY:
             if t.has(key):
-                _fail(t.p(key), "not used with [campaign.families] (each family draws its own)")
+                fail(t.p(key), "not used with [campaign.families] (each family draws its own)")
         try:
             families = parse_family_spec(
                 t["families"],
@@ -1176,7 +1036,7 @@ def _parse_campaign(
                 v_max=vehicle.v_max,
             )
         except FamilySpecError as exc:
-            _fail(exc.path, exc.reason)
+            fail(exc.path, exc.reason)
     fault_time = _float_range(t["fault_time"], t.p("fault_time"), ge=0, le=timing.duration)
 
     faulty: tuple[int, ...] = tuple(sorted(ids))
@@ -1185,21 +1045,19 @@ def _parse_campaign(
         path = t.p("faulty")
         if isinstance(value, str):
             if value != "any":
-                _fail(path, f'must be "any" or a list of vehicle ids (got {value!r})')
+                fail(path, f'must be "any" or a list of vehicle ids (got {value!r})')
         elif isinstance(value, Sequence) and value:
             chosen: list[int] = []
             for index, item in enumerate(value):
-                vid = _int(item, f"{path}[{index}]")
+                vid = read_int(item, f"{path}[{index}]")
                 if vid not in ids:
-                    _fail(f"{path}[{index}]", f"vehicle {vid} is not defined")
+                    fail(f"{path}[{index}]", f"vehicle {vid} is not defined")
                 if vid in chosen:
-                    _fail(f"{path}[{index}]", f"duplicate vehicle id {vid}")
+                    fail(f"{path}[{index}]", f"duplicate vehicle id {vid}")
                 chosen.append(vid)
             faulty = tuple(sorted(chosen))
         else:
-            _fail(
-                path, f'must be "any" or a non-empty list of vehicle ids (got {_describe(value)})'
-            )
+            fail(path, f'must be "any" or a non-empty list of vehicle ids (got {describe(value)})')
 
     faulty_count = (
         _int_range(t["faulty_count"], t.p("faulty_count"), ge=0, le=len(faulty))
@@ -1211,7 +1069,7 @@ def _parse_campaign(
     if t.has("delay_steps"):
         delay_steps = _int_range(t["delay_steps"], t.p("delay_steps"), ge=1)
         if delay_steps[1] > reconfiguration.max_age:
-            _fail(
+            fail(
                 t.p("delay_steps") + "[1]",
                 f"must be <= reconfiguration.max_age = {reconfiguration.max_age}: a plan older"
                 " than max_age is never used, so the slow channel would carry nothing usable"
@@ -1237,11 +1095,11 @@ def _parse_campaign(
         if closest is not None:
             spacing = closest[0] * formation_scale[0]
             if spacing < safety.d_min - SPACING_TOL:
-                _fail(
+                fail(
                     t.p("formation_scale") + "[0]",
                     f"commands vehicles {closest[1]} and {closest[2]} to {spacing:.6g} m apart"
-                    f" (formations[0] spacing {closest[0]:.6g} m times {_fmt(formation_scale[0])}),"
-                    f" closer than safety.d_min = {_fmt(safety.d_min)} m: such a formation cannot"
+                    f" (formations[0] spacing {closest[0]:.6g} m times {fmt(formation_scale[0])}),"
+                    f" closer than safety.d_min = {fmt(safety.d_min)} m: such a formation cannot"
                     " be flown safely",
                 )
     formation_rotation = (
@@ -1256,12 +1114,12 @@ def _parse_campaign(
     )
     changes = formation_scale is not None or formation_rotation is not None
     if changes and command_time is None:
-        _fail(
+        fail(
             t.p("command_time"),
             "missing: formation_scale and formation_rotation need a command time",
         )
     if command_time is not None and not changes:
-        _fail(
+        fail(
             t.p("command_time"),
             "needs formation_scale and/or formation_rotation (the command would change nothing)",
         )

@@ -112,19 +112,32 @@ def _fail(path: str, reason: str) -> NoReturn:
     raise FamilySpecError(path, reason)
 
 
+def _shown(value: Any) -> str:
+    """``repr(value)`` cut to 60 characters; never raises (huge integers, deep nesting)."""
+    if isinstance(value, int) and abs(value).bit_length() > 200:
+        return "an integer of more than 60 digits"
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):
+        return f"a deeply nested {type(value).__name__}"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _describe(value: Any) -> str:
-    text = repr(value)
-    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+    return f"{type(value).__name__} {_shown(value)}"
 
 
 def _number(raw: Any, path: str, low: float, high: float, *, open_low: bool = False) -> float:
     if isinstance(raw, bool) or not isinstance(raw, int | float):
         _fail(path, f"must be a number (got {_describe(raw)})")
-    value = float(raw)
+    try:
+        value = float(raw)
+    except OverflowError:  # an int beyond the float range
+        value = math.inf
     if not math.isfinite(value):
-        _fail(path, f"must be finite (got {raw!r})")
+        _fail(path, f"must be finite (got {_shown(raw)})")
     if value < low or value > high or (open_low and value == low):
-        _fail(path, f"must be in {'(' if open_low else '['}{low:g}, {high:g}] (got {raw!r})")
+        _fail(path, f"must be in {'(' if open_low else '['}{low:g}, {high:g}] (got {_shown(raw)})")
     return value
 
 
@@ -132,7 +145,7 @@ def _integer(raw: Any, path: str, low: int, high: int) -> int:
     if isinstance(raw, bool) or not isinstance(raw, int):
         _fail(path, f"must be an integer (got {_describe(raw)})")
     if not low <= raw <= high:
-        _fail(path, f"must be in [{low}, {high}] (got {raw!r})")
+        _fail(path, f"must be in [{low}, {high}] (got {_shown(raw)})")
     return raw
 
 
@@ -149,7 +162,7 @@ def _float_range(
     lo = _number(a, f"{path}[0]", low, high, open_low=open_low)
     hi = _number(b, f"{path}[1]", low, high, open_low=open_low)
     if lo > hi:
-        _fail(path, f"low must be <= high (got {list(raw)!r})")
+        _fail(path, f"low must be <= high (got {_shown(list(raw))})")
     return (lo, hi)
 
 
@@ -157,7 +170,7 @@ def _int_range(raw: Any, path: str, low: int, high: int) -> IntRange:
     a, b = _pair(raw, path)
     lo, hi = _integer(a, f"{path}[0]", low, high), _integer(b, f"{path}[1]", low, high)
     if lo > hi:
-        _fail(path, f"low must be <= high (got {list(raw)!r})")
+        _fail(path, f"low must be <= high (got {_shown(list(raw))})")
     return (lo, hi)
 
 
@@ -180,7 +193,7 @@ def _topologies(raw: Any, path: str) -> tuple[str, ...]:
         _fail(path, f"must be a non-empty list of topologies (got {_describe(raw)})")
     for n, item in enumerate(raw):
         if item not in TOPOLOGIES:
-            _fail(f"{path}[{n}]", f"must be one of: {', '.join(TOPOLOGIES)} (got {item!r})")
+            _fail(f"{path}[{n}]", f"must be one of: {', '.join(TOPOLOGIES)} (got {_shown(item)})")
         if item in raw[:n]:
             _fail(f"{path}[{n}]", f"duplicate topology {item!r}")
     return tuple(t for t in TOPOLOGIES if t in raw)

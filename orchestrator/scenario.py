@@ -27,6 +27,28 @@ from typing import Any
 from bus.messages import Channel, FaultAction, FaultCmd
 from orchestrator.family_spec import FamilySpec, FamilySpecError, parse_family_spec
 from orchestrator.scenario_checks import (
+    MAX_ACCEL,
+    MAX_COLLISION_ROWS,
+    MAX_COORD,
+    MAX_D_MIN,
+    MAX_DAMPING,
+    MAX_DT,
+    MAX_FAULTS,
+    MAX_FILE_BYTES,
+    MAX_FORMATIONS,
+    MAX_SEED,
+    MAX_STEPS,
+    MAX_TIME,
+    MAX_VEHICLE_ID,
+    MAX_VEHICLE_STEPS,
+    MAX_VEHICLES,
+    MAX_VELOCITY,
+    MAX_WEIGHT,
+    MIN_ACCEL,
+    MIN_D_MIN,
+    MIN_DT,
+    MIN_INPUT_WEIGHT,
+    MIN_VELOCITY,
     Invalid,
     Table,
     as_table,
@@ -34,12 +56,15 @@ from orchestrator.scenario_checks import (
     fail,
     fmt,
     join,
+    key_name,
     read_enum,
     read_float,
     read_int,
+    read_name,
     read_str,
     read_tables,
     read_vec2,
+    shown,
     slot_key,
 )
 
@@ -515,14 +540,21 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file (see ``scenarios/README.md``)."""
     source = str(path)
     try:
-        raw = Path(path).read_bytes()
+        with Path(path).open("rb") as file:
+            raw = file.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(source, "<file>", f"cannot read file: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(source, "<file>", f"larger than {MAX_FILE_BYTES} bytes")
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise ScenarioError(source, "<toml>", f"not valid UTF-8: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "<toml>", str(exc)) from None
+    except RecursionError:
+        raise ScenarioError(source, "<toml>", "arrays or tables nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
         raise ScenarioError(source, "<toml>", str(exc)) from None
     return parse_scenario(data, source)
 
@@ -556,11 +588,9 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
         optional=("description", "seed", "algorithm", "faults", "campaign"),
     )
 
-    name = read_str(top["name"], "name")
-    if not name.strip():
-        fail("name", f"must be a non-empty string (got {name!r})")
+    name = read_name(top["name"], "name")
     description = read_str(top["description"], "description") if top.has("description") else ""
-    seed = read_int(top["seed"], "seed", ge=0) if top.has("seed") else 0
+    seed = read_int(top["seed"], "seed", ge=0, le=MAX_SEED) if top.has("seed") else 0
     algorithm = (
         read_enum(top["algorithm"], "algorithm", Algorithm)
         if top.has("algorithm")
@@ -573,10 +603,10 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
     safety = _parse_safety(top["safety"])
     channels = _parse_channels(top["channels"], timing)
     reconfiguration = _parse_reconfiguration(top["reconfiguration"], channels)
-    target = _parse_target(top["target"])
-    vehicles = _parse_vehicles(top["vehicles"], safety)
+    target = _parse_target(top["target"], vehicle)
+    vehicles = _parse_vehicles(top["vehicles"], safety, vehicle, timing)
     ids = {v.id for v in vehicles}
-    links = _parse_links(top["links"], ids)
+    links = _parse_links(top["links"], ids, timing)
     formations = _parse_formations(top["formations"], ids)
     _check_linked_slots(formations, links, safety)
     faults = _parse_faults(top["faults"], ids, timing) if top.has("faults") else ()
@@ -610,20 +640,27 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
 
 def _parse_timing(raw: Any) -> Timing:
     t = Table(raw, "timing", ("dt", "horizon", "duration"))
-    dt = read_float(t["dt"], t.p("dt"), gt=0)
+    dt = read_float(t["dt"], t.p("dt"), ge=MIN_DT, le=MAX_DT)
     horizon = read_int(t["horizon"], t.p("horizon"), ge=2, le=200)
-    duration = read_float(t["duration"], t.p("duration"))
+    duration = read_float(t["duration"], t.p("duration"), le=MAX_TIME)
     if duration < dt:
         fail(t.p("duration"), f"must be >= timing.dt = {fmt(dt)} (got {t['duration']!r})")
+    steps = round(duration / dt)
+    if steps > MAX_STEPS:
+        fail(
+            t.p("duration"),
+            f"gives {steps} steps of timing.dt = {fmt(dt)} s, more than the limit of {MAX_STEPS}"
+            f" steps (got {t['duration']!r})",
+        )
     return Timing(dt=dt, horizon=horizon, duration=duration)
 
 
 def _parse_vehicle_params(raw: Any) -> VehicleParams:
     t = Table(raw, "vehicle", ("damping", "u_max", "v_max"))
     return VehicleParams(
-        damping=read_float(t["damping"], t.p("damping"), ge=0),
-        u_max=read_float(t["u_max"], t.p("u_max"), gt=0),
-        v_max=read_float(t["v_max"], t.p("v_max"), gt=0),
+        damping=read_float(t["damping"], t.p("damping"), ge=0, le=MAX_DAMPING),
+        u_max=read_float(t["u_max"], t.p("u_max"), ge=MIN_ACCEL, le=MAX_ACCEL),
+        v_max=read_float(t["v_max"], t.p("v_max"), ge=MIN_VELOCITY, le=MAX_VELOCITY),
     )
 
 
@@ -639,9 +676,7 @@ def _parse_weights(raw: Any) -> Weights:
     )
     t = Table(raw, "weights", keys)
     values = {
-        key: read_float(t[key], t.p(key), gt=0)
-        if key == "r"
-        else read_float(t[key], t.p(key), ge=0)
+        key: read_float(t[key], t.p(key), ge=MIN_INPUT_WEIGHT if key == "r" else 0, le=MAX_WEIGHT)
         for key in keys
     }
     return Weights(**values)
@@ -649,7 +684,7 @@ def _parse_weights(raw: Any) -> Weights:
 
 def _parse_safety(raw: Any) -> Safety:
     t = Table(raw, "safety", ("d_min",))
-    return Safety(d_min=read_float(t["d_min"], t.p("d_min"), gt=0))
+    return Safety(d_min=read_float(t["d_min"], t.p("d_min"), ge=MIN_D_MIN, le=MAX_D_MIN))
 
 
 def _parse_channels(raw: Any, timing: Timing) -> Channels:
@@ -660,10 +695,20 @@ def _parse_channels(raw: Any, timing: Timing) -> Channels:
         ("fast_jitter", "fast_loss", "slow_jitter", "slow_loss"),
     )
 
-    def zero_default(key: str, lt: float | None = None) -> float:
-        return read_float(t[key], t.p(key), ge=0, lt=lt) if t.has(key) else 0.0
+    def zero_default(key: str, probability: bool = False) -> float:
+        if not t.has(key):
+            return 0.0
+        if probability:
+            return read_float(t[key], t.p(key), ge=0, lt=1)
+        return read_float(t[key], t.p(key), ge=0, le=MAX_TIME)
 
-    t_c = read_float(t["t_c"], t.p("t_c"), gt=0)
+    t_c = read_float(t["t_c"], t.p("t_c"), le=MAX_TIME)
+    if t_c < timing.dt:
+        fail(
+            t.p("t_c"),
+            f"must be >= timing.dt = {fmt(timing.dt)}: a fast channel is heard at most once a"
+            f" step, so a shorter timeout fires between two messages (got {t['t_c']!r})",
+        )
     fast_latency = read_float(t["fast_latency"], t.p("fast_latency"), ge=0)
     if fast_latency >= timing.dt:
         fail(
@@ -675,24 +720,24 @@ def _parse_channels(raw: Any, timing: Timing) -> Channels:
         t_c=t_c,
         fast_latency=fast_latency,
         fast_jitter=zero_default("fast_jitter"),
-        fast_loss=zero_default("fast_loss", lt=1),
-        slow_latency=read_float(t["slow_latency"], t.p("slow_latency"), ge=0),
+        fast_loss=zero_default("fast_loss", probability=True),
+        slow_latency=read_float(t["slow_latency"], t.p("slow_latency"), ge=0, le=MAX_TIME),
         slow_jitter=zero_default("slow_jitter"),
-        slow_loss=zero_default("slow_loss", lt=1),
+        slow_loss=zero_default("slow_loss", probability=True),
     )
 
 
 def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
     t = Table(raw, "reconfiguration", ("mu", "recovery_hold", "lost_after", "max_age"), ("tube",))
-    mu = read_float(t["mu"], t.p("mu"), gt=0)
-    recovery_hold = read_float(t["recovery_hold"], t.p("recovery_hold"), ge=0)
-    lost_after = read_float(t["lost_after"], t.p("lost_after"))
+    mu = read_float(t["mu"], t.p("mu"), ge=MIN_ACCEL, le=MAX_ACCEL)
+    recovery_hold = read_float(t["recovery_hold"], t.p("recovery_hold"), ge=0, le=MAX_TIME)
+    lost_after = read_float(t["lost_after"], t.p("lost_after"), le=MAX_TIME)
     if lost_after <= channels.t_c:
         fail(
             t.p("lost_after"),
             f"must be > channels.t_c = {fmt(channels.t_c)} (got {t['lost_after']!r})",
         )
-    max_age = read_int(t["max_age"], t.p("max_age"), ge=1)
+    max_age = read_int(t["max_age"], t.p("max_age"), ge=1, le=MAX_STEPS)
     tube = True
     if t.has("tube"):
         if not isinstance(t["tube"], bool):
@@ -703,27 +748,52 @@ def _parse_reconfiguration(raw: Any, channels: Channels) -> Reconfiguration:
     )
 
 
-def _parse_target(raw: Any) -> Target:
+def _velocity(t: Table, vehicle: VehicleParams) -> Vec2:
+    """The optional ``velocity`` of table ``t`` (m/s), each axis within ``vehicle.v_max``."""
+    if not t.has("velocity"):
+        return (0.0, 0.0)
+    velocity = read_vec2(t["velocity"], t.p("velocity"), limit=math.inf)
+    for axis, value in enumerate(velocity):
+        if abs(value) > vehicle.v_max:
+            fail(
+                f"{t.p('velocity')}[{axis}]",
+                f"must be in [-vehicle.v_max, vehicle.v_max] = [-{fmt(vehicle.v_max)},"
+                f" {fmt(vehicle.v_max)}] m/s (got {t['velocity'][axis]!r})",
+            )
+    return velocity
+
+
+def _parse_target(raw: Any, vehicle: VehicleParams) -> Target:
     t = Table(raw, "target", ("position",), ("velocity",))
-    position = read_vec2(t["position"], t.p("position"))
-    velocity = read_vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
-    return Target(position=position, velocity=velocity)
+    position = read_vec2(t["position"], t.p("position"), limit=MAX_COORD)
+    return Target(position=position, velocity=_velocity(t, vehicle))
 
 
-def _parse_vehicles(raw: Any, safety: Safety) -> tuple[VehicleInit, ...]:
+def _parse_vehicles(
+    raw: Any, safety: Safety, vehicle: VehicleParams, timing: Timing
+) -> tuple[VehicleInit, ...]:
     entries = read_tables(raw, "vehicles")
     if not entries:
         fail("vehicles", "must define at least one vehicle (got an empty list)")
+    if len(entries) > MAX_VEHICLES:
+        fail("vehicles", f"at most {MAX_VEHICLES} vehicles (got {len(entries)})")
+    steps = round(timing.duration / timing.dt)
+    if len(entries) * steps > MAX_VEHICLE_STEPS:
+        fail(
+            "vehicles",
+            f"{len(entries)} vehicles for {steps} steps are {len(entries) * steps} vehicle-steps,"
+            f" more than the limit of {MAX_VEHICLE_STEPS} (shorten timing.duration)",
+        )
     seen: dict[int, int] = {}
     vehicles: list[VehicleInit] = []
     for index, entry in enumerate(entries):
         t = Table(entry, f"vehicles[{index}]", ("id", "position"), ("velocity",))
-        vid = read_int(t["id"], t.p("id"), ge=1)
+        vid = read_int(t["id"], t.p("id"), ge=1, le=MAX_VEHICLE_ID)
         if vid in seen:
             fail(t.p("id"), f"duplicate vehicle id {vid} (already used by vehicles[{seen[vid]}])")
         seen[vid] = index
-        position = read_vec2(t["position"], t.p("position"))
-        velocity = read_vec2(t["velocity"], t.p("velocity")) if t.has("velocity") else (0.0, 0.0)
+        position = read_vec2(t["position"], t.p("position"), limit=MAX_COORD)
+        velocity = _velocity(t, vehicle)
         vehicles.append(VehicleInit(id=vid, position=position, velocity=velocity))
     vehicles.sort(key=lambda v: v.id)
     for a_index, a in enumerate(vehicles):
@@ -738,8 +808,15 @@ def _parse_vehicles(raw: Any, safety: Safety) -> tuple[VehicleInit, ...]:
     return tuple(vehicles)
 
 
-def _parse_links(raw: Any, ids: set[int]) -> tuple[Link, ...]:
+def _parse_links(raw: Any, ids: set[int], timing: Timing) -> tuple[Link, ...]:
     entries = read_tables(raw, "links")
+    rows = 2 * len(entries) * timing.horizon
+    if rows > MAX_COLLISION_ROWS:
+        fail(
+            "links",
+            f"{len(entries)} links with timing.horizon = {timing.horizon} give {rows} collision"
+            f" rows (2 x links x horizon), more than the limit of {MAX_COLLISION_ROWS}",
+        )
     seen: dict[tuple[int, int], int] = {}
     links: list[Link] = []
     degree = dict.fromkeys(ids, 0)
@@ -753,7 +830,7 @@ def _parse_links(raw: Any, ids: set[int]) -> tuple[Link, ...]:
         b = read_int(between[1], f"{path}[1]")
         for vid in (a, b):
             if vid not in ids:
-                fail(path, f"vehicle {vid} is not defined")
+                fail(path, f"vehicle {shown(vid)} is not defined")
         if a == b:
             fail(path, f"a vehicle cannot be linked to itself (got [{a}, {b}])")
         key = (min(a, b), max(a, b))
@@ -782,6 +859,8 @@ def _parse_formations(raw: Any, ids: set[int]) -> tuple[Formation, ...]:
     entries = read_tables(raw, "formations")
     if not entries:
         fail("formations", "must define at least one formation (got an empty list)")
+    if len(entries) > MAX_FORMATIONS:
+        fail("formations", f"at most {MAX_FORMATIONS} formations (got {len(entries)})")
     formations: list[Formation] = []
     for index, entry in enumerate(entries):
         t = Table(entry, f"formations[{index}]", ("at", "slots"))
@@ -797,13 +876,13 @@ def _parse_formations(raw: Any, ids: set[int]) -> tuple[Formation, ...]:
         slots_path = t.p("slots")
         slots: dict[int, Vec2] = {}
         for key, value in as_table(t["slots"], slots_path).items():
-            key_path = f"{slots_path}.{key}"
+            key_path = join(slots_path, key_name(key))
             vid = slot_key(key, key_path)
             if vid not in ids:
                 fail(key_path, f"vehicle {vid} is not defined")
             if vid in slots:
                 fail(key_path, f"duplicate slot for vehicle {vid}")
-            slots[vid] = read_vec2(value, key_path)
+            slots[vid] = read_vec2(value, key_path, limit=MAX_COORD)
         missing = sorted(ids - slots.keys())
         if missing:
             noun = "vehicle" if len(missing) == 1 else "vehicles"
@@ -865,13 +944,16 @@ def _fault_time_and_vehicle(t: Table, timing: Timing, ids: set[int]) -> tuple[fl
         )
     vid = read_int(t["vehicle"], t.p("vehicle"))
     if vid not in ids:
-        fail(t.p("vehicle"), f"vehicle {vid} is not defined")
+        fail(t.p("vehicle"), f"vehicle {shown(vid)} is not defined")
     return at, vid
 
 
 def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, ...]:
+    entries = read_tables(raw, "faults")
+    if len(entries) > MAX_FAULTS:
+        fail("faults", f"at most {MAX_FAULTS} fault events (got {len(entries)})")
     events: list[FaultEvent] = []
-    for index, entry in enumerate(read_tables(raw, "faults")):
+    for index, entry in enumerate(entries):
         if _process_action(entry, f"faults[{index}]") is not None:
             continue  # a process fault: _parse_process_faults
         t = Table(entry, f"faults[{index}]", ("at", "vehicle", "channel", "action"), _DEGRADE_KEYS)
@@ -888,7 +970,11 @@ def _parse_faults(raw: Any, ids: set[int], timing: Timing) -> tuple[FaultEvent, 
                 'action "degrade" needs at least one of latency, loss, duplicate, reorder'
                 " (got none)",
             )
-        latency = read_float(t["latency"], t.p("latency"), ge=0) if t.has("latency") else None
+        latency = (
+            read_float(t["latency"], t.p("latency"), ge=0, le=MAX_TIME)
+            if t.has("latency")
+            else None
+        )
         loss = read_float(t["loss"], t.p("loss"), ge=0, lt=1) if t.has("loss") else None
         duplicate, reorder = (
             read_float(t[key], t.p(key), ge=0, le=1) if t.has(key) else None
@@ -920,7 +1006,7 @@ def _process_action(entry: Mapping[Any, Any], path: str) -> ProcessAction | None
     if action in ProcessAction._value2member_map_:
         return ProcessAction(action)
     choices = ", ".join(f'"{a.value}"' for a in (*FaultAction, *ProcessAction))
-    fail(join(path, "action"), f"must be one of: {choices} (got {action!r})")
+    fail(join(path, "action"), f"must be one of: {choices} (got {shown(action)})")
 
 
 # What each process action needs the vehicle to be, and what it makes of it.
@@ -987,7 +1073,7 @@ def _float_range(
     low = read_float(raw[0], f"{path}[0]", gt=gt, ge=ge, lt=lt, le=le)
     high = read_float(raw[1], f"{path}[1]", gt=gt, ge=ge, lt=lt, le=le)
     if low > high:
-        fail(path, f"low must be <= high (got {list(raw)!r})")
+        fail(path, f"low must be <= high (got {shown(list(raw))})")
     return (low, high)
 
 
@@ -999,8 +1085,22 @@ def _int_range(
     low = read_int(raw[0], f"{path}[0]", ge=ge, le=le)
     high = read_int(raw[1], f"{path}[1]", ge=ge, le=le)
     if low > high:
-        fail(path, f"low must be <= high (got {list(raw)!r})")
+        fail(path, f"low must be <= high (got {shown(list(raw))})")
     return (low, high)
+
+
+def _check_scaled_slots(first: Formation, scale: float, path: str) -> None:
+    """``first`` scaled by ``scale`` about its centroid, in any rotation, keeps every slot
+    within :data:`MAX_COORD` (m)."""
+    cx = sum(p[0] for _, p in first.slots) / len(first.slots)
+    cy = sum(p[1] for _, p in first.slots) / len(first.slots)
+    reach = max(math.hypot(x - cx, y - cy) for _, (x, y) in first.slots) * scale
+    if max(abs(cx), abs(cy)) + reach > MAX_COORD:
+        fail(
+            path,
+            f"scales formations[0] to slots up to {reach:.6g} m from its centroid"
+            f" ({fmt(cx)}, {fmt(cy)}), beyond the coordinate limit of {fmt(MAX_COORD)} m",
+        )
 
 
 _TRIANGLE_ONLY = ("faulty", "faulty_count", "formation_scale", "formation_rotation", "command_time")
@@ -1045,13 +1145,13 @@ def _parse_campaign(
         path = t.p("faulty")
         if isinstance(value, str):
             if value != "any":
-                fail(path, f'must be "any" or a list of vehicle ids (got {value!r})')
+                fail(path, f'must be "any" or a list of vehicle ids (got {shown(value)})')
         elif isinstance(value, Sequence) and value:
             chosen: list[int] = []
             for index, item in enumerate(value):
                 vid = read_int(item, f"{path}[{index}]")
                 if vid not in ids:
-                    fail(f"{path}[{index}]", f"vehicle {vid} is not defined")
+                    fail(f"{path}[{index}]", f"vehicle {shown(vid)} is not defined")
                 if vid in chosen:
                     fail(f"{path}[{index}]", f"duplicate vehicle id {vid}")
                 chosen.append(vid)
@@ -1073,7 +1173,7 @@ def _parse_campaign(
                 t.p("delay_steps") + "[1]",
                 f"must be <= reconfiguration.max_age = {reconfiguration.max_age}: a plan older"
                 " than max_age is never used, so the slow channel would carry nothing usable"
-                f" (got {delay_steps[1]})",
+                f" (got {shown(delay_steps[1])})",
             )
 
     def probability(key: str) -> tuple[float, float] | None:
@@ -1085,6 +1185,7 @@ def _parse_campaign(
     formation_scale = None
     if t.has("formation_scale"):
         formation_scale = _float_range(t["formation_scale"], t.p("formation_scale"), gt=0)
+        _check_scaled_slots(formations[0], formation_scale[1], t.p("formation_scale") + "[1]")
         slots = formations[0].slots
         closest: tuple[float, int, int] | None = None
         for a_index, (a, pa) in enumerate(slots):

@@ -1,8 +1,11 @@
-"""Typed readers of the scenario loader: each takes a raw value parsed from TOML (or JSON) and its
-dotted key path, and returns the checked value or raises :class:`Invalid` naming the path.
+"""Typed readers of the scenario loader and the limits they enforce: each reader takes a raw
+value parsed from TOML (or JSON) and its dotted key path, and returns the checked value or raises
+:class:`Invalid` naming the path.
 
 :mod:`orchestrator.scenario` builds the schema from these; it turns :class:`Invalid` into its
-public ``ScenarioError``. Nothing here knows the schema itself.
+public ``ScenarioError``. The limits below (``scenarios/README.md``, "Limits") keep every number
+within a physical bound and the memory of a run bounded: a file that loads can be flown.
+Units: s, m, m/s, m/s^2.
 """
 
 from __future__ import annotations
@@ -14,6 +17,29 @@ from enum import StrEnum
 from typing import Any, NoReturn, TypeVar
 
 __all__ = [
+    "MAX_ACCEL",
+    "MAX_COLLISION_ROWS",
+    "MAX_COORD",
+    "MAX_DAMPING",
+    "MAX_DT",
+    "MAX_D_MIN",
+    "MAX_FAULTS",
+    "MAX_FILE_BYTES",
+    "MAX_FORMATIONS",
+    "MAX_NAME_LENGTH",
+    "MAX_SEED",
+    "MAX_STEPS",
+    "MAX_TIME",
+    "MAX_VEHICLES",
+    "MAX_VEHICLE_ID",
+    "MAX_VEHICLE_STEPS",
+    "MAX_VELOCITY",
+    "MAX_WEIGHT",
+    "MIN_ACCEL",
+    "MIN_DT",
+    "MIN_D_MIN",
+    "MIN_INPUT_WEIGHT",
+    "MIN_VELOCITY",
     "Invalid",
     "Table",
     "as_table",
@@ -22,14 +48,96 @@ __all__ = [
     "fail",
     "fmt",
     "join",
+    "key_name",
     "read_enum",
     "read_float",
     "read_int",
+    "read_name",
     "read_str",
     "read_tables",
     "read_vec2",
+    "shown",
     "slot_key",
 ]
+
+# ---- size of a run ------------------------------------------------------------------------------
+
+MAX_FILE_BYTES = 4 * 1024 * 1024
+"""Bytes: the largest scenario file read (the shipped ones are a few kB)."""
+
+MAX_VEHICLES = 64
+"""Vehicles in one scenario (a live run spawns one process per vehicle)."""
+
+MAX_STEPS = 100_000
+"""Control steps in one run, ``round(duration / dt)`` (the simulator keeps every step's state)."""
+
+MAX_VEHICLE_STEPS = 500_000
+"""Vehicles times steps: one telemetry row each (about 2 kB), so a run's record stays < ~1 GB."""
+
+MAX_COLLISION_ROWS = 100_000
+"""``2 * links * horizon``: collision rows of all vehicles' QPs together (a few kB of solver
+memory each)."""
+
+MAX_FORMATIONS = 1_000
+"""Entries of ``[[formations]]``."""
+
+MAX_FAULTS = 10_000
+"""Entries of ``[[faults]]``."""
+
+# ---- physical bounds ----------------------------------------------------------------------------
+
+MIN_DT = 1e-3
+"""s: the shortest control step (1 kHz)."""
+
+MAX_DT = 10.0
+"""s: the longest control step."""
+
+MAX_TIME = 1e6
+"""s: the longest duration, timeout, latency or jitter (about 11.6 days)."""
+
+MAX_COORD = 1e6
+"""m: the largest absolute coordinate of a position or slot offset (1000 km)."""
+
+MIN_VELOCITY = 1e-3
+"""m/s: the smallest ``vehicle.v_max``."""
+
+MAX_VELOCITY = 1e3
+"""m/s: the largest ``vehicle.v_max`` (about Mach 3); every velocity stays within ``v_max``."""
+
+MIN_ACCEL = 1e-3
+"""m/s^2: the smallest ``vehicle.u_max`` and ``reconfiguration.mu``."""
+
+MAX_ACCEL = 1e3
+"""m/s^2: the largest ``vehicle.u_max`` and ``reconfiguration.mu`` (about 100 g)."""
+
+MAX_DAMPING = 1e3
+"""1/s: the largest ``vehicle.damping`` (a velocity time constant of 1 ms)."""
+
+MIN_D_MIN = 1e-3
+"""m: the smallest ``safety.d_min``."""
+
+MAX_D_MIN = 1e4
+"""m: the largest ``safety.d_min``."""
+
+MAX_WEIGHT = 1e9
+"""The largest MPC cost weight (the QP's conditioning: at 1e20 the solver fails)."""
+
+MIN_INPUT_WEIGHT = 1e-9
+"""The smallest input weight ``weights.r`` (it must stay > 0: the QP is strictly convex)."""
+
+# ---- identifiers --------------------------------------------------------------------------------
+
+MAX_VEHICLE_ID = 2**31 - 1
+"""The largest vehicle id. The bus carries integers up to 2^53 (``bus.codec.MAX_INT``); the
+simulator numbers a vehicle's boots ``1000 * n + id``, so ids stay far below that."""
+
+MAX_SEED = 2**63 - 1
+"""The largest ``seed`` (the largest TOML integer)."""
+
+MAX_NAME_LENGTH = 100
+"""Characters of ``name`` (one path component of the result folders)."""
+
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 
 
 class Invalid(Exception):
@@ -50,16 +158,36 @@ def join(path: str, key: str) -> str:
     return key if not path else f"{path}.{key}"
 
 
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]{1,60}")
+
+
+def key_name(key: Any) -> str:
+    """A table key as a path element: a bare key as it is, any other quoted and cut
+    (:func:`shown`), so a message stays one short line."""
+    text = str(key)
+    return text if _BARE_KEY.fullmatch(text) else shown(text)
+
+
 def describe(value: Any) -> str:
-    """``<type> <repr>``, the repr cut to 60 characters."""
-    text = repr(value)
-    if len(text) > 60:
-        text = text[:57] + "..."
-    return f"{type(value).__name__} {text}"
+    """``<type> <repr>``, the repr cut to 60 characters (:func:`shown`)."""
+    return f"{type(value).__name__} {shown(value)}"
 
 
 def fmt(x: float) -> str:
-    return f"{x:g}"
+    """A bound or value for a message: integers exactly, floats with ``%g``."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def shown(raw: Any) -> str:
+    """``repr(raw)`` for a message, cut to 60 characters; never raises (an integer too long to
+    print is shown by its number of digits, a too deeply nested value by its type)."""
+    if isinstance(raw, int) and not isinstance(raw, bool) and abs(raw).bit_length() > 200:
+        return f"an integer of about {int(abs(raw).bit_length() * math.log10(2)) + 1} digits"
+    try:
+        text = repr(raw)
+    except (RecursionError, ValueError):
+        return f"a deeply nested {type(raw).__name__}"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def as_table(value: Any, path: str) -> Mapping[Any, Any]:
@@ -80,10 +208,10 @@ class Table:
         for key in self.data:
             if key not in allowed:
                 expected = ", ".join(sorted(allowed))
-                fail(join(path, str(key)), f"unknown key (expected one of: {expected})")
+                fail(join(path, key_name(key)), f"unknown key (expected one of: {expected})")
         for key in required:
             if key not in self.data:
-                fail(join(path, key), "missing required key")
+                fail(join(path, key), "missing required key" + _misplaced(self.data, path, key))
 
     def p(self, key: str) -> str:
         return join(self.path, key)
@@ -93,6 +221,28 @@ class Table:
 
     def __getitem__(self, key: str) -> Any:
         return self.data[key]
+
+
+def _misplaced(data: Mapping[Any, Any], path: str, key: str) -> str:
+    """A hint for a ``key`` missing from the table at ``path`` that one of its sub-tables (or an
+    entry of one of its arrays of tables) holds: in TOML, a key written below a ``[table]``
+    header belongs to that table."""
+    for name, value in data.items():
+        where = join(path, str(name))
+        if isinstance(value, Mapping):
+            entries = [(where, value)]
+        elif isinstance(value, list):
+            entries = [(f"{where}[{i}]", v) for i, v in enumerate(value) if isinstance(v, Mapping)]
+        else:
+            continue
+        for found, table in entries:
+            if key in table:
+                first = "; top-level keys go before the first header" if not path else ""
+                return (
+                    f" (but {found}.{key} = {shown(table[key])} is there: in TOML a key written"
+                    f" below a [table] header belongs to that table{first})"
+                )
+    return ""
 
 
 def check_range(
@@ -123,7 +273,7 @@ def check_range(
     else:
         assert upper is not None and upper[0] is not None
         rule = f"{'<' if upper[1] == ')' else '<='} {fmt(upper[0])}"
-    fail(path, f"must be {rule} (got {raw!r})")
+    fail(path, f"must be {rule} (got {shown(raw)})")
 
 
 def read_float(
@@ -137,9 +287,12 @@ def read_float(
 ) -> float:
     if isinstance(raw, bool) or not isinstance(raw, int | float):
         fail(path, f"must be a number (got {describe(raw)})")
-    value = float(raw)
+    try:
+        value = float(raw)
+    except OverflowError:  # an int beyond the float range
+        value = math.inf
     if not math.isfinite(value):
-        fail(path, f"must be finite (got {raw!r})")
+        fail(path, f"must be finite (got {shown(raw)})")
     check_range(value, raw, path, gt, ge, lt, le)
     return value
 
@@ -167,13 +320,31 @@ def read_enum(raw: Any, path: str, cls: type[_E]) -> _E:
     try:
         return cls(raw)
     except ValueError:
-        fail(path, f"must be one of: {choices} (got {raw!r})")
+        fail(path, f"must be one of: {choices} (got {shown(raw)})")
 
 
-def read_vec2(raw: Any, path: str) -> tuple[float, float]:
+def read_vec2(raw: Any, path: str, *, limit: float) -> tuple[float, float]:
+    """A pair ``[x, y]`` with ``|x|, |y| <= limit``."""
     if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
         fail(path, f"must be a pair of numbers [x, y] (got {describe(raw)})")
-    return (read_float(raw[0], f"{path}[0]"), read_float(raw[1], f"{path}[1]"))
+    x = read_float(raw[0], f"{path}[0]", ge=-limit, le=limit)
+    return (x, read_float(raw[1], f"{path}[1]", ge=-limit, le=limit))
+
+
+def read_name(raw: Any, path: str) -> str:
+    """A name that is safe as one path component (``runs/sim/<name>``): 1 to
+    :data:`MAX_NAME_LENGTH` letters, digits, ``_``, ``-`` and ``.``, not starting with ``.`` or
+    ``-`` (so never ``.``, ``..``, absolute, hidden or an option)."""
+    name = read_str(raw, path)
+    if not name.strip():
+        fail(path, f"must be a non-empty string (got {shown(name)})")
+    if len(name) > MAX_NAME_LENGTH or _NAME.fullmatch(name) is None:
+        fail(
+            path,
+            f"must be a file name of 1 to {MAX_NAME_LENGTH} letters, digits, '_', '-' and '.',"
+            f" starting with a letter, digit or '_' (got {shown(name)})",
+        )
+    return name
 
 
 def read_tables(raw: Any, path: str) -> list[Mapping[Any, Any]]:
@@ -183,7 +354,7 @@ def read_tables(raw: Any, path: str) -> list[Mapping[Any, Any]]:
     return [as_table(item, f"{path}[{index}]") for index, item in enumerate(raw)]
 
 
-_SLOT_KEY = re.compile(r"[0-9]+")
+_SLOT_KEY = re.compile(r"[0-9]{1,30}")
 
 
 def slot_key(key: Any, path: str) -> int:
@@ -192,4 +363,4 @@ def slot_key(key: Any, path: str) -> int:
         return key
     if isinstance(key, str) and _SLOT_KEY.fullmatch(key):
         return int(key)
-    fail(path, f"slot keys must be vehicle ids (got {key!r})")
+    fail(path, f"slot keys must be vehicle ids (got {shown(key)})")

@@ -111,7 +111,7 @@ def test_vehicle_with_one_neighbour(tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_negative_dt(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write(tmp_path, edit("dt = 0.1", "dt = -0.1"))
     line = check_rejects(path, "timing.dt", capsys)
-    assert "must be > 0" in line
+    assert "must be in [0.001, 10]" in line
 
 
 def test_link_to_missing_vehicle(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

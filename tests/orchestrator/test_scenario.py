@@ -477,8 +477,13 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "must be an integer (got float 4.0)",
     ),
     # out of range
-    ("negative-dt", edited((("timing", "dt"), -0.1)), "timing.dt", "must be > 0 (got -0.1)"),
-    ("zero-dt", edited((("timing", "dt"), 0)), "timing.dt", "must be > 0 (got 0)"),
+    (
+        "negative-dt",
+        edited((("timing", "dt"), -0.1)),
+        "timing.dt",
+        "must be in [0.001, 10] (got -0.1)",
+    ),
+    ("zero-dt", edited((("timing", "dt"), 0)), "timing.dt", "must be in [0.001, 10] (got 0)"),
     ("horizon-1", edited((("timing", "horizon"), 1)), "timing.horizon", "must be in [2, 200]"),
     (
         "horizon-201",
@@ -492,7 +497,12 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "timing.duration",
         "must be >= timing.dt = 0.1 (got 0.05)",
     ),
-    ("negative-seed", edited((("seed",), -1)), "seed", "must be >= 0 (got -1)"),
+    (
+        "negative-seed",
+        edited((("seed",), -1)),
+        "seed",
+        "must be in [0, 9223372036854775807] (got -1)",
+    ),
     (
         "empty-name",
         edited((("name",), "  ")),
@@ -503,38 +513,68 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "negative-damping",
         edited((("vehicle", "damping"), -0.5)),
         "vehicle.damping",
-        "must be >= 0 (got -0.5)",
+        "must be in [0, 1000] (got -0.5)",
     ),
-    ("zero-u_max", edited((("vehicle", "u_max"), 0.0)), "vehicle.u_max", "must be > 0 (got 0.0)"),
-    ("zero-v_max", edited((("vehicle", "v_max"), 0)), "vehicle.v_max", "must be > 0 (got 0)"),
-    ("zero-r", edited((("weights", "r"), 0.0)), "weights.r", "must be > 0 (got 0.0)"),
+    (
+        "zero-u_max",
+        edited((("vehicle", "u_max"), 0.0)),
+        "vehicle.u_max",
+        "must be in [0.001, 1000] (got 0.0)",
+    ),
+    (
+        "zero-v_max",
+        edited((("vehicle", "v_max"), 0)),
+        "vehicle.v_max",
+        "must be in [0.001, 1000] (got 0)",
+    ),
+    (
+        "zero-r",
+        edited((("weights", "r"), 0.0)),
+        "weights.r",
+        "must be in [1e-09, 1e+09] (got 0.0)",
+    ),
     (
         "negative-q",
         edited((("weights", "q_position"), -1.0)),
         "weights.q_position",
-        "must be >= 0 (got -1.0)",
+        "must be in [0, 1e+09] (got -1.0)",
     ),
     (
         "negative-slack",
         edited((("weights", "slack_quadratic"), -1)),
         "weights.slack_quadratic",
-        "must be >= 0 (got -1)",
+        "must be in [0, 1e+09] (got -1)",
     ),
-    ("zero-d_min", edited((("safety", "d_min"), 0.0)), "safety.d_min", "must be > 0 (got 0.0)"),
-    ("zero-mu", edited((("reconfiguration", "mu"), 0)), "reconfiguration.mu", "must be > 0"),
+    (
+        "zero-d_min",
+        edited((("safety", "d_min"), 0.0)),
+        "safety.d_min",
+        "must be in [0.001, 10000] (got 0.0)",
+    ),
+    (
+        "zero-mu",
+        edited((("reconfiguration", "mu"), 0)),
+        "reconfiguration.mu",
+        "must be in [0.001, 1000] (got 0)",
+    ),
     (
         "negative-recovery_hold",
         edited((("reconfiguration", "recovery_hold"), -0.1)),
         "reconfiguration.recovery_hold",
-        "must be >= 0 (got -0.1)",
+        "must be in [0, 1e+06] (got -0.1)",
     ),
     (
         "zero-max_age",
         edited((("reconfiguration", "max_age"), 0)),
         "reconfiguration.max_age",
-        "must be >= 1 (got 0)",
+        "must be in [1, 100000] (got 0)",
     ),
-    ("zero-t_c", edited((("channels", "t_c"), 0.0)), "channels.t_c", "must be > 0 (got 0.0)"),
+    (
+        "zero-t_c",
+        edited((("channels", "t_c"), 0.0)),
+        "channels.t_c",
+        "must be >= timing.dt = 0.1",
+    ),
     (
         "fast-loss-1",
         edited((("channels", "fast_loss"), 1.0)),
@@ -551,13 +591,13 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "negative-slow-latency",
         edited((("channels", "slow_latency"), -0.45)),
         "channels.slow_latency",
-        "must be >= 0 (got -0.45)",
+        "must be in [0, 1e+06] (got -0.45)",
     ),
     (
         "negative-jitter",
         edited((("channels", "fast_jitter"), -0.01)),
         "channels.fast_jitter",
-        "must be >= 0 (got -0.01)",
+        "must be in [0, 1e+06] (got -0.01)",
     ),
     # non-finite
     ("nan-dt", edited((("timing", "dt"), math.nan)), "timing.dt", "must be finite (got nan)"),
@@ -615,7 +655,7 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "zero-vehicle-id",
         edited((("vehicles", 0, "id"), 0)),
         "vehicles[0].id",
-        "must be >= 1 (got 0)",
+        "must be in [1, 2147483647] (got 0)",
     ),
     (
         "vehicles-too-close",
@@ -798,7 +838,7 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "degrade-negative-latency",
         edited((("faults", 2, "latency"), -0.3)),
         "faults[2].latency",
-        "must be >= 0 (got -0.3)",
+        "must be in [0, 1e+06] (got -0.3)",
     ),
 ]
 
@@ -823,7 +863,7 @@ def test_rejection_cases_are_otherwise_valid() -> None:
 def test_error_names_the_source() -> None:
     with pytest.raises(ScenarioError) as info:
         parse_scenario(edited((("timing", "dt"), -0.1)), source="mine.toml")
-    assert str(info.value) == "mine.toml: timing.dt: must be > 0 (got -0.1)"
+    assert str(info.value) == "mine.toml: timing.dt: must be in [0.001, 10] (got -0.1)"
 
 
 def test_unknown_key_from_toml_file(tmp_path: Path) -> None:
@@ -912,6 +952,7 @@ def test_formation_switches_on_the_step_computed_in_floating_point() -> None:
     # 3 * 0.3 == 0.8999999999999999 < 0.9: step 3 must still fly the new formation
     data = edited(
         (("timing", "dt"), 0.3),
+        (("channels", "t_c"), 0.3),
         (("channels", "fast_latency"), 0.0),
         (("formations", 1, "at"), 0.9),
     )

@@ -14,6 +14,7 @@ the scenario loader, so the loader can import it.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
@@ -123,6 +124,12 @@ def _shown(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
+def _key(key: Any) -> str:
+    """A table key as a path element: a bare key as it is, any other quoted and cut."""
+    text = str(key)
+    return text if re.fullmatch(r"[A-Za-z0-9_-]{1,60}", text) else _shown(text)
+
+
 def _describe(value: Any) -> str:
     return f"{type(value).__name__} {_shown(value)}"
 
@@ -179,7 +186,7 @@ def _weights(raw: Any, path: str) -> tuple[tuple[str, float], ...]:
         _fail(path, f"must be a table of family = weight (got {_describe(raw)})")
     for key in raw:
         if key not in FAMILIES:
-            _fail(f"{path}.{key}", f"unknown family (expected one of: {', '.join(FAMILIES)})")
+            _fail(f"{path}.{_key(key)}", f"unknown family (expected one of: {', '.join(FAMILIES)})")
     weights = tuple(
         (f, _number(raw[f], f"{path}.{f}", 0.0, 1e6) if f in raw else 0.0) for f in FAMILIES
     )
@@ -208,7 +215,9 @@ def parse_family_spec(
         _fail(path, f"must be a table (got {_describe(raw)})")
     for key in raw:
         if key not in _KEYS:
-            _fail(f"{path}.{key}", f"unknown key (expected one of: {', '.join(sorted(_KEYS))})")
+            _fail(
+                f"{path}.{_key(key)}", f"unknown key (expected one of: {', '.join(sorted(_KEYS))})"
+            )
     d = FamilySpec()
 
     def p(key: str) -> str:

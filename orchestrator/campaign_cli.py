@@ -78,9 +78,6 @@ def campaign_command(args: Any, console: Console) -> int:
     if not console.is_terminal:
         console = Console(highlight=False, width=max(console.width, 160), file=console.file)
     if args.index is not None:
-        if args.index < 0:
-            console.print("error: --index must be >= 0")
-            return 2
         _replay(scenario, seed, args.index, first, out, console)
         return 0
     jobs = args.jobs if args.jobs is not None else default_jobs()

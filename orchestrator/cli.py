@@ -28,6 +28,7 @@ from typing import Any
 from rich.console import Console
 from rich.text import Text
 
+from orchestrator import cli_types
 from orchestrator.scenario import Algorithm, Scenario, ScenarioError, load_scenario
 
 __all__ = ["COMMANDS", "Command", "build_parser", "main"]
@@ -48,16 +49,6 @@ class Command:
     run: Callable[[argparse.Namespace, Console], int]
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})")
-    return value
-
-
 def _fmt(value: float | None, unit: str = "m") -> str:
     return "–" if value is None else f"{value:.3f} {unit}"
 
@@ -73,7 +64,7 @@ def _configure_sim(p: argparse.ArgumentParser) -> None:
         help="override the scenario's algorithm (naive = paper Alg. 1, reconfigurable = Alg. 2)",
     )
     p.add_argument("--no-faults", action="store_true", help="drop the fault script")
-    p.add_argument("--seed", type=_seed, help="override the scenario's seed")
+    p.add_argument("--seed", type=cli_types.seed, help="override the scenario's seed")
     p.add_argument("--out", type=Path, help="run folder (default: runs/sim/<scenario name>)")
 
 
@@ -180,14 +171,16 @@ def _run_check(args: argparse.Namespace, console: Console) -> int:
 # ---- live -------------------------------------------------------------------------------------
 
 
-def _endpoint_list(text: str) -> list[str]:
-    return [part.strip() for part in text.split(",") if part.strip()]
-
-
 def _configure_live(p: argparse.ArgumentParser) -> None:
     _configure_sim(p)
     p.add_argument("--headless", action="store_true", help="no dashboard: a progress line")
-    p.add_argument("--speed", type=float, default=1.0, help="simulated s per wall s (default 1)")
+    p.add_argument(
+        "--speed",
+        type=cli_types.speed,
+        default=1.0,
+        help=f"simulated s per wall s, {cli_types.MIN_SPEED:g} to {cli_types.MAX_SPEED:g}"
+        " (default 1)",
+    )
     p.add_argument(
         "--stagger",
         type=float,
@@ -198,13 +191,13 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--listen",
-        type=_endpoint_list,
+        type=cli_types.endpoint_list,
         default=[],
         help="host the router on these endpoints (default: tcp/127.0.0.1:<free port>)",
     )
     p.add_argument(
         "--connect",
-        type=_endpoint_list,
+        type=cli_types.endpoint_list,
         default=[],
         help="join this router (e.g. one started by `fleet router`) instead of hosting one",
     )
@@ -213,7 +206,11 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="allow non-loopback endpoints (a fleet across machines); multicast stays off",
     )
-    p.add_argument("--namespace", help="key namespace (default: a fresh random one)")
+    p.add_argument(
+        "--namespace",
+        type=cli_types.namespace,
+        help="key namespace, A-Z a-z 0-9 _ - (default: a fresh random one)",
+    )
     p.add_argument(
         "--secure",
         action="store_true",
@@ -229,9 +226,6 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
 
     if args.seed is not None:
         _error("--seed applies to simulated runs; the processes of a live run are not seeded")
-        return EXIT_INVALID
-    if not args.speed > 0:
-        _error(f"--speed must be > 0 (got {args.speed})")
         return EXIT_INVALID
     stagger = DEFAULT_STAGGER if args.stagger is None else args.stagger
     if not 0.0 <= stagger <= MAX_STAGGER:
@@ -274,7 +268,9 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
 
 
 def _configure_router(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--listen", type=_endpoint_list, required=True, help="endpoints to listen on")
+    p.add_argument(
+        "--listen", type=cli_types.endpoint_list, required=True, help="endpoints to listen on"
+    )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback endpoints")
 
 
@@ -283,12 +279,19 @@ def _run_router(args: argparse.Namespace, console: Console) -> int:
     import signal
     import threading
 
+    import zenoh
+
     from bus.zenoh_transport import ZenohTransport
 
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
-    with ZenohTransport.router(args.listen, allow_remote=args.allow_remote) as router:
+    try:
+        router = ZenohTransport.router(args.listen, allow_remote=args.allow_remote)
+    except zenoh.ZError as exc:
+        _error(f"cannot listen on {', '.join(args.listen)}: {' '.join(str(exc).split())}")
+        return EXIT_IO
+    with router:
         console.print(f"router listening on {', '.join(router.listen_endpoints)}")
         sys.stdout.flush()
         stop.wait()
@@ -298,32 +301,28 @@ def _run_router(args: argparse.Namespace, console: Console) -> int:
 # ---- campaign ---------------------------------------------------------------------------------
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
-    return value
-
-
 def _configure_campaign(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario TOML file with a [campaign] table")
-    p.add_argument("--runs", type=_positive, default=1000, help="number of draws (default 1000)")
-    p.add_argument("--seed", type=_seed, help="campaign seed (default: the scenario's seed)")
     p.add_argument(
-        "--jobs", type=_positive, help="worker processes (default: one per CPU; 1 = in-process)"
+        "--runs", type=cli_types.runs, default=1000, help="number of draws (default 1000)"
+    )
+    p.add_argument(
+        "--seed", type=cli_types.seed, help="campaign seed (default: the scenario's seed)"
+    )
+    p.add_argument(
+        "--jobs",
+        type=cli_types.jobs,
+        help="worker processes (default: one per CPU; 1 = in-process)",
     )
     p.add_argument("--out", type=Path, help="output folder (default: runs/campaign/<name>)")
     p.add_argument(
         "--index",
-        type=int,
+        type=cli_types.index,
         help="re-fly only run INDEX of the campaign and write its runs' files into OUT/run-INDEX",
     )
     p.add_argument(
         "--all-algorithms-first",
-        type=_seed,
+        type=cli_types.seed,
         metavar="K",
         help="family campaigns: fly algorithm 1 and the paper variant on the first K draws only"
         " (default: the campaign file's all_algorithms_first, 1000)",
@@ -385,6 +384,10 @@ def _error(message: str) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fleet`` and ``python -m orchestrator``; returns the exit code."""
     args = build_parser().parse_args(None if argv is None else list(argv))
+    problem = cli_types.endpoint_problem(args)
+    if problem is not None:
+        _error(problem)
+        return EXIT_INVALID
     console = Console(highlight=False)
     try:
         return COMMANDS[args.command].run(args, console)

@@ -14,6 +14,7 @@ the scenario loader, so the loader can import it.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
@@ -112,19 +113,38 @@ def _fail(path: str, reason: str) -> NoReturn:
     raise FamilySpecError(path, reason)
 
 
+def _shown(value: Any) -> str:
+    """``repr(value)`` cut to 60 characters; never raises (huge integers, deep nesting)."""
+    if isinstance(value, int) and abs(value).bit_length() > 200:
+        return "an integer of more than 60 digits"
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):
+        return f"a deeply nested {type(value).__name__}"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _key(key: Any) -> str:
+    """A table key as a path element: a bare key as it is, any other quoted and cut."""
+    text = str(key)
+    return text if re.fullmatch(r"[A-Za-z0-9_-]{1,60}", text) else _shown(text)
+
+
 def _describe(value: Any) -> str:
-    text = repr(value)
-    return f"{type(value).__name__} {text if len(text) <= 60 else text[:57] + '...'}"
+    return f"{type(value).__name__} {_shown(value)}"
 
 
 def _number(raw: Any, path: str, low: float, high: float, *, open_low: bool = False) -> float:
     if isinstance(raw, bool) or not isinstance(raw, int | float):
         _fail(path, f"must be a number (got {_describe(raw)})")
-    value = float(raw)
+    try:
+        value = float(raw)
+    except OverflowError:  # an int beyond the float range
+        value = math.inf
     if not math.isfinite(value):
-        _fail(path, f"must be finite (got {raw!r})")
+        _fail(path, f"must be finite (got {_shown(raw)})")
     if value < low or value > high or (open_low and value == low):
-        _fail(path, f"must be in {'(' if open_low else '['}{low:g}, {high:g}] (got {raw!r})")
+        _fail(path, f"must be in {'(' if open_low else '['}{low:g}, {high:g}] (got {_shown(raw)})")
     return value
 
 
@@ -132,7 +152,7 @@ def _integer(raw: Any, path: str, low: int, high: int) -> int:
     if isinstance(raw, bool) or not isinstance(raw, int):
         _fail(path, f"must be an integer (got {_describe(raw)})")
     if not low <= raw <= high:
-        _fail(path, f"must be in [{low}, {high}] (got {raw!r})")
+        _fail(path, f"must be in [{low}, {high}] (got {_shown(raw)})")
     return raw
 
 
@@ -149,7 +169,7 @@ def _float_range(
     lo = _number(a, f"{path}[0]", low, high, open_low=open_low)
     hi = _number(b, f"{path}[1]", low, high, open_low=open_low)
     if lo > hi:
-        _fail(path, f"low must be <= high (got {list(raw)!r})")
+        _fail(path, f"low must be <= high (got {_shown(list(raw))})")
     return (lo, hi)
 
 
@@ -157,7 +177,7 @@ def _int_range(raw: Any, path: str, low: int, high: int) -> IntRange:
     a, b = _pair(raw, path)
     lo, hi = _integer(a, f"{path}[0]", low, high), _integer(b, f"{path}[1]", low, high)
     if lo > hi:
-        _fail(path, f"low must be <= high (got {list(raw)!r})")
+        _fail(path, f"low must be <= high (got {_shown(list(raw))})")
     return (lo, hi)
 
 
@@ -166,7 +186,7 @@ def _weights(raw: Any, path: str) -> tuple[tuple[str, float], ...]:
         _fail(path, f"must be a table of family = weight (got {_describe(raw)})")
     for key in raw:
         if key not in FAMILIES:
-            _fail(f"{path}.{key}", f"unknown family (expected one of: {', '.join(FAMILIES)})")
+            _fail(f"{path}.{_key(key)}", f"unknown family (expected one of: {', '.join(FAMILIES)})")
     weights = tuple(
         (f, _number(raw[f], f"{path}.{f}", 0.0, 1e6) if f in raw else 0.0) for f in FAMILIES
     )
@@ -180,7 +200,7 @@ def _topologies(raw: Any, path: str) -> tuple[str, ...]:
         _fail(path, f"must be a non-empty list of topologies (got {_describe(raw)})")
     for n, item in enumerate(raw):
         if item not in TOPOLOGIES:
-            _fail(f"{path}[{n}]", f"must be one of: {', '.join(TOPOLOGIES)} (got {item!r})")
+            _fail(f"{path}[{n}]", f"must be one of: {', '.join(TOPOLOGIES)} (got {_shown(item)})")
         if item in raw[:n]:
             _fail(f"{path}[{n}]", f"duplicate topology {item!r}")
     return tuple(t for t in TOPOLOGIES if t in raw)
@@ -195,7 +215,9 @@ def parse_family_spec(
         _fail(path, f"must be a table (got {_describe(raw)})")
     for key in raw:
         if key not in _KEYS:
-            _fail(f"{path}.{key}", f"unknown key (expected one of: {', '.join(sorted(_KEYS))})")
+            _fail(
+                f"{path}.{_key(key)}", f"unknown key (expected one of: {', '.join(sorted(_KEYS))})"
+            )
     d = FamilySpec()
 
     def p(key: str) -> str:

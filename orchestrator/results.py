@@ -9,7 +9,8 @@ Solve times (and the deadline misses they cause) are wall-clock, so in sim mode 
 out of the summary (``solve_ms`` holds nulls and a note, ``deadline_misses`` is 0) and written to
 ``timing.json`` instead, together with the run's wall time and throughput. In live mode the real
 figures go into the summary as well. ``telemetry.jsonl`` keeps the measured per-step solve times
-and is therefore not byte-stable.
+and is therefore not byte-stable. In sim mode its rows are in (step, vehicle) order; a live run
+streams them as they arrive (:mod:`orchestrator.recorder`), in arrival order.
 """
 
 from __future__ import annotations
@@ -194,14 +195,17 @@ def write_json(path: Path, data: Mapping[str, Any]) -> None:
     )
 
 
-def write_run(record: RunRecord, out_dir: Path) -> dict[str, Any]:
-    """Write ``summary.json``, ``timing.json`` and ``telemetry.jsonl`` of ``record`` into
-    ``out_dir`` (created if missing) and return the summary."""
+def write_run(record: RunRecord, out_dir: Path, *, telemetry: bool = True) -> dict[str, Any]:
+    """Write ``summary.json``, ``timing.json`` and (unless ``telemetry`` is False: a live run
+    streamed it already) ``telemetry.jsonl`` of ``record`` into ``out_dir`` (created if
+    missing) and return the summary."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summarize(record)
     write_json(out_dir / SUMMARY_FILE, summary)
     write_json(out_dir / TIMING_FILE, timing(record))
+    if not telemetry:
+        return summary
     problems: list[str | None] = list(record.problems)
     problems += [None] * (len(record.telemetry) - len(problems))
     with (out_dir / TELEMETRY_FILE).open("w", encoding="utf-8") as fh:

@@ -341,7 +341,8 @@ def render(
 
 
 def render_progress_line(state: FleetState, scenario: Scenario) -> str:
-    """One line for headless runs: time, step, minimum distance so far, modes count."""
+    """One line for headless runs: time, step, minimum distance so far, modes count, telemetry
+    rows on disk (``rows N``: every row counted is already written)."""
     if state.min_pair is None or not math.isfinite(state.min_distance):
         low = f"min distance {NONE}"
     else:
@@ -362,5 +363,5 @@ def render_progress_line(state: FleetState, scenario: Scenario) -> str:
     injected = f"  down {' '.join(down)}" if down else ""
     return (
         f"t={state.t:7.2f} s  step {state.step:5d}  {low} (d_min {scenario.safety.d_min:.2f} m)"
-        f"  modes: {modes}{injected}"
+        f"  modes: {modes}{injected}  rows {state.recorded}"
     )

@@ -170,6 +170,7 @@ class FleetState:
     min_t: float | None = None
     events: deque[Event] = field(default_factory=lambda: deque(maxlen=EVENT_LOG_SIZE))
     unknown_dropped: int = 0
+    recorded: int = 0  # telemetry rows the orchestrator has written to disk (set by live runs)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> FleetState:

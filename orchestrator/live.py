@@ -15,9 +15,13 @@ ground truth gives a dead vehicle). Every exit of a vehicle process during the r
 once and recorded (time, pid, return code, signal, last step) apart from the normal ends.
 
 Ground truth: the summary's distances come from the vehicles' telemetry, one row per vehicle
-and step (the newest boot wins). A step a vehicle did not report -- it is dead, or not yet
-restarted -- continues its last reported state with zero input (damped drift: a dead computer,
-motors off), never a frozen position.
+and step: the first one received on that vehicle's key with that vehicle as sender (the checks
+of :mod:`orchestrator.recorder`, which streams every kept row to ``telemetry.jsonl`` as it
+arrives, and :mod:`orchestrator.live_record`, which fills the steps a vehicle did not report).
+
+Untrusted input: every Zenoh handler hands over through a bounded queue
+(:mod:`orchestrator.inbox`); telemetry or a liveliness token on a key of a vehicle the scenario
+does not define is counted (:attr:`LiveRun.intake`) and ignored, never looked up.
 
 ``FLEET_TEST_IGNORE_SIGTERM`` (tests of the shutdown escalation only): a comma-separated list of
 vehicle ids spawned with ``--ignore-sigterm``.
@@ -25,24 +29,19 @@ vehicle ids spawned with ``--ignore-sigterm``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
-import queue
 import signal
 import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
-import numpy as np
-
-from agents.dynamics import discretize
-from bus.codec import DecodeError, decode, encode
+from bus.codec import encode
 from bus.keys import KeyBuilder
 from bus.messages import (
     Channel,
@@ -56,6 +55,10 @@ from bus.messages import (
 from bus.zenoh_config import FleetSecrets, write_fleet_secrets
 from bus.zenoh_transport import ZenohTransport
 from orchestrator.fleet_state import FleetState, ProcessState
+from orchestrator.inbox import BudgetQueue, Tally, TelemetryInbox
+from orchestrator.live_record import live_record
+from orchestrator.recorder import EVENTS_FILE, MAX_EVENTS, REJECTS, JsonlWriter, TelemetryRecorder
+from orchestrator.results import TELEMETRY_FILE
 from orchestrator.scenario import FaultEvent, ProcessAction, ProcessFault, Scenario
 from orchestrator.sim import RunRecord
 from orchestrator.supervisor import ProcessSpec, Supervisor
@@ -64,6 +67,9 @@ START_LEAD_S = 1.0  # wall s between the start broadcast and step 0
 READY_TIMEOUT_S = 60.0
 STUBBORN_ENV = "FLEET_TEST_IGNORE_SIGTERM"  # tests only: vehicle ids spawned --ignore-sigterm
 DEFAULT_STAGGER = 0.5  # fraction of dt (agents.runtime.control_phase)
+FUTURE_SLACK_WALL_S = 1.0  # wall s a telemetry row may lie ahead of our clock (host clock skew)
+ALIVE_BUDGET = 64  # liveliness changes per vehicle waiting for the main loop
+FOREIGN_NOTE_S = 1.0  # wall s between two dashboard events about foreign input
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,22 +93,16 @@ class LiveError(RuntimeError):
     """The live run could not start (router, spawn or readiness failure)."""
 
 
-@dataclass
-class _Inbox:
-    """What Zenoh callbacks hand to the main loop (they never block, never call Zenoh)."""
-
-    telemetry: queue.SimpleQueue[bytes] = field(default_factory=queue.SimpleQueue)
-    alive: queue.SimpleQueue[tuple[int, bool]] = field(default_factory=queue.SimpleQueue)
-
-
 class LiveRun:
-    """One live run. ``run()`` returns the record; the UI hooks are injected."""
+    """One live run. ``run()`` returns the record; the UI hooks are injected. ``out``: the
+    folder where ``telemetry.jsonl`` and ``events.jsonl`` are streamed during the run."""
 
     def __init__(
         self,
         scenario: Scenario,
         opts: LiveOptions,
         *,
+        out: Path,
         fault_script: bool = True,
         on_tick: Callable[[LiveRun], None] | None = None,
     ) -> None:
@@ -116,14 +116,27 @@ class LiveRun:
         self.keys = KeyBuilder(opts.namespace or f"f{uuid.uuid4().hex[:10]}")
         self.state = FleetState.from_scenario(scenario)
         self.stop_reason = ""  # why the run stops ("": it does not, yet); see request_stop
-        self.telemetry: list[TelemetryMsg] = []
+        self.stop_t: float | None = None  # s on the shared axis when the stop was requested
+        self.signalled = False  # the stop came from a signal (SIGINT / SIGTERM)
+        self.failure = ""  # the exception that ended run(), if one did
         self.exits: list[dict[str, object]] = []  # vehicle exits during the run (not normal)
         self.ends: list[dict[str, object]] = []  # normal ends: after the last step, or stopped
-        self.events: list[dict[str, object]] = []
+        self.events: list[dict[str, object]] = []  # at most MAX_EVENTS, also in events.jsonl
         self.epoch: float | None = None
-        self.rejected_telemetry = 0
-        self._inbox = _Inbox()
-        self._boots: dict[int, int] = {}
+        self.tally = Tally()
+        self._inbox = TelemetryInbox(self.keys, scenario.vehicle_ids, self.tally)
+        self._alive: BudgetQueue[bool] = BudgetQueue(scenario.vehicle_ids, ALIVE_BUDGET)
+        out.mkdir(parents=True, exist_ok=True)
+        self.recorder = TelemetryRecorder(
+            out / TELEMETRY_FILE,
+            scenario.vehicle_ids,
+            scenario.steps,
+            scenario.timing.dt,
+            self.tally,
+            future_slack=FUTURE_SLACK_WALL_S * opts.speed,
+        )
+        self._event_log = JsonlWriter(out / EVENTS_FILE, max_lines=MAX_EVENTS)
+        self._foreign_noted = (0, 0.0)  # (foreign count, monotonic s) of the last note
         self._supervisor = Supervisor(log_dir=opts.log_dir)
         self._transport: ZenohTransport | None = None
         self._secrets: FleetSecrets | None = None
@@ -147,13 +160,57 @@ class LiveRun:
     def stop_requested(self) -> bool:
         return bool(self.stop_reason)
 
-    def request_stop(self, reason: str) -> None:
+    def request_stop(self, reason: str, *, signalled: bool = False) -> None:
         """Ask for an orderly stop (``reason`` not empty); the first reason is kept. Only the
         main thread calls it (the keys, and the signal handlers, which run there), so a plain
         attribute is enough: no lock that a signal arriving inside another request would find
         held by its own thread."""
         if not self.stop_reason:
             self.stop_reason = reason
+            self.stop_t = self.now()
+            self.signalled = signalled
+
+    @property
+    def interrupted(self) -> bool:
+        """A signal stopped the run before step 0 (during start-up): nothing was flown."""
+        return self.signalled and self.stop_t is not None and self.stop_t < 0.0
+
+    @property
+    def complete(self) -> bool:
+        """The run flew to the end of the scenario (no stop request, no failure)."""
+        return not self.stop_reason and not self.failure and self.epoch is not None
+
+    @property
+    def telemetry(self) -> list[TelemetryMsg]:
+        """The telemetry rows kept so far, in arrival order (also in ``telemetry.jsonl``)."""
+        return self.recorder.rows
+
+    @property
+    def intake(self) -> dict[str, int]:
+        """Counters of what the orchestrator received: ``accepted`` rows, ``rejected`` ones
+        (the total of :data:`orchestrator.recorder.REJECTS`, each also counted by name),
+        ``foreign_key`` / ``foreign_id`` telemetry and ``foreign_tokens`` (ignored),
+        ``inbox_full`` / ``alive_inbox_full`` (dropped on arrival), ``clipped`` payloads,
+        ``events_dropped``; 0 when nothing happened."""
+        counts = self.tally.snapshot()
+        counts["rejected"] = sum(counts.get(name, 0) for name in REJECTS)
+        counts["events_dropped"] = self._event_log.dropped
+        names = (
+            "queued", "accepted", "rejected", *REJECTS, "foreign_key", "foreign_id",
+            "foreign_tokens", "inbox_full", "alive_inbox_full", "clipped", "events_dropped",
+        )  # fmt: skip
+        return {name: counts.get(name, 0) for name in names}
+
+    @property
+    def foreign(self) -> int:
+        """Foreign keys, ids and tokens ignored so far."""
+        return self.tally.total(("foreign_key", "foreign_id", "foreign_tokens"))
+
+    def _event(self, event: dict[str, object]) -> None:
+        """Keep an event row (and stream it to ``events.jsonl``), up to MAX_EVENTS."""
+        if self._event_log.add(event):
+            self.events.append(event)
+            self._event_log.flush()
 
     def set_channel(self, vid: int, channel: Channel, failed: bool, source: str) -> None:
         assert self._transport is not None
@@ -162,7 +219,7 @@ class LiveRun:
         self._channel_down[(vid, channel)] = failed
         t = self.now()
         self.state.set_channel(vid, channel, failed, t)  # logs the injection
-        self.events.append(
+        self._event(
             {
                 "t": round(t, 6),
                 "kind": f"{action.value}_{channel.value}",
@@ -224,7 +281,7 @@ class LiveRun:
         }
         if not done:
             event["skipped"] = True
-        self.events.append(event)
+        self._event(event)
 
     def _spawn(self, vid: int, restart: bool = False) -> None:
         argv = [
@@ -302,27 +359,38 @@ class LiveRun:
         self._transport = transport
         try:
             transport.declare_liveliness(self.keys.alive_orchestrator())
-            transport.subscribe(
-                self.keys.telemetry_all(), lambda _k, payload: self._inbox.telemetry.put(payload)
-            )
-
-            def on_alive(key: str, alive: bool) -> None:
-                vid = self.keys.parse_alive_key(key)
-                if vid is not None:
-                    self._inbox.alive.put((vid, alive))
-
-            transport.subscribe_liveliness(self.keys.alive_vehicles(), on_alive)
+            transport.subscribe(self.keys.telemetry_all(), self._inbox.put)
+            transport.subscribe_liveliness(self.keys.alive_vehicles(), self._on_alive)
             for vid in sc.vehicle_ids:
+                if self.stop_requested:
+                    break
                 self._spawn(vid)
                 self.state.set_process(vid, ProcessState.STARTING, -1.0)
             self._wait_ready()
             if not self.stop_requested:
                 self._start()
                 self._main_loop()
+        except BaseException as exc:
+            self.failure = f"{type(exc).__name__}: {exc}"
+            raise
         finally:
-            self._shutdown()
-        self.record = self._record()
+            try:
+                self._shutdown()
+                self._take_telemetry()  # rows that arrived while the vehicles stopped
+            finally:
+                self.recorder.close()
+                self._event_log.close()
+        self.record = self.result()
         return self.record
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        """Liveliness handler (Zenoh's thread): queue a change of a scenario vehicle's token;
+        count and ignore any other key."""
+        vid = self.keys.parse_alive_key(key)
+        if vid is None or vid not in self.state.vehicles:
+            self.tally.add("foreign_tokens")
+        elif not self._alive.put(vid, alive):
+            self.tally.add("alive_inbox_full")
 
     def _wait_ready(self) -> None:
         ready: set[int] = set()
@@ -340,13 +408,14 @@ class LiveRun:
                     f"vehicle {ev.key} exited during start-up with code "
                     f"{ev.returncode}; log: {self._supervisor.log_path(ev.key)}"
                 )
-            try:
-                vid, alive = self._inbox.alive.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            if alive:
-                ready.add(vid)
-                self.state.set_process(vid, ProcessState.RUNNING, -1.0)
+            changes = self._alive.drain()
+            if not changes:
+                time.sleep(0.05)
+            for vid, alive in changes:
+                if alive and vid in want:
+                    ready.add(vid)
+                    self.state.set_process(vid, ProcessState.RUNNING, -1.0)
+            self._note_foreign()
 
     def _start(self) -> None:
         assert self._transport is not None
@@ -379,7 +448,7 @@ class LiveRun:
                     self.state.log(
                         t, "inject", f"script: vehicle {ev.vehicle} {ev.channel.value} degraded"
                     )
-                    self.events.append(
+                    self._event(
                         {
                             "t": round(t, 6),
                             "kind": f"degrade_{ev.channel.value}",
@@ -415,36 +484,42 @@ class LiveRun:
         return -1 if step is None else step
 
     def _drain(self) -> None:
-        while True:
-            try:
-                payload = self._inbox.telemetry.get_nowait()
-            except queue.Empty:
-                break
-            try:
-                msg = decode(payload)
-            except DecodeError:
-                self.rejected_telemetry += 1
-                continue
-            if not isinstance(msg, TelemetryMsg) or msg.sender not in self.scenario.vehicle_ids:
-                self.rejected_telemetry += 1
-                continue
-            self.telemetry.append(msg)
-            known = self._last_state.get(msg.sender)
-            if known is None or msg.step >= known[0]:  # a restart resumes at a later step
-                self._last_state[msg.sender] = (msg.step, tuple(float(v) for v in msg.state))
-            self.state.on_telemetry(msg)
-        while True:
-            try:
-                vid, alive = self._inbox.alive.get_nowait()
-            except queue.Empty:
-                break
+        """Take what the handlers queued: telemetry and liveliness changes."""
+        self._take_telemetry()
+        for vid, alive in self._alive.drain():
             t = self.now()
             if alive:
                 self.state.set_process(vid, ProcessState.RUNNING, t)
             else:
                 self.state.log(t, "process", f"vehicle {vid} liveliness token gone")
-            self.events.append(
-                {"t": round(t, 6), "kind": "alive" if alive else "gone", "vehicle": vid}
+            self._event({"t": round(t, 6), "kind": "alive" if alive else "gone", "vehicle": vid})
+        self._note_foreign()
+
+    def _take_telemetry(self) -> None:
+        """The queued telemetry payloads; the kept rows are on disk when this returns."""
+        now = self.now()
+        for vid, payload in self._inbox.drain():
+            msg = self.recorder.take(vid, payload, now)
+            if msg is None:
+                continue
+            known = self._last_state.get(vid)
+            if known is None or msg.step >= known[0]:  # a restart resumes at a later step
+                self._last_state[vid] = (msg.step, tuple(float(v) for v in msg.state))
+            self.state.on_telemetry(msg)
+        self.recorder.flush()
+        self.state.recorded = self.recorder.written
+
+    def _note_foreign(self) -> None:
+        """A dashboard event when foreign input was ignored (at most one per FOREIGN_NOTE_S)."""
+        count, at = self._foreign_noted
+        now = time.monotonic()
+        total = self.foreign
+        if total > count and now - at >= FOREIGN_NOTE_S:
+            self._foreign_noted = (total, now)
+            self.state.log(
+                self.now(),
+                "info",
+                f"ignored {total - count} foreign telemetry / liveliness keys ({total} in all)",
             )
 
     def _on_exit(self, vid: int, code: int | None, t: float, pid: int | None = None) -> None:
@@ -466,6 +541,8 @@ class LiveRun:
             self.ends.append({**entry, "ending": "finished"})  # flew to the end and left
         else:
             self.exits.append(entry)
+            self._event_log.add({"kind": "exit", **entry})
+            self._event_log.flush()
 
     def _shutdown(self) -> None:
         transport = self._transport
@@ -496,97 +573,10 @@ class LiveRun:
             transport.close()
 
     # ------------------------------------------------------------------ result
-    def _scenario_as_flown(self) -> Scenario:
-        """The scenario plus the channel faults injected from the keyboard."""
-        extra = _key_faults(self.events)
-        if not extra:
-            return self.scenario
-        faults = tuple(sorted((*self.scenario.faults, *extra), key=lambda ev: ev.at))
-        return dataclasses.replace(self.scenario, faults=faults)
-
-    def _record(self) -> RunRecord:
-        sc = self.scenario
-        ids = sc.vehicle_ids
-        steps = sc.steps
-        rows = sorted(
-            (m for m in self.telemetry if 0 <= m.step < steps), key=lambda m: (m.step, m.sender)
-        )
-        # one row per (vehicle, step): the newest boot wins
-        latest: dict[tuple[int, int], TelemetryMsg] = {}
-        for m in rows:
-            latest[(m.sender, m.step)] = m
-        model = discretize(sc.vehicle.damping, sc.timing.dt, sc.vehicle.u_max, sc.vehicle.v_max)
-        reported = {(vid, step): m.state for (vid, step), m in latest.items()}
-        # the run ends with the last step anyone reported (a stopped run ends early)
-        steps = 1 + max((step for _, step in reported), default=0)
-        positions = ground_truth(ids, steps, reported, model.A)
-        telemetry = [latest[key] for key in sorted(latest, key=lambda kv: (kv[1], kv[0]))]
-        record = RunRecord(
-            self._scenario_as_flown(),
-            "live",
-            ids,
-            np.arange(steps, dtype=np.float64) * sc.timing.dt,
-            positions,
-            telemetry=telemetry,
-            problems=[m.problem for m in telemetry],
-        )
-        last: dict[int, TelemetryMsg] = {}
-        for m in telemetry:
-            last[m.sender] = m
-        record.messages = {
-            "sent": sum(m.counters.get("sent", 0) for m in last.values()),
-            "received": sum(m.counters.get("received", 0) for m in last.values()),
-            "rejected": sum(m.counters.get("rejected", 0) for m in last.values()),
-        }
-        by_reason: dict[str, int] = {}
-        for m in last.values():
-            for name, n in m.counters.items():
-                if name.startswith("rejected_"):
-                    reason = name.removeprefix("rejected_")
-                    by_reason[reason] = by_reason.get(reason, 0) + n
-        record.rejected_by_reason = dict(sorted(by_reason.items()))
-        record.events = [*self.events, *({"kind": "exit", **e} for e in self.exits)]
-        return record
-
-
-def _key_faults(events: list[dict[str, object]]) -> list[FaultEvent]:
-    """Channel faults injected from the keyboard, as fault-script entries (so that the run's
-    detections are measured for them exactly as for scripted ones)."""
-    out = []
-    for ev in events:
-        kind = str(ev.get("kind", ""))
-        if ev.get("source") != "key" or "_" not in kind:
-            continue
-        action, _, channel = kind.partition("_")
-        if action in ("fail", "restore") and channel in ("fast", "slow"):
-            t, vid = ev["t"], ev["vehicle"]
-            assert isinstance(t, int | float) and isinstance(vid, int)
-            out.append(FaultEvent(float(t), vid, Channel(channel), FaultAction(action)))
-    return out
-
-
-def ground_truth(
-    ids: tuple[int, ...],
-    steps: int,
-    reported: Mapping[tuple[int, int], np.ndarray],
-    A: np.ndarray,
-) -> np.ndarray:
-    """Positions ``(steps, N, 2)`` from the reported states ``(vid, step) -> x (4,)``. A step a
-    vehicle did not report after one it did (it is dead, or not restarted yet) continues the
-    previous state with zero input, ``x+ = A x`` (damped drift: motors off); steps before its
-    first report hold that first state; a vehicle that never reported is NaN."""
-    out = np.full((steps, len(ids), 2), np.nan)
-    for n, vid in enumerate(ids):
-        first = next((k for k in range(steps) if (vid, k) in reported), None)
-        if first is None:
-            continue
-        x = np.asarray(reported[(vid, first)], dtype=np.float64)
-        out[:first, n] = x[:2]
-        for k in range(first, steps):
-            got = reported.get((vid, k))
-            x = np.asarray(got, dtype=np.float64) if got is not None else A @ x
-            out[k, n] = x[:2]
-    return out
+    def result(self) -> RunRecord:
+        """The record built from the rows kept so far (also after a failure)."""
+        exits = [{"kind": "exit", **e} for e in self.exits]
+        return live_record(self.scenario, self.recorder.rows, [*self.events, *exits])
 
 
 def install_signal_handlers(run: LiveRun) -> Callable[[], None]:
@@ -594,7 +584,7 @@ def install_signal_handlers(run: LiveRun) -> Callable[[], None]:
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def handler(signum: int, _frame: FrameType | None) -> None:
-        run.request_stop(signal.Signals(signum).name)
+        run.request_stop(signal.Signals(signum).name, signalled=True)
 
     for s in old:
         signal.signal(s, handler)

@@ -10,11 +10,21 @@ that was not a normal end: time, pid, return code, signal, last step), ``process
 each process ended: ``finished`` after its last step, or ``exited`` / ``terminated`` /
 ``killed`` by the shutdown escalation), ``events`` (the orchestrator's injections and process
 events, with their times), ``vehicles`` (per vehicle: boots seen, last step and the counters of
-its last telemetry), ``stop_reason`` and ``telemetry_rejected``.
+its last telemetry), ``stop_reason``, ``complete`` (flown to the end of the scenario),
+``verdict`` ("safe" / "violated" over the steps flown; null when nothing was flown),
+``telemetry_rows`` (the rows of ``telemetry.jsonl`` the summary is computed from), ``intake``
+(what the orchestrator received, kept, refused and ignored: :attr:`LiveRun.intake`) and
+``telemetry_rejected`` (refused rows and ignored foreign keys).
+
+A run stopped by a signal before step 0 has ``stop_reason`` "interrupted" (the signal in
+``interrupted_by``) and no verdict. While the run flies, ``summary.json`` is a placeholder
+with ``complete`` false, so a run that dies without writing its summary never leaves an old
+one behind.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -28,8 +38,9 @@ from orchestrator.dashboard import render, render_progress_line
 from orchestrator.fleet_state import Event
 from orchestrator.keyboard import KeyMapper, KeyReader
 from orchestrator.live import LiveOptions, LiveRun, install_signal_handlers
-from orchestrator.results import write_run
+from orchestrator.results import SUMMARY_FILE, TIMING_FILE, write_json, write_run
 from orchestrator.scenario import Scenario
+from orchestrator.sim import RunRecord
 
 REFRESH_HZ = 4.0
 
@@ -70,7 +81,8 @@ def run_live(
         else:
             print(render_progress_line(run.state, scenario), flush=True)
 
-    run = LiveRun(scenario, opts, fault_script=faults, on_tick=on_tick)
+    run = LiveRun(scenario, opts, out=out, fault_script=faults, on_tick=on_tick)
+    _placeholder(run, out)
     restore = install_signal_handlers(run)
     try:
         if interactive:
@@ -88,9 +100,36 @@ def run_live(
                 record = run.run()
         else:
             record = run.run()
+    except Exception:
+        with contextlib.suppress(Exception):  # never hide the failure itself
+            write_json(out / SUMMARY_FILE, _summary(run, out))  # marked incomplete
+        raise
     finally:
         restore()
-    summary = write_run(record, out)
+    return run, _summary(run, out, record)
+
+
+def _placeholder(run: LiveRun, out: Path) -> None:
+    """An incomplete summary for the time of the run; no stale timing or plot."""
+    for name in (TIMING_FILE, "distances.png"):
+        (out / name).unlink(missing_ok=True)
+    write_json(
+        out / SUMMARY_FILE,
+        {
+            "mode": "live",
+            "scenario": run.scenario.name,
+            "complete": False,
+            "stop_reason": "running",
+            "note": "the run has not ended: this file is replaced when it does",
+        },
+    )
+
+
+def _summary(run: LiveRun, out: Path, record: RunRecord | None = None) -> dict[str, Any]:
+    """The live run's summary (written by write_run with the live-only sections added)."""
+    if record is None:
+        record = run.result()
+    summary = write_run(record, out, telemetry=False)
     summary["process_exits"] = run.exits
     summary["process_ends"] = sorted(run.ends, key=lambda e: (str(e["vehicle"]), str(e["t"])))
     summary["events"] = run.events
@@ -98,8 +137,20 @@ def run_live(
     if run.process_faults:
         summary["process_faults"] = [ev.to_dict() for ev in run.process_faults]
     summary["stop_reason"] = run.stop_reason or "end of scenario"
-    summary["telemetry_rejected"] = run.rejected_telemetry
-    return run, summary
+    if run.failure:
+        summary["failure"] = run.failure
+    summary["complete"] = run.complete
+    min_distance = summary["min_distance"]
+    safe = min_distance is not None and min_distance >= summary["d_min"]
+    summary["verdict"] = None if min_distance is None else ("safe" if safe else "violated")
+    if run.interrupted:
+        summary["stop_reason"] = "interrupted"
+        summary["interrupted_by"] = run.stop_reason
+        summary["verdict"] = None
+    summary["telemetry_rows"] = len(record.telemetry)
+    summary["intake"] = run.intake
+    summary["telemetry_rejected"] = run.intake["rejected"] + run.foreign
+    return summary
 
 
 _PRINTED_KINDS = ("process", "inject")

@@ -17,7 +17,7 @@ from agents.runtime import initial_state_at
 from agents.vehicle import VehicleNode
 from bus.codec import decode, encode
 from bus.messages import Channel, HangCmd, PlanMsg, VehicleMode
-from orchestrator.live import ground_truth
+from orchestrator.live_record import ground_truth
 from orchestrator.results import summarize
 from orchestrator.scenario import (
     ProcessAction,

@@ -12,8 +12,9 @@ Each subcommand is one :class:`Command` (a function adding its arguments and a f
 it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
 
 Exit codes: 0 when the run completed, whatever its safety verdict; 2 for an invalid scenario
-(one line on stderr, ``error: <file>: <dotted.path>: <reason>``) and for usage errors; 1 when a
-result file cannot be written.
+(one line on stderr, ``error: <file>: <dotted.path>: <reason>``), for usage errors and for a
+``live`` output folder in use by another run; 1 when a result file cannot be written; 128 + the
+signal's number (130 for SIGINT) for a live run interrupted before it flew (no verdict).
 """
 
 from __future__ import annotations
@@ -23,18 +24,22 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.text import Text
 
 from orchestrator.scenario import Algorithm, Scenario, ScenarioError, load_scenario
 
+if TYPE_CHECKING:
+    from orchestrator.live import LiveRun
+
 __all__ = ["COMMANDS", "Command", "build_parser", "main"]
 
 EXIT_OK = 0
 EXIT_IO = 1
 EXIT_INVALID = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
 
 
 @dataclass(frozen=True, slots=True)
@@ -256,18 +261,40 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         secure=args.secure,
         secrets_dir=out / "secrets" if args.secure else None,
     )
-    out.mkdir(parents=True, exist_ok=True)
+    from orchestrator.folder_lock import FolderInUse, locked_folder
+
     try:
-        run, summary = run_live(scenario, opts, out, faults=not args.no_faults, console=console)
+        with locked_folder(out):
+            run, summary = run_live(scenario, opts, out, faults=not args.no_faults, console=console)
+            return _live_results(run, summary, out, console)
+    except FolderInUse as exc:
+        _error(str(exc))
+        return EXIT_INVALID
     except LiveError as exc:
         _error(str(exc))
         return EXIT_IO
+    except KeyboardInterrupt:  # before the run's own handlers were installed, or after
+        console.print("interrupted: no safety verdict")
+        return EXIT_INTERRUPTED
+
+
+def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Console) -> int:
+    """Write the live run's summary and plot, print them; the exit code."""
+    import signal
+
     from orchestrator.plot import plot_run
     from orchestrator.results import write_json
 
     write_json(out / "summary.json", summary)
+    if summary["stop_reason"] == "interrupted":
+        by = summary["interrupted_by"]
+        console.print(f"interrupted ({by}) before the fleet flew: no safety verdict")
+        console.print(f"results: {out}")
+        return 128 + signal.Signals[by].value
     plot_run(run.record, out / "distances.png")
     _print_summary(console, summary, out)
+    if not summary["complete"]:
+        console.print(f"incomplete run: {summary['stop_reason']}")
     for ex in run.exits:
         console.print(f"vehicle {ex['vehicle']} exited at t={ex['t']} s (code {ex['returncode']})")
     return EXIT_OK

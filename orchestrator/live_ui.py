@@ -14,7 +14,7 @@ its last telemetry), ``stop_reason``, ``complete`` (flown to the end of the scen
 ``verdict`` ("safe" / "violated" over the steps flown; null when nothing was flown),
 ``telemetry_rows`` (the rows of ``telemetry.jsonl`` the summary is computed from), ``intake``
 (what the orchestrator received, kept, refused and ignored: :attr:`LiveRun.intake`) and
-``telemetry_rejected`` (refused rows and ignored foreign keys).
+``telemetry_rejected`` (refused rows, ignored foreign telemetry keys and tokens).
 
 A run stopped by a signal before step 0 has ``stop_reason`` "interrupted" (the signal in
 ``interrupted_by``) and no verdict. While the run flies, ``summary.json`` is a placeholder

@@ -341,23 +341,8 @@ class LiveRun:
         sc = self.scenario
         if self.opts.secure and self.opts.connect:
             raise LiveError("--secure needs the orchestrator to host the router (not --connect)")
-        if self.opts.connect:
-            transport = ZenohTransport.client(
-                self.opts.connect,
-                allow_remote=self.opts.allow_remote,
-                blocking_keys=(self.keys.ctl_all(),),
-            )
-            self._endpoints = self.opts.connect
-        else:
-            transport = ZenohTransport.router(
-                self.opts.listen or None,
-                allow_remote=self.opts.allow_remote,
-                blocking_keys=(self.keys.ctl_all(),),
-                security=self._security(),
-            )
-            self._endpoints = transport.listen_endpoints
-        self._transport = transport
         try:
+            transport = self._open_transport()
             transport.declare_liveliness(self.keys.alive_orchestrator())
             transport.subscribe(self.keys.telemetry_all(), self._inbox.put)
             transport.subscribe_liveliness(self.keys.alive_vehicles(), self._on_alive)
@@ -382,6 +367,25 @@ class LiveRun:
                 self._event_log.close()
         self.record = self.result()
         return self.record
+
+    def _open_transport(self) -> ZenohTransport:
+        if self.opts.connect:
+            transport = ZenohTransport.client(
+                self.opts.connect,
+                allow_remote=self.opts.allow_remote,
+                blocking_keys=(self.keys.ctl_all(),),
+            )
+            self._endpoints = self.opts.connect
+        else:
+            transport = ZenohTransport.router(
+                self.opts.listen or None,
+                allow_remote=self.opts.allow_remote,
+                blocking_keys=(self.keys.ctl_all(),),
+                security=self._security(),
+            )
+            self._endpoints = transport.listen_endpoints
+        self._transport = transport
+        return transport
 
     def _on_alive(self, key: str, alive: bool) -> None:
         """Liveliness handler (Zenoh's thread): queue a change of a scenario vehicle's token;

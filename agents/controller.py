@@ -181,6 +181,7 @@ class Controller:
     _offsets_of: Mapping[int, FloatArray] | None = field(default=None, init=False)
     _offsets_stacked: FloatArray = field(init=False)  # (N, 4) of ``_offsets_of``
     _paper_tubes: dict[int, FloatArray] = field(default_factory=dict, init=False)
+    _shifted_cache: tuple[int, FloatArray, FloatArray] | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         c = self.config
@@ -222,12 +223,23 @@ class Controller:
         if not rate_limited:
             states, _ = braking_rollout(m, x, c.horizon)
             return bool(np.abs(states[-1, 2:]).max() <= REST_TOL)
-        assert self._prev_inputs is not None and self._prev_step is not None
-        states, _, _ = shifted(
-            m, x, self._prev_inputs, k - self._prev_step, c.horizon, self._prediction
-        )
+        states = self._shifted_previous(x, k)
         a_vv, b_v = float(m.A[2, 2]), float(m.B[2, 0])
         return bool(np.abs(a_vv * states[-2, 2:]).max() <= b_v * m.u_max)
+
+    def _shifted_previous(self, x: FloatArray, k: int) -> FloatArray:
+        """(H+1, 4) the previous plan's inputs shifted to step ``k``, extended by braking and
+        rolled out from ``x`` (the centre of the rate box); computed once per step."""
+        cached = self._shifted_cache
+        if cached is not None and cached[0] == k and cached[1] is x:
+            return cached[2]
+        c = self.config
+        assert self._prev_inputs is not None and self._prev_step is not None
+        states, _, _ = shifted(
+            c.model, x, self._prev_inputs, k - self._prev_step, c.horizon, self._prediction
+        )
+        self._shifted_cache = (k, x, states)
+        return states
 
     def _own_previous(self, k: int, x: FloatArray) -> FloatArray:
         """Our previous plan aligned to steps k+1..k+H (linearization points), or a constant-
@@ -488,11 +500,8 @@ class Controller:
         ``caps`` (m, per neighbour) of tube margin. Writes ``nbs.hard``; True when the
         certificate holds (the previous plan keeps every executed row)."""
         c = self.config
-        assert self._prev_inputs is not None and self._prev_step is not None
         H = c.horizon
-        states, _, _ = shifted(
-            c.model, x, self._prev_inputs, k - self._prev_step, H, self._prediction
-        )
+        states = self._shifted_previous(x, k)
         rows = np.einsum("nhk,nhk->nh", nbs.normals, states[None, 1:, :2] - nbs.predicted[:, :, :2])
         rows -= nbs.margins
         rows -= d_min
@@ -748,6 +757,7 @@ class Controller:
         if not (all_finite(states) and all_finite(inputs)):
             raise AssertionError("a non-finite plan reached commit")
         self._prev_step, self._prev_states, self._prev_inputs = k, states, inputs
+        self._shifted_cache = None
         if problem in (Problem.P1, Problem.P3):
             self._solved_step, self._solved_inputs = k, inputs  # what a fallback shifts
         if problem != Problem.FAILSAFE:

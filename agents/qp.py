@@ -57,6 +57,7 @@ from agents.dynamics import NU, NX, DiscreteModel
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 INF = np.inf
+MAX_ITERATIONS = 100  # PIQP iterations per solve (a failsafe QP of the certificate test needs 65)
 _OFF = 1e3  # m: how far below its row value an unused collision row's bound sits. Finite
 # because PIQP warns about rows infinite on both sides; moderate because a huge slack hurts its
 # interior-point scaling (1e9 made it hit max_iter).
@@ -291,7 +292,11 @@ class DrhcQp:
     """One PIQP problem of fixed structure, updated and solved once per control step."""
 
     def __init__(
-        self, model: DiscreteModel, weights: QpWeights, structure: QpStructure, max_iter: int = 60
+        self,
+        model: DiscreteModel,
+        weights: QpWeights,
+        structure: QpStructure,
+        max_iter: int = MAX_ITERATIONS,
     ) -> None:
         H, N, L = structure.horizon, structure.n_neighbours, structure.tail_length
         if H < 2:
@@ -812,7 +817,7 @@ def all_finite(values: FloatArray) -> bool:
     return math.isfinite(np.add.reduce(values, axis=None))
 
 
-def piqp_solver(max_iter: int = 60) -> piqp.SparseSolver:
+def piqp_solver(max_iter: int = MAX_ITERATIONS) -> piqp.SparseSolver:
     """A PIQP sparse solver with the settings every QP here is solved with (the controller's
     and the benchmarks' replays alike)."""
     solver = piqp.SparseSolver()

@@ -7,7 +7,7 @@ solve order, so the sparsity pattern is fixed) with:
 
 * **PIQP** sparse, as ``DrhcQp`` does: ``setup`` with the first QP, then ``update`` of the
   vectors (and of ``P``'s values when they changed) and ``solve``; ``DrhcQp``'s settings
-  (``max_iter`` 60, the default tolerances).
+  (``max_iter`` as the controller's, the default tolerances).
 * **OSQP** the same way (``setup`` once, ``update`` of ``q, l, u`` and the matrix values, its
   own warm start from the previous solution), ``eps_abs = eps_rel = eps`` with ``eps`` the
   loosest of :data:`OSQP_LADDER` at which every QP of the (kind, horizon) group solves and its
@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from rich.console import Console
 from rich.table import Table
 
-from agents.qp import piqp_solver
+from agents.qp import MAX_ITERATIONS, piqp_solver
 from bench.qp_recording import RecordedQp, Recording, describe, paper_recording
 from bench.qp_reference import QpProblem, clarabel_form, relative_gap, solve_reference
 from bench.stats import median, ms, p99
@@ -63,7 +63,7 @@ IntArray = npt.NDArray[np.int64]
 GAP_LIMIT = 1e-6  # relative objective gap to the reference that counts as "the same optimum"
 OSQP_LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)  # eps_abs = eps_rel tried
 OSQP_MAX_ITER = 50000
-PIQP_MAX_ITER = 60  # as agents.qp.DrhcQp
+PIQP_MAX_ITER = MAX_ITERATIONS  # as agents.qp.DrhcQp
 REFERENCE_SETTINGS: Mapping[str, float | int | bool] = {
     "tol_gap_abs": 1e-11,
     "tol_gap_rel": 1e-11,

@@ -1,7 +1,7 @@
 """The feasibility certificate of Algorithm 2: on random fleets and plans, the shifted previous
-plan is a feasible point of the next QP (every hard row, the 19f input box, the velocity box and
-the dynamics), in Problem 1 and the failsafe QP and across the switches between them, while the
-neighbours replan under 19f."""
+plan is a feasible point of the next QP (every hard row, the 19f input box, the velocity box, the
+dynamics and, in Problems 1 and 3, the rows that end the plan at rest), in Problems 1 and 3 and
+the failsafe QP and across the switches between them, while the neighbours replan under 19f."""
 
 from __future__ import annotations
 
@@ -175,3 +175,9 @@ def test_the_shifted_previous_plan_is_feasible_for_the_next_qp(
     assert worst["box"] < TOL, worst
     assert worst["hard rows"] < TOL, worst
     assert worst["hard row count"] > 2 * ctl.last_qp.N, worst  # rows beyond the executed ones
+    # Problems 1 and 3 end at rest after a plan that did (the dynamics residual above covers
+    # those two rows); the failsafe QP does not ask it
+    if after == "failsafe":
+        assert not ctl.last_qp.structure.terminal_rest
+    elif before != "failsafe":
+        assert ctl.last_qp.structure.terminal_rest, modes

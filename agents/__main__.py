@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -16,6 +17,15 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     p.add_argument("--vehicle", type=int, required=True)
     p.add_argument("--connect", action="append", required=True, help="router endpoint")
     p.add_argument("--namespace", required=True)
+    p.add_argument(
+        "--run-id", required=True, help="the orchestrator's run id: control of others is ignored"
+    )
+    p.add_argument(
+        "--epoch",
+        type=float,
+        metavar="S",
+        help="the run's start epoch (wall s, restart): no start command is awaited",
+    )
     p.add_argument("--algorithm", choices=[a.value for a in Algorithm])
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--parent-pid", type=int)
@@ -43,6 +53,8 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     a = p.parse_args(argv)
     if not a.speed > 0:
         p.error(f"--speed must be > 0 (got {a.speed})")
+    if a.epoch is not None and not (math.isfinite(a.epoch) and a.epoch >= 0.0):
+        p.error(f"--epoch must be a finite time >= 0 (got {a.epoch})")
     if not 0.0 <= a.stagger <= MAX_STAGGER:
         p.error(f"--stagger must be in [0, {MAX_STAGGER}] (got {a.stagger})")
     return VehicleOptions(
@@ -60,6 +72,8 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         ignore_sigterm=a.ignore_sigterm,
         credentials=a.credentials,
         stagger=a.stagger,
+        run_id=a.run_id,
+        epoch=a.epoch,
     )
 
 

@@ -50,6 +50,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.actuator import Actuator, watchdog_row
+from agents.control_gate import ControlGate
 from agents.dynamics import DiscreteModel
 from agents.lifeline import EXIT_OK, EXIT_ORPHANED, Lifeline
 from agents.mission import Mission, channel_params, mission_for
@@ -86,6 +87,8 @@ class VehicleOptions:
     ignore_sigterm: bool = False  # tests of the shutdown escalation: ignore SIGTERM and stop
     credentials: Path | None = None  # Zenoh user/password file (fleet live --secure)
     stagger: float = 0.0  # fraction of the step over which the fleet spreads its computations
+    run_id: str = ""  # the orchestrator's run: control of any other run id is ignored
+    epoch: float | None = None  # restart: the run's start epoch (wall s), no start awaited
 
 
 MAX_STAGGER = 0.8
@@ -175,6 +178,7 @@ def _fly(opts: VehicleOptions, stop: _Stop) -> int:
         return (time.time() - epoch[0]) * speed
 
     control: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+    gate = ControlGate(opts.run_id, scenario.timing.dt / speed)
     token: ZenohLivelinessToken | None = None
     transport = ZenohTransport.client(
         opts.connect,
@@ -203,14 +207,14 @@ def _fly(opts: VehicleOptions, stop: _Stop) -> int:
             keys.alive_vehicles(), lambda key, alive: presence.put((key, alive, clock()))
         )
         token = transport.declare_liveliness(keys.alive(opts.vehicle))
-        start = _wait_for_start(control, stop, opts)
+        start = opts.epoch if opts.epoch is not None else _wait_for_start(control, stop, opts, gate)
         if start is None:
             return stop.code if stop.event.is_set() else EXIT_NO_START
-        epoch[0] = start.epoch
+        epoch[0] = start
         vehicle = _Vehicle(
-            opts, scenario, mission, transport, channel, control, stop, keys, presence
+            opts, scenario, mission, transport, channel, control, stop, keys, presence, gate
         )
-        vehicle.epoch = start.epoch
+        vehicle.epoch = start
         vehicle.clock = clock
         return vehicle.run()
     finally:
@@ -220,8 +224,10 @@ def _fly(opts: VehicleOptions, stop: _Stop) -> int:
 
 
 def _wait_for_start(
-    control: queue.SimpleQueue[bytes], stop: _Stop, opts: VehicleOptions
-) -> StartMsg | None:
+    control: queue.SimpleQueue[bytes], stop: _Stop, opts: VehicleOptions, gate: ControlGate
+) -> float | None:
+    """The epoch (wall s) of this run's first plausible start (see :mod:`agents.control_gate`),
+    or None on a stop or after ``opts.start_timeout``."""
     deadline = time.monotonic() + opts.start_timeout
     while not stop.event.is_set() and time.monotonic() < deadline:
         try:
@@ -233,8 +239,12 @@ def _wait_for_start(
         except DecodeError:
             continue
         if isinstance(msg, StartMsg):
-            return msg
-        if isinstance(msg, StopMsg) and not opts.ignore_sigterm:
+            if gate.admit_start(msg, time.time()):
+                return msg.epoch
+            continue
+        # a fault or hang before the start is dropped (nothing flies yet): only counted if foreign
+        admitted = isinstance(msg, StopMsg | FaultCmd | HangCmd) and gate.admit(msg)
+        if admitted and isinstance(msg, StopMsg) and not opts.ignore_sigterm:
             stop.set(f"stop: {msg.reason}")
     return None
 
@@ -252,6 +262,7 @@ class _Vehicle:
     stop: _Stop
     keys: KeyBuilder
     presence: queue.SimpleQueue[tuple[str, bool, float]]  # (alive key, present, clock time s)
+    gate: ControlGate
     epoch: float = 0.0  # wall-clock time of step 0
     clock: Callable[[], float] = time.time
     # shared between the two threads, under `cond`
@@ -308,9 +319,12 @@ class _Vehicle:
 
     # ------------------------------------------------------------------ actuator thread
 
-    def _wait_until(self, wall: float) -> bool:
-        """Sleep until wall-clock time ``wall``; False when told to stop first."""
+    def _wait_until(self, wall: float, *, drain: bool = False) -> bool:
+        """Sleep until wall-clock time ``wall``; False when told to stop first. ``drain``
+        (actuator thread only): take the control commands meanwhile (a stop before step 0)."""
         while True:
+            if drain:
+                self._drain_control()
             left = wall - time.time()
             if left <= 0:
                 return True
@@ -327,7 +341,7 @@ class _Vehicle:
 
     def _actuate_steps(self, k: int, x: FloatArray, node: VehicleNode) -> None:
         steps, model, dt = self.scenario.steps, self.mission.model, self.scenario.timing.dt
-        if k >= steps or not self._wait_until(self.epoch + k * self.period):
+        if k >= steps or not self._wait_until(self.epoch + k * self.period, drain=True):
             return
         with self.cond:
             self.k, self.x = k, x.copy()
@@ -366,7 +380,8 @@ class _Vehicle:
                 return
 
     def _drain_control(self) -> None:
-        me = self.opts.vehicle
+        """Obey the control commands of this run (:mod:`agents.control_gate`), count others."""
+        me, gate = self.opts.vehicle, self.gate
         while not self.control.empty():  # (an empty queue is the usual case: no raise then)
             try:
                 payload = self.control.get_nowait()
@@ -375,6 +390,8 @@ class _Vehicle:
             try:
                 msg = decode(payload)
             except DecodeError:
+                continue
+            if not isinstance(msg, StartMsg | StopMsg | FaultCmd | HangCmd) or not gate.admit(msg):
                 continue
             if isinstance(msg, StopMsg) and not self.opts.ignore_sigterm:
                 self.stop.set(f"stop: {msg.reason}")
@@ -389,8 +406,9 @@ class _Vehicle:
         ``watchdog_brake_from``); the copies the channels' duplication and reordering models
         injected (``rx_duplicated``, ``rx_reordered``: cumulative, both channels, so that a
         live run can check that every injected duplicate was counted); what the flood cap
-        (bus/rx_cap.py) dropped (``rx_overflow``) and clipped (``rx_truncated``)."""
-        extra: dict[str, int] = {}
+        (bus/rx_cap.py) dropped (``rx_overflow``) and clipped (``rx_truncated``); the control
+        commands refused (``ctl_foreign``, ``ctl_implausible_start``: agents/control_gate.py)."""
+        extra: dict[str, int] = self.gate.counters()
         if self.actuator.watchdog_steps:
             extra["watchdog_steps"] = self.actuator.watchdog_steps
             if self.actuator.brake_from is not None:

@@ -14,9 +14,10 @@ explicit shape field (a list of ints). Field keys per kind::
            ms solve_ms [ms], qs qp_status, fo fast_ok, so slow_ok, dm deadline_misses,
            qf qp_failures, sl step_late_ms [ms], c counters {name: count}, p problem, fl fast_latency_ms [ms]
     start  e epoch [s, wall clock], id run_id
-    stop   r reason
-    fault  i vehicle, ch channel, a action, lat latency [s] or nil, loss probability or nil
-    hang   i vehicle (a test fault: that vehicle's control loop blocks)
+    stop   r reason, id run_id
+    fault  i vehicle, ch channel, a action, lat latency [s] or nil, loss probability or nil,
+           dup probability or nil, ro probability or nil, id run_id
+    hang   i vehicle (a test fault: that vehicle's control loop blocks), id run_id
 
 Decoding treats every payload as untrusted: the size is checked before unpacking, the unpacker
 runs with tight container limits and no extension types, and then the exact field set, every
@@ -162,9 +163,9 @@ _FIELDS: dict[str, frozenset[str]] = {
     _KIND_TELE: frozenset({"v", "k", "s", "b", "n", "t", "x", "xs", "a", "as", "m", "fn", "ln"})
     | frozenset({"ia", "ms", "qs", "fo", "so", "dm", "qf", "sl", "c", "p", "fl"}),
     _KIND_START: frozenset({"v", "k", "e", "id"}),
-    _KIND_STOP: frozenset({"v", "k", "r"}),
-    _KIND_FAULT: frozenset({"v", "k", "i", "ch", "a", "lat", "loss", "dup", "ro"}),
-    _KIND_HANG: frozenset({"v", "k", "i"}),
+    _KIND_STOP: frozenset({"v", "k", "r", "id"}),
+    _KIND_FAULT: frozenset({"v", "k", "i", "ch", "a", "lat", "loss", "dup", "ro", "id"}),
+    _KIND_HANG: frozenset({"v", "k", "i", "id"}),
 }
 _MAX_FIELDS = max(len(f) for f in _FIELDS.values())
 _ID_KEY_RE = re.compile(r"0|[1-9][0-9]{0,15}")
@@ -327,7 +328,12 @@ def encode(msg: Message) -> bytes:
             "id": _str(msg.run_id),
         }
     elif isinstance(msg, StopMsg):
-        wire = {"v": SCHEMA_VERSION, "k": _KIND_STOP, "r": _str(msg.reason)}
+        wire = {
+            "v": SCHEMA_VERSION,
+            "k": _KIND_STOP,
+            "r": _str(msg.reason),
+            "id": _str(msg.run_id),
+        }
     elif isinstance(msg, FaultCmd):
         wire = {
             "v": SCHEMA_VERSION,
@@ -339,9 +345,15 @@ def encode(msg: Message) -> bytes:
             "loss": _opt_float(msg.loss),
             "dup": _opt_float(msg.duplicate),
             "ro": _opt_float(msg.reorder),
+            "id": _str(msg.run_id),
         }
     elif isinstance(msg, HangCmd):
-        wire = {"v": SCHEMA_VERSION, "k": _KIND_HANG, "i": _int(msg.vehicle)}
+        wire = {
+            "v": SCHEMA_VERSION,
+            "k": _KIND_HANG,
+            "i": _int(msg.vehicle),
+            "id": _str(msg.run_id),
+        }
     else:
         raise TypeError(f"not a bus message: {type(msg).__name__}")
     try:
@@ -566,7 +578,7 @@ def _decode_start(r: _Reader, limits: DecodeLimits) -> StartMsg:
 
 
 def _decode_stop(r: _Reader, limits: DecodeLimits) -> StopMsg:
-    return StopMsg(reason=r.str_("r"))
+    return StopMsg(reason=r.str_("r"), run_id=r.str_("id"))
 
 
 def _decode_fault(r: _Reader, limits: DecodeLimits) -> FaultCmd:
@@ -578,11 +590,12 @@ def _decode_fault(r: _Reader, limits: DecodeLimits) -> FaultCmd:
         loss=r.opt_float("loss", lo=0.0, hi=1.0),
         duplicate=r.opt_float("dup", lo=0.0, hi=1.0),
         reorder=r.opt_float("ro", lo=0.0, hi=1.0),
+        run_id=r.str_("id"),
     )
 
 
 def _decode_hang(r: _Reader, limits: DecodeLimits) -> HangCmd:
-    return HangCmd(vehicle=r.int_("i"))
+    return HangCmd(vehicle=r.int_("i"), run_id=r.str_("id"))
 
 
 _DECODERS: dict[str, Callable[[_Reader, DecodeLimits], Message]] = {

@@ -87,7 +87,10 @@ class TelemetryMsg:
 
 @dataclass(frozen=True, slots=True)
 class StartMsg:
-    """Orchestrator -> all: the run starts at wall-clock ``epoch`` (seconds, time.time())."""
+    """Orchestrator -> all: the run starts at wall-clock ``epoch`` (seconds, time.time()).
+
+    ``run_id`` (here and in every control message) names the orchestrator's run: a vehicle
+    obeys control only from the run id it was given on its command line."""
 
     epoch: float
     run_id: str
@@ -98,6 +101,7 @@ class StopMsg:
     """Orchestrator -> all: stop now and exit cleanly."""
 
     reason: str = ""
+    run_id: str = ""
 
 
 class FaultAction(StrEnum):
@@ -117,6 +121,7 @@ class FaultCmd:
     loss: float | None = None  # probability in [0, 1], for DEGRADE
     duplicate: float | None = None  # probability in [0, 1] that a message is delivered twice
     reorder: float | None = None  # probability in [0, 1] that a copy is postponed (reordered)
+    run_id: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,6 +131,7 @@ class HangCmd:
     process, Zenoh session and actuator keep running (the actuator's watchdog brakes)."""
 
     vehicle: int
+    run_id: str = ""
 
 
 Message = PlanMsg | TelemetryMsg | StartMsg | StopMsg | FaultCmd | HangCmd

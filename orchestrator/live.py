@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import signal
 import sys
 import tempfile
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 
@@ -114,6 +115,8 @@ class LiveRun:
         )
         self.on_tick = on_tick
         self.keys = KeyBuilder(opts.namespace or f"f{uuid.uuid4().hex[:10]}")
+        # in every control message and on every vehicle's command line (agents/control_gate.py)
+        self.run_id = secrets.token_hex(8)
         self.state = FleetState.from_scenario(scenario)
         self.stop_reason = ""  # why the run stops ("": it does not, yet); see request_stop
         self.stop_t: float | None = None  # s on the shared axis when the stop was requested
@@ -215,7 +218,9 @@ class LiveRun:
     def set_channel(self, vid: int, channel: Channel, failed: bool, source: str) -> None:
         assert self._transport is not None
         action = FaultAction.FAIL if failed else FaultAction.RESTORE
-        self._transport.publish(self.keys.fault(vid), encode(FaultCmd(vid, channel, action)))
+        self._transport.publish(
+            self.keys.fault(vid), encode(FaultCmd(vid, channel, action, run_id=self.run_id))
+        )
         self._channel_down[(vid, channel)] = failed
         t = self.now()
         self.state.set_channel(vid, channel, failed, t)  # logs the injection
@@ -267,7 +272,7 @@ class LiveRun:
             self._supervisor.signal(vid, signal.SIGCONT)
             self._stopped.discard(vid)
         else:
-            self._transport.publish(self.keys.fault(vid), encode(HangCmd(vid)))
+            self._transport.publish(self.keys.fault(vid), encode(HangCmd(vid, self.run_id)))
         if done:
             self.state.log(t, "inject", f"{source}: vehicle {vid} {what}")
         else:
@@ -293,6 +298,8 @@ class LiveRun:
             str(vid),
             "--namespace",
             self.keys.namespace,
+            "--run-id",
+            self.run_id,
             "--algorithm",
             self.scenario.algorithm.value,
             "--speed",
@@ -308,6 +315,8 @@ class LiveRun:
             argv += ["--credentials", str(self._secrets.vehicle_files[vid])]
         if self.opts.allow_remote:
             argv.append("--allow-remote")
+        if restart and self.epoch is not None:
+            argv += ["--epoch", repr(self.epoch)]  # a start long past: not awaited, not judged
         if restart and vid in self._last_state:
             step, x = self._last_state[vid]
             argv += ["--initial-state", *(repr(v) for v in x), "--initial-step", str(step)]
@@ -424,7 +433,7 @@ class LiveRun:
     def _start(self) -> None:
         assert self._transport is not None
         self.epoch = time.time() + START_LEAD_S
-        self._start_msg = encode(StartMsg(self.epoch, self.keys.namespace))
+        self._start_msg = encode(StartMsg(self.epoch, self.run_id))
         self._transport.publish(self.keys.ctl("start"), self._start_msg)
         self._last_start_pub = time.monotonic()
         self.state.log(
@@ -448,7 +457,10 @@ class LiveRun:
             while pending and pending[0].at <= t + 1e-9:
                 ev = pending.pop(0)
                 if ev.action == FaultAction.DEGRADE:
-                    self._transport.publish(self.keys.fault(ev.vehicle), encode(ev.to_command()))
+                    self._transport.publish(
+                        self.keys.fault(ev.vehicle),
+                        encode(replace(ev.to_command(), run_id=self.run_id)),
+                    )
                     self.state.log(
                         t, "inject", f"script: vehicle {ev.vehicle} {ev.channel.value} degraded"
                     )
@@ -553,7 +565,9 @@ class LiveRun:
 
         def before_term() -> None:
             if transport is not None and not transport.closed:
-                transport.publish(self.keys.ctl("stop"), encode(StopMsg(self.stop_reason or "end")))
+                transport.publish(
+                    self.keys.ctl("stop"), encode(StopMsg(self.stop_reason or "end", self.run_id))
+                )
 
         for vid in sorted(self._stopped):  # a stopped process could not obey the stop command
             self._supervisor.signal(vid, signal.SIGCONT)

@@ -14,7 +14,17 @@ from orchestrator.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = load_scenario(REPO / "scenarios" / "hexagon_recovery.toml")
-BASE_ARGS = ["s.toml", "--vehicle", "1", "--connect", "tcp/127.0.0.1:7447", "--namespace", "n"]
+BASE_ARGS = [
+    "s.toml",
+    "--vehicle",
+    "1",
+    "--connect",
+    "tcp/127.0.0.1:7447",
+    "--namespace",
+    "n",
+    "--run-id",
+    "r",
+]
 
 
 def test_control_phases_are_distinct_and_inside_the_stagger() -> None:

@@ -35,6 +35,7 @@ from bus.messages import (
     Channel,
     FaultAction,
     FaultCmd,
+    HangCmd,
     Message,
     PlanMsg,
     StartMsg,
@@ -94,7 +95,7 @@ telemetries = st.builds(
     counters=st.dictionaries(small_text, s53, max_size=8),
 )
 starts = st.builds(StartMsg, epoch=st.floats(min_value=0.0, max_value=1e10), run_id=small_text)
-stops = st.builds(StopMsg, reason=small_text)
+stops = st.builds(StopMsg, reason=small_text, run_id=small_text)
 faults = st.builds(
     FaultCmd,
     vehicle=u53,
@@ -104,8 +105,10 @@ faults = st.builds(
     loss=st.none() | st.floats(min_value=0.0, max_value=1.0),
     duplicate=st.none() | st.floats(min_value=0.0, max_value=1.0),
     reorder=st.none() | st.floats(min_value=0.0, max_value=1.0),
+    run_id=small_text,
 )
-messages: st.SearchStrategy[Message] = st.one_of(plans(), telemetries, starts, stops, faults)
+hangs = st.builds(HangCmd, vehicle=u53, run_id=small_text)
+messages: st.SearchStrategy[Message] = st.one_of(plans(), telemetries, starts, stops, faults, hangs)
 
 
 def _bits(x: float) -> bytes:
@@ -307,9 +310,10 @@ def test_encode_rejects_non_messages_and_unrepresentable_values() -> None:
 
 
 def test_wire_format_is_pinned() -> None:
-    assert wire(StopMsg("bye")) == {"v": 1, "k": "stop", "r": "bye"}
+    assert wire(StopMsg("bye", "r1")) == {"v": 1, "k": "stop", "r": "bye", "id": "r1"}
+    assert wire(HangCmd(3, "r1")) == {"v": 1, "k": "hang", "i": 3, "id": "r1"}
     assert wire(StartMsg(1.5, "r1")) == {"v": 1, "k": "start", "e": 1.5, "id": "r1"}
-    assert wire(FaultCmd(2, Channel.SLOW, FaultAction.FAIL)) == {
+    assert wire(FaultCmd(2, Channel.SLOW, FaultAction.FAIL, run_id="r1")) == {
         "v": 1,
         "k": "fault",
         "i": 2,
@@ -319,6 +323,7 @@ def test_wire_format_is_pinned() -> None:
         "loss": None,
         "dup": None,
         "ro": None,
+        "id": "r1",
     }
     plan = sample_plan(3)
     w = wire(plan)
@@ -351,9 +356,9 @@ PINNED_SHA256 = [
     "8a782bbca18514cb881bcfa2dbcac2546232da5581de385f1e7fa67566025418",
     "3a4652ce2614474f2e6e2542ee04cc15eb6c8b1a6cade1c7700b78c35668b4df",
     "acb28001617cc14e53c2305fcf94f2df1e39d689564db974806fe4ca56feb35f",
-    "bc51b2eededd8f71158c0b3542fbe7cdfcd68787f66a9d4b7bbc06f7a6804eca",
-    "044dafcf05110ad49405b773175a6f98458906cf2a184a66a5f751ceb9f90603",
-    "d0b8444f5df9b9e8761b89d0bcf1a551b887091f01f0bff4fd2e8f619f17a66b",
+    "f3cdb8d590ae1889f28c3ad4b960a0696c750ea464acbbf09c46c04e037cadfc",
+    "cd48a3b2d3d58d7db08b4cfa5616432f21971a3070e98baff46712e7e8a7b8cd",
+    "9f64dd1f8d85953c22619be7d1061c0e1b7b4dc6804b2f60d82da46c3934bc07",
 ]
 PINNED_PLAN_H1 = (
     "8ea17601a16ba4706c616ea17307a162cd3039a17109a16e28a174cb4010000000000000a178c440000000000000"
@@ -427,7 +432,9 @@ def _reference_wire(msg: Message) -> dict[str, Any]:
     if isinstance(msg, StartMsg):
         return {"v": 1, "k": "start", "e": float(msg.epoch), "id": str(msg.run_id)}
     if isinstance(msg, StopMsg):
-        return {"v": 1, "k": "stop", "r": str(msg.reason)}
+        return {"v": 1, "k": "stop", "r": str(msg.reason), "id": str(msg.run_id)}
+    if isinstance(msg, HangCmd):
+        return {"v": 1, "k": "hang", "i": int(msg.vehicle), "id": str(msg.run_id)}
     assert isinstance(msg, FaultCmd)
     return {
         "v": 1,
@@ -439,6 +446,7 @@ def _reference_wire(msg: Message) -> dict[str, Any]:
         "loss": None if msg.loss is None else float(msg.loss),
         "dup": None if msg.duplicate is None else float(msg.duplicate),
         "ro": None if msg.reorder is None else float(msg.reorder),
+        "id": str(msg.run_id),
     }
 
 

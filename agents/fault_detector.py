@@ -29,6 +29,10 @@ Rules (see DESIGN.md section 6):
   ``last_fast - run_start >= recovery_hold`` while the link is not silent. The span is measured
   between messages actually heard, so the passing of time alone never recovers anything. My own
   fault clears when at least one neighbour qualifies; ``V_F`` is then recomputed per neighbour.
+- A neighbour the receiver caught equivocating (:meth:`FaultDetector.distrust`: two different
+  plans under one name, see :mod:`agents.equivocation`) is in ``V_F`` at the next update, and
+  its recovery run restarts then: it leaves ``V_F`` only by the hysteresis, once fast messages
+  from it have spanned ``recovery_hold`` after the last equivocation.
 - Per (neighbour, channel) the last ``boot``, the newest ``seq`` and a bounded window of the
   :data:`SEQ_WINDOW` seqs up to the newest (which of them were seen) are tracked. A new boot
   resets the tracking (the sender restarted). ``seq > newest`` is accepted; a jump
@@ -155,6 +159,7 @@ class _Link:
     in_vf: bool = False
     lost: bool = False
     departed_at: float | None = None  # s, when its process was reported gone (None: present)
+    distrusted: bool = False  # caught equivocating since the last update: in V_F at the next
 
 
 @dataclass(slots=True)
@@ -272,6 +277,13 @@ class FaultDetector:
             link.departed_at = None
             link.last_slow = max(link.last_slow, now)
 
+    def distrust(self, neighbour: int, now: float) -> None:
+        """``neighbour`` was caught equivocating at ``now`` (s): in ``V_F`` at the next update,
+        out of it only once fast messages have spanned ``recovery_hold`` from ``now``."""
+        link = self._link(neighbour)
+        link.distrusted = True
+        link.run_start = max(link.run_start, now)
+
     def heard(
         self,
         neighbour: int,
@@ -371,8 +383,9 @@ class FaultDetector:
         changed = own != self._own
         for n in self._order:
             link = links[n]
-            if own or link.departed_at is not None:
+            if own or link.departed_at is not None or link.distrusted:
                 in_vf = True
+                link.distrusted = False
             elif link.in_vf:
                 in_vf = not qualifying[n]
             else:

@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from agents.boots import boot_conflict
 from agents.controller import Controller, Decision, HeldPlan, Problem, Situation
+from agents.equivocation import EquivocationLog
 from agents.fault_detector import DetectorState, FaultDetector
 from agents.mission import Mission
 from bus.codec import DecodeError, RejectReason, decode
@@ -49,6 +50,7 @@ class VehicleNode:
     received: int = field(default=0, init=False)
     sent: int = field(default=0, init=False)
     deadline_misses: int = field(default=0, init=False)
+    equivocation: EquivocationLog = field(default_factory=EquivocationLog, init=False)
     _plans: dict[tuple[int, Channel], PlanMsg] = field(default_factory=dict, init=False)
     # the plan _plans held before its newest: a neighbour running ahead of this node's step
     # (live, processes are not in lockstep) may already have sent its plan of the step this
@@ -125,7 +127,10 @@ class VehicleNode:
         accepted. A repeat of a ``(boot, seq)`` already seen on that channel is rejected as
         DUPLICATE, a never-seen seq older than the newest (reordered, late) as STALE: neither
         is applied, so the plans held per (sender, channel), and the freshest of them the
-        controller uses, only ever move to strictly larger step and seq."""
+        controller uses, only ever move to strictly larger step and seq. A plan that differs
+        from another heard under the same ``(boot, seq)`` or ``(boot, step)`` is rejected as
+        EQUIVOCATION (see :mod:`agents.equivocation`): the held plans of those names are
+        dropped and the sender is faulty (in ``V_F``) until a recovery hold has passed."""
         if msg.sender != sender or sender not in self.mission.neighbours:
             self.reject(RejectReason.SENDER_MISMATCH)
             return False
@@ -157,6 +162,9 @@ class VehicleNode:
         if self._seq_jumps_ahead(sender, msg):
             self.reject(RejectReason.FUTURE)  # a seq too far ahead of its step: forged
             return False
+        if self.equivocation.check(sender, msg):
+            self._distrust(sender, msg, now)
+            return False
         # a fast plan whose step lies more than t_c back is no evidence of a working fast link
         fresh = channel is Channel.SLOW or (
             now - msg.step * self.mission.dt <= self.mission.detector.t_c + 1e-9
@@ -186,6 +194,21 @@ class VehicleNode:
             if held is not None:
                 self._previous[(sender, channel)] = held
         return True
+
+    def _distrust(self, sender: int, msg: PlanMsg, now: float) -> None:
+        """``msg`` equivocates: reject it, drop the held plans it conflicts with (same boot and
+        seq or step: which of the two is real cannot be told) and mark ``sender`` faulty."""
+        self.reject(RejectReason.EQUIVOCATION)
+        for store in (self._plans, self._previous):
+            for ch in _CHANNELS:
+                held = store.get((sender, ch))
+                if (
+                    held is not None
+                    and held.boot == msg.boot
+                    and (held.seq == msg.seq or held.step == msg.step)
+                ):
+                    del store[(sender, ch)]
+        self.detector.distrust(sender, now)
 
     def _clock_step(self, now: float) -> int:
         """The step the receive time ``now`` (s) falls in, or the last step this node ran if
@@ -314,6 +337,8 @@ class VehicleNode:
         }
         if self.stalls:
             counters["stalls"] = self.stalls
+        if self.equivocation.events:
+            counters["equivocations"] = self.equivocation.events
         for reason in sorted(rejected):
             counters[f"rejected_{reason}"] = rejected[reason]
         telemetry = TelemetryMsg(

@@ -85,7 +85,7 @@ MAX_INT = 2**53
 
 class RejectReason(StrEnum):
     """Why an incoming message was rejected: the single list shared by the codec and the
-    receiving node (which adds the last six after a message decoded cleanly)."""
+    receiving node (which adds the last seven after a message decoded cleanly)."""
 
     OVERSIZE = "oversize"  # payload longer than limits.max_bytes
     MALFORMED = "malformed"  # not msgpack, trailing bytes, a value of the wrong type
@@ -101,6 +101,7 @@ class RejectReason(StrEnum):
     DUPLICATE = "duplicate"  # same (boot, seq) already seen
     OLD_BOOT = "old_boot"  # from a previous incarnation of the sender
     BOOT_CONFLICT = "boot_conflict"  # another boot of a sender whose adopted boot still talks
+    EQUIVOCATION = "equivocation"  # another plan already heard under its (boot, seq) or step
 
 
 class DecodeError(Exception):

@@ -705,6 +705,7 @@ RESERVED = {
     RejectReason.DUPLICATE,
     RejectReason.OLD_BOOT,
     RejectReason.BOOT_CONFLICT,
+    RejectReason.EQUIVOCATION,
 }
 
 
@@ -733,6 +734,7 @@ def test_every_decode_reason_is_exercised() -> None:
         "duplicate",
         "old_boot",
         "boot_conflict",
+        "equivocation",
     }
 
 

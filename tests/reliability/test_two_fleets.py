@@ -47,6 +47,7 @@ pytestmark = [
 
 CROSS_TALK_REASONS = (
     "boot_conflict",
+    "equivocation",
     "old_boot",
     "duplicate",
     "sender_mismatch",

@@ -402,8 +402,9 @@ class Condenser:
     ZOH chains), ``A z = b`` gives ``d = M w + A_d^{-1} b`` with ``M = -A_d^{-1} A_w``, i.e.
     ``z = T w + t``. The QP in ``w``: ``H = T'PT``, ``f = T'(P t + c)``, the collision rows
     ``G T w`` within ``h - G t``, the state bounds as general rows ``M_i w`` within
-    ``x_{l,u} - t``, the bounds on ``w`` as simple bounds. ``T``, ``M`` and ``A_d^{-1}`` depend
-    only on the (constant) dynamics and are computed once per sequence."""
+    ``x_{l,u} - t``, the bounds on ``w`` as simple bounds. Equality rows after the dynamics
+    (the terminal rest rows) become general rows with equal bounds. ``T``, ``M`` and
+    ``A_d^{-1}`` depend only on the (constant) dynamics and are computed once per sequence."""
 
     def __init__(self, problem: QpProblem, states: IntArray) -> None:
         n = problem.n
@@ -412,10 +413,13 @@ class Condenser:
         mask = np.ones(n, dtype=bool)
         mask[self.dep] = False
         self.free = np.flatnonzero(mask)
-        A = sp.csc_matrix(problem.A)
-        if A.shape[0] != self.dep.size:
-            raise ValueError("the state variables must match the equality rows one to one")
-        self._A = A.copy()
+        A_all = sp.csc_matrix(problem.A)
+        if A_all.shape[0] < self.dep.size:
+            raise ValueError("every state variable needs its dynamics row")
+        self._A = A_all.copy()
+        self.n_dyn = self.dep.size  # the dynamics rows come first, one per state variable
+        A = sp.csc_matrix(A_all[: self.n_dyn])
+        self._A_extra = np.asarray(A_all[self.n_dyn :].toarray())
         A_d = A[:, self.dep].toarray()
         self.A_d_inv = np.linalg.inv(A_d)
         self.M = -self.A_d_inv @ A[:, self.free].toarray()
@@ -442,7 +446,7 @@ class Condenser:
 
     def shift(self, b: FloatArray) -> FloatArray:
         t = np.zeros(self.n)
-        t[self.dep] = self.A_d_inv @ b
+        t[self.dep] = self.A_d_inv @ b[: self.n_dyn]
         return t
 
     def condense(self, problem: QpProblem, new_hessian: bool = True) -> CondensedQp:
@@ -466,6 +470,11 @@ class Condenser:
         rows.append(self.M_b)
         lo.append(problem.x_l[self.dep_b] - dep_t)
         hi.append(problem.x_u[self.dep_b] - dep_t)
+        if self._A_extra.shape[0]:
+            rows.append(self._A_extra @ self.T)
+            rhs = np.asarray(problem.b[self.n_dyn :]) - self._A_extra @ t
+            lo.append(rhs)
+            hi.append(rhs)
         return CondensedQp(
             H=self._H,
             f=f,

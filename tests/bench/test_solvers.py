@@ -55,11 +55,13 @@ def test_recording_has_p1_and_p3_with_consistent_shapes(recording: Recording) ->
             p = q.problem
             assert q.kind == kind and bool(q.structure.tails) == (kind == "P3")
             assert p.P.shape == (n, n) and p.c.shape == (n,)
-            assert p.A.shape == (q.states.size, n) and p.b.shape == (q.states.size,)
+            # the dynamics rows, one per state, then the two terminal rest rows if asked
+            rows = q.states.size + (2 if q.structure.terminal_rest else 0)
+            assert p.A.shape == (rows, n) and p.b.shape == (rows,)
             assert p.G is not None and p.G.shape == (p.h_l.size, n) == (p.h_u.size, n)
             assert p.x_l.shape == p.x_u.shape == (n,)
             assert abs(p.P - p.P.T).max() == 0.0  # full symmetric
-            A_d = p.A[:, q.states].toarray()
+            A_d = p.A[: q.states.size, q.states].toarray()
             assert np.linalg.matrix_rank(A_d) == q.states.size  # the states are determined
             assert q.run_status == "solved"
 
@@ -103,12 +105,14 @@ def test_condensing_is_exact(recording: Recording, kind: str) -> None:
     for q in seq:
         p = q.problem
         cq = condenser.condense(p)
-        # any free vector expands to a z on the dynamics, and the objectives differ by a constant
+        # any free vector expands to a z on the dynamics (the rows after them, the terminal
+        # rest, are general rows of the condensed QP), and the objectives differ by a constant
+        n_dyn = condenser.n_dyn
         consts: list[float] = []
         for _ in range(2):
             w = rng.normal(size=cq.f.size)
             z = condenser.expand(w, cq.shift)
-            assert np.max(np.abs(p.A @ z - p.b)) < 1e-8
+            assert np.max(np.abs(p.A[:n_dyn] @ z - p.b[:n_dyn])) < 1e-8
             consts.append(p.objective(z) - float(0.5 * w @ cq.H @ w + cq.f @ w))
         assert abs(consts[0] - consts[1]) <= 1e-7 * max(1.0, abs(consts[0]))
         # the condensed solution expanded back satisfies the original equalities

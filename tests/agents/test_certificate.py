@@ -14,12 +14,13 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.controller import Controller, HeldPlan, Situation
+from agents.controller import Controller, HeldPlan
 from agents.dynamics import DiscreteModel
 from agents.mission import Mission, mission_for
 from agents.plans import shifted
 from agents.qp import DrhcQp
 from orchestrator.scenario import load_scenario
+from tests.controller_support import situation
 
 FloatArray = npt.NDArray[np.float64]
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
@@ -36,22 +37,6 @@ def rollout(model: DiscreteModel, x0: FloatArray, inputs: FloatArray) -> FloatAr
     for u in inputs:
         states.append(model.step(states[-1], u))
     return np.array(states)
-
-
-def situation(
-    m: Mission, k: int, plans: dict[int, HeldPlan], faulty: frozenset[int], lost: frozenset[int]
-) -> Situation:
-    H, L = m.controller.horizon, m.controller.tail_length
-    return Situation(
-        k=k,
-        plans=plans,
-        faulty=faulty,
-        lost=lost,
-        own_fault=False,
-        target=m.targets(m.vid, k, H),
-        offsets=m.offsets(k),
-        neighbour_targets={j: m.targets(j, k, H + L) for j in m.neighbours},
-    )
 
 
 def candidate_violations(qp: DrhcQp, states: FloatArray, inputs: FloatArray) -> dict[str, float]:

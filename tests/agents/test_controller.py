@@ -16,11 +16,11 @@ from agents.controller import (
     Controller,
     HeldPlan,
     Problem,
-    Situation,
 )
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
 from orchestrator.scenario import load_scenario
+from tests.controller_support import hover_plan, situation
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
 
@@ -28,31 +28,6 @@ SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.t
 @pytest.fixture
 def mission() -> Mission:
     return mission_for(load_scenario(SCENARIO), 1)
-
-
-def situation(
-    m: Mission,
-    k: int,
-    plans: dict[int, HeldPlan | None],
-    faulty: frozenset[int] = frozenset(),
-    lost: frozenset[int] = frozenset(),
-) -> Situation:
-    H, L = m.controller.horizon, m.controller.tail_length
-    return Situation(
-        k=k,
-        plans=plans,
-        faulty=faulty,
-        lost=lost,
-        own_fault=False,
-        target=m.targets(m.vid, k, H),
-        offsets=m.offsets(k),
-        neighbour_targets={j: m.targets(j, k, H + L) for j in m.neighbours},
-    )
-
-
-def hover_plan(m: Mission, position: tuple[float, float], step: int) -> HeldPlan:
-    states = np.tile([position[0], position[1], 0.0, 0.0], (m.controller.horizon + 1, 1))
-    return HeldPlan(step, states)
 
 
 def test_naive_never_reconfigures(mission: Mission) -> None:

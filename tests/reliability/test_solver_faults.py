@@ -22,7 +22,7 @@ import pytest
 from rich.console import Console
 
 import orchestrator.sim as sim_module
-from agents.controller import Controller, HeldPlan, Problem, Situation
+from agents.controller import Controller, Problem
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
 from agents.qp import DrhcQp, FaultKind, Neighbours, QpData, QpStructure, SolverFault
@@ -34,6 +34,7 @@ from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.metrics import distance_stats
 from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
+from tests.controller_support import hover_plan, situation
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
 VICTIM = 1
@@ -186,25 +187,6 @@ def test_the_degraded_state_is_on_the_dashboard(paper: Scenario) -> None:
     exhausted = text_at(FIRST + 19)
     assert "failsafe" in exhausted and "braking:piqp" in exhausted
     assert "ok" in text_at(FIRST + 20)
-
-
-def hover_plan(m: Mission, position: tuple[float, float], step: int) -> HeldPlan:
-    states = np.tile([position[0], position[1], 0.0, 0.0], (m.controller.horizon + 1, 1))
-    return HeldPlan(step, states)
-
-
-def situation(m: Mission, k: int, plans: dict[int, HeldPlan | None]) -> Situation:
-    H, L = m.controller.horizon, m.controller.tail_length
-    return Situation(
-        k=k,
-        plans=plans,
-        faulty=frozenset(),
-        lost=frozenset(),
-        own_fault=False,
-        target=m.targets(m.vid, k, H),
-        offsets=m.offsets(k),
-        neighbour_targets={j: m.targets(j, k, H + L) for j in m.neighbours},
-    )
 
 
 class FakeClock:

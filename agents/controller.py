@@ -48,7 +48,7 @@ plan made before its own detection (its ``r`` flag off, :attr:`HeldPlan.rate_lim
 nothing of its replans since: its rows keep clear of the box of everything its input box lets
 it reach (:func:`agents.tube.free_reach`), not of the 19f tube -- the detection window of at
 most ``T_c`` + one step is covered by the bound, not assumed. (When the flag is not known,
-``None``, a faulty neighbour's plan is assumed to obey 19f, as before.)
+``None``, a faulty neighbour's plan is assumed to obey 19f.)
 """
 
 from __future__ import annotations

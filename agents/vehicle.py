@@ -64,7 +64,7 @@ class VehicleNode:
     _fast_latency_ms: list[float] = field(default_factory=list, init=False)
     # payload -> its decoded plan, until the other channel's copy of it arrives
     _decoded: dict[bytes, PlanMsg] = field(default_factory=dict, init=False)
-    # stall of the host (process faults, issue 4): see begin_step
+    # stall of the host (process faults): see begin_step
     stalls: int = field(default=0, init=False)
     _begun: int | None = field(default=None, init=False)  # k of the last begin_step
     _last_now: float | None = field(default=None, init=False)

@@ -6,7 +6,7 @@ payload size, the median and max decode time (µs, wall clock, ``repeat`` calls)
 tracemalloc peak of one decode (KiB; measured in a separate call, tracemalloc slows timing).
 
 Timings are wall clock on a shared machine: read them as orders of magnitude (everything should
-be far below the 1 ms budget of issue 4). The test ``tests/reliability/test_hostile_decoder_bombs.py``
+be far below the 1 ms budget of a control step). The test ``tests/reliability/test_hostile_decoder_bombs.py``
 asserts only what is deterministic: every bomb raises :class:`bus.codec.DecodeError` with the
 reason listed here, and the tracemalloc peak stays below 10 MB.
 """

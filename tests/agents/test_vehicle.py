@@ -74,7 +74,7 @@ def test_a_neighbour_running_ahead_does_not_push_its_usable_plan_out() -> None:
     assert held is not None and held.step == 31
 
 
-# -- the situation the node hands the controller (issue 5: cached targets and offsets) ----------
+# -- the situation the node hands the controller (cached targets and offsets) ----------
 
 
 def direct_targets(scenario: Scenario, vid: int, k: int, count: int) -> np.ndarray:

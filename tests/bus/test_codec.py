@@ -350,7 +350,7 @@ def test_wire_format_is_pinned() -> None:
     assert (t["xs"], t["as"]) == ([4], [2])
 
 
-# sha256 of encode(SAMPLES[i]) as the codec produced it before its fast paths (issue 5): the
+# sha256 of encode(SAMPLES[i]) as the codec produced it before its fast paths: the
 # bytes on the wire must never change without a schema version bump
 PINNED_SHA256 = [
     "8a782bbca18514cb881bcfa2dbcac2546232da5581de385f1e7fa67566025418",

@@ -1,4 +1,4 @@
-"""Both channels of one vehicle fail (issue 4), in the simulated runner.
+"""Both channels of one vehicle fail, in the simulated runner.
 
 Defined behaviour: the vehicle hears nobody, declares its own fast channel failed, then every
 neighbour lost, and latches the failsafe: it brakes (the contract its neighbours rely on). Each

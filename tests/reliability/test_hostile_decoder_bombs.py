@@ -1,4 +1,4 @@
-"""Decoder bombs (issue 4): every bomb of ``bench/decoder_bombs.py`` is rejected with
+"""Decoder bombs: every bomb of ``bench/decoder_bombs.py`` is rejected with
 DecodeError (and the reason the bench lists) and one decode peaks below 10 MB of traced memory.
 
 Timing belongs to the benchmark (``python -m bench.decoder_bombs``), never to a test.

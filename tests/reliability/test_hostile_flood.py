@@ -1,4 +1,4 @@
-"""Oversized and flooding publishers (issue 4), live, on ``paper_triangle`` without faults.
+"""Oversized and flooding publishers, live, on ``paper_triangle`` without faults.
 
 Defences, outermost first:
 

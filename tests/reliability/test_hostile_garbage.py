@@ -1,4 +1,4 @@
-"""Garbage during a live run (issue 4): random byte strings and mutated real plans published on
+"""Garbage during a live run: random byte strings and mutated real plans published on
 every vehicle's fast and slow keys while ``paper_triangle`` flies live (no faults).
 
 A test client joins the orchestrator's router (``--listen`` on a known port, ``--namespace``

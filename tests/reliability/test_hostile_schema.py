@@ -1,4 +1,4 @@
-"""Schema violations (issue 4) through the receiving node, and the guard in front of the solver.
+"""Schema violations through the receiving node, and the guard in front of the solver.
 
 Every hostile payload goes through :meth:`agents.vehicle.VehicleNode.on_payload`, exactly as the
 live runtime and the simulated runner feed it, and must be rejected and counted under its

@@ -1,4 +1,4 @@
-"""Link faults beyond the paper (issue 4), in the simulated runner: duplicates and reordering,
+"""Link faults beyond the paper, in the simulated runner: duplicates and reordering,
 a flapping fast channel, loss and delay sweeps. Every test prints its figure (run with ``-s``);
 the assertions are about safety, exact counts and memory, never about wall-clock time.
 

@@ -1,4 +1,4 @@
-"""Link faults of a live fleet (issue 4): the same channel code as the simulated runner's
+"""Link faults of a live fleet: the same channel code as the simulated runner's
 sweeps (``test_link_faults.py``), now with every vehicle its own process over Zenoh.
 
 * Duplicates and reordering (10 % each, both channels, every vehicle), carried to the vehicles

@@ -1,4 +1,4 @@
-"""Process faults of a live fleet (issue 4), with real processes over Zenoh: kill -9 and restart
+"""Process faults of a live fleet, with real processes over Zenoh: kill -9 and restart
 of a vehicle, SIGSTOP / SIGCONT, and a hung control loop. Each run is a shortened
 paper_triangle without its channel fault (``tests/reliability/scenarios/process_*.toml``); the
 faults come from the scenario's script, so their times are in the orchestrator's events.

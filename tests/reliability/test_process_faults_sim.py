@@ -1,4 +1,4 @@
-"""Process faults without processes (issue 4): the scenario loader, the actuator's watchdog, the
+"""Process faults without processes: the scenario loader, the actuator's watchdog, the
 node's stall rule, the orchestrator's ground truth for a dead vehicle, and kill / hang /
 stop-cont / restart in the deterministic simulated runner (fast, exact)."""
 

@@ -1,4 +1,4 @@
-"""Stopping a live fleet from outside, repeated (issue 4): kill -9 of the orchestrator (every
+"""Stopping a live fleet from outside, repeated: kill -9 of the orchestrator (every
 vehicle exits by itself), SIGTERM to the orchestrator, and Ctrl-C (SIGINT) in a real terminal,
 each with vehicle 3 started ``--ignore-sigterm`` (it ignores the stop command and SIGTERM, so
 only the escalation's SIGKILL ends it). 3 repetitions each in the normal suite, 20 in the long

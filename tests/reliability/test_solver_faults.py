@@ -1,4 +1,4 @@
-"""Solver failure and overrun (issue 4): injected on one vehicle of paper_triangle in the
+"""Solver failure and overrun: injected on one vehicle of paper_triangle in the
 simulated runner, for 1, 5 and 20 consecutive steps.
 
 Defined behaviour: a refused solve (failure status, iteration limit, NaN in the solution, a solve

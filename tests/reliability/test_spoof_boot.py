@@ -1,4 +1,4 @@
-"""Spoofing (issue 4), at the node: messages forged on another vehicle's key are rejected by the
+"""Spoofing, at the node: messages forged on another vehicle's key are rejected by the
 sender, boot and sequence checks, and change nothing.
 
 * wrong sender field: SENDER_MISMATCH;

@@ -1,4 +1,4 @@
-"""Spoofing (issue 4), live: a client on the fleet's router (no ``--secure``) forges messages on
+"""Spoofing, live: a client on the fleet's router (no ``--secure``) forges messages on
 vehicle 2's keys while ``paper_triangle`` flies without faults, built from the fleet's own real
 plans it captures:
 

@@ -1,4 +1,4 @@
-"""Spoofing (issue 4), at the transport: ``fleet live --secure`` turns on Zenoh user/password
+"""Spoofing, at the transport: ``fleet live --secure`` turns on Zenoh user/password
 authentication and a per-vehicle access-control list (``bus/zenoh_config.py``).
 
 * the fleet flies exactly as without it (every step, no detection, 0 rejects);

@@ -1,4 +1,4 @@
-"""Two fleets on one machine at once (issue 4): different namespaces and router ports, the same
+"""Two fleets on one machine at once: different namespaces and router ports, the same
 vehicle ids (1, 2, 3), flying ``paper_triangle`` (no faults) side by side for about a minute
 (several minutes in the long test).
 

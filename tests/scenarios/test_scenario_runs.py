@@ -131,7 +131,7 @@ def test_lost_neighbour_is_declared_lost_and_brakes_and_nobody_collides(
 def test_lost_neighbour_survivors_latch_the_failsafe_and_come_to_rest(
     lost: tuple[Scenario, RunRecord],
 ) -> None:
-    """Issue 4: the neighbours of the lost vehicle latch the failsafe QP as soon as they declare
+    """The neighbours of the lost vehicle latch the failsafe QP as soon as they declare
     it lost, keep clear of its bounded tube and come to rest close to where they were (with the
     unbounded full-range tube they fled 7-9 m and 91 of their 120 QPs each fell back)."""
     sc, record = lost

@@ -7,8 +7,9 @@ import math
 import sys
 from pathlib import Path
 
+from agents.algorithm import Algorithm
 from agents.runtime import MAX_STAGGER, VehicleOptions, run_vehicle
-from orchestrator.scenario import Algorithm, ScenarioError
+from orchestrator.scenario import ScenarioError
 
 
 def parse_args(argv: list[str] | None = None) -> VehicleOptions:

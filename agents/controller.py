@@ -61,6 +61,7 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
+from agents.algorithm import Algorithm
 from agents.dynamics import NX, DiscreteModel, Prediction, braking_input
 from agents.plans import align, braking_rollout, shifted
 from agents.qp import (
@@ -76,7 +77,6 @@ from agents.qp import (
     all_finite,
 )
 from agents.tube import Tube, free_reach, latch_offset, lost_reach, paper_half_widths, support
-from orchestrator.scenario import Algorithm
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -24,6 +24,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+from agents.algorithm import Algorithm
 from bus.messages import Channel, FaultAction, FaultCmd
 from orchestrator.family_spec import FamilySpec, FamilySpecError, parse_family_spec
 from orchestrator.scenario_checks import (
@@ -107,14 +108,6 @@ SPACING_TOL = 1e-6
 """m: tolerance of the checks that commanded slots keep ``safety.d_min`` (exactly ``d_min`` is
 accepted; only rounding below it is forgiven: 1 um, the controller's row margin over ``d_min``,
 so a campaign's most shrunk formation and every run it draws pass the same check)."""
-
-
-class Algorithm(StrEnum):
-    """Which controller the vehicles run."""
-
-    NAIVE = "naive"  # paper Algorithm 1: plain distributed MPC, no fault handling
-    PAPER = "paper"  # paper Algorithm 2 exactly as written: constant d*mu tubes, no strengthening
-    RECONFIGURABLE = "reconfigurable"  # paper Algorithm 2: fault detection + tube reconfiguration
 
 
 class ScenarioError(Exception):

@@ -66,6 +66,7 @@ CSV_COLUMNS = (
     "formation_error_final",
     "error",
 )
+_FIGURE_COLUMNS = CSV_COLUMNS[CSV_COLUMNS.index("min_distance_linked") :]  # from the figures
 
 
 def family_labels(index: int, all_algorithms_first: int) -> tuple[str, ...]:
@@ -159,18 +160,7 @@ def draws_csv(runs: Sequence[Mapping[str, Any]]) -> str:
                     draw["slow_loss"],
                     draw["margin"],
                     label,
-                    *(
-                        "" if m.get(key) is None else m[key]
-                        for key in (
-                            "min_distance_linked",
-                            "collision_free",
-                            "qp_failures",
-                            "fallback_steps",
-                            "formation_error_rms",
-                            "formation_error_final",
-                            "error",
-                        )
-                    ),
+                    *("" if m.get(key) is None else m[key] for key in _FIGURE_COLUMNS),
                 ]
             )
     return buffer.getvalue()

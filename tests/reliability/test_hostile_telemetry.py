@@ -41,7 +41,9 @@ from tests.reliability.process_fault_tools import SCENARIOS
 pytestmark = pytest.mark.integration
 
 SCENARIO = SCENARIOS / "process_hang.toml"  # run with --no-faults: 6 s, fault-free
-RSS_LIMIT_MIB = 100.0  # generous: queued payloads are bounded by 12 MiB, rows by 180
+RSS_LIMIT_MIB = 256.0  # generous: queued payloads are bounded by 12 MiB, rows by 180; Zenoh's
+# in-flight buffers and the allocator add what the flood rate makes them (peaks of 40-104 MiB
+# measured), while an orchestrator that kept the flood would grow by the 1-2.5 GiB sent
 FLOOD_S = 2.5  # s of flooding
 BIG = 100 * 1024
 

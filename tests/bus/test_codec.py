@@ -25,6 +25,7 @@ from hypothesis.extra import numpy as hnp
 from bus.codec import (
     DEFAULT_LIMITS,
     MAX_INT,
+    WIRE,
     DecodeError,
     DecodeLimits,
     RejectReason,
@@ -930,3 +931,13 @@ def test_fuzz_structurally_mutated_messages(msg: Message, data: st.DataObject) -
     result = _decode_or_reject(pack(w))
     if action in ("delete", "add"):
         assert result is None
+
+
+def test_the_field_table_carries_every_attribute_once() -> None:
+    """Each kind of ``WIRE`` names every attribute of its message type exactly once, under keys
+    (and array shape keys) that are unique within the kind and never ``v`` or ``k``."""
+    for kind, (cls, fields) in WIRE.items():
+        attrs = [f.attr for f in fields]
+        assert sorted(attrs) == sorted(f.name for f in dataclasses.fields(cls)), kind  # type: ignore[arg-type]
+        keys = [f.key for f in fields] + [f.shape_key for f in fields if f.shape_key]
+        assert len(keys) == len(set(keys)) and not {"v", "k"} & set(keys), kind

@@ -53,6 +53,7 @@ import piqp
 import scipy.sparse as sp
 
 from agents.dynamics import NU, NX, DiscreteModel
+from agents.qp_problem import QpProblem
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -787,21 +788,20 @@ class DrhcQp:
             np.bincount(self._hard_which, weights=products, minlength=self.N), dtype=np.float64
         )
 
-    def matrices(self) -> dict[str, object]:
-        """The current problem as plain matrices (for a reference solver), with P symmetric."""
+    def problem(self) -> QpProblem:
+        """The problem as last updated, as typed copies (``P`` full symmetric)."""
         P = self._P.with_values(self._p_values).copy()
-        Pfull = P + sp.triu(P, k=1).T
-        return {
-            "P": sp.csc_matrix(Pfull),
-            "c": self.c.copy(),
-            "A": self.A_eq.copy(),
-            "b": self.b_eq.copy(),
-            "G": self._G.with_values(self._g_values).copy() if self.N else None,
-            "h_l": self.h_l.copy(),
-            "h_u": self.h_u.copy(),
-            "x_l": self.x_l.copy(),
-            "x_u": self.x_u.copy(),
-        }
+        return QpProblem(
+            P=sp.csc_matrix(P + sp.triu(P, k=1).T),
+            c=self.c.copy(),
+            A=self.A_eq.copy(),
+            b=self.b_eq.copy(),
+            G=self._G.with_values(self._g_values).copy() if self.N else None,
+            h_l=self.h_l.copy(),
+            h_u=self.h_u.copy(),
+            x_l=self.x_l.copy(),
+            x_u=self.x_u.copy(),
+        )
 
     def time_solve(self, data: QpData) -> tuple[QpResult, float]:
         """Update and solve; returns the result and the wall time (s) of both."""

@@ -288,7 +288,7 @@ def _check_reference(result: CaseResult, node: VehicleNode, timed: bool) -> None
     qp, res = node.controller.last_qp, node.controller.last_result
     if qp is None or res is None:
         return
-    ref = solve_reference(qp.matrices())
+    ref = solve_reference(qp.problem())
     result.ref_solved += ref.solved
     if timed:
         result.ref_s.append(ref.wall_time)

@@ -2,7 +2,7 @@
 
 :func:`record_run` flies a scenario on the deterministic lockstep runner
 (:func:`orchestrator.sim.run_sim`) and captures, for every solve of every vehicle, the QP that
-``agents.qp.DrhcQp`` hands to PIQP (``DrhcQp.matrices()`` right before ``solve()``), tagged
+``agents.qp.DrhcQp`` hands to PIQP (``DrhcQp.problem()`` right before ``solve()``), tagged
 with the vehicle, the step, the problem kind and the solver instance (sequence) it belongs to.
 Nothing in ``agents/`` is modified: for the duration of the call only, three methods are wrapped
 (``VehicleNode.control`` to know the vehicle and the step, ``Controller.step`` to know the
@@ -32,8 +32,8 @@ import numpy.typing as npt
 
 from agents.controller import Controller, Decision, Situation
 from agents.qp import DrhcQp, FaultKind, QpResult, QpStructure
+from agents.qp_problem import QpProblem
 from agents.vehicle import StepOutput, VehicleNode
-from bench.qp_reference import QpProblem
 from orchestrator.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.sim import run_sim
 
@@ -154,7 +154,7 @@ def _recording_hooks(ctx: _Context) -> Iterator[None]:
         return decision
 
     def solve(self: DrhcQp, x0: FloatArray, fault: FaultKind | None = None) -> QpResult:
-        problem = QpProblem.from_matrices(self.matrices())
+        problem = self.problem()
         result = orig_solve(self, x0, fault)
         controller = ctx.controller
         if controller is None or ctx.vehicle is None or ctx.step is None:

@@ -53,8 +53,9 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.qp import MAX_ITERATIONS, piqp_solver
+from agents.qp_problem import QpProblem
 from bench.qp_recording import RecordedQp, Recording, describe, paper_recording
-from bench.qp_reference import QpProblem, clarabel_form, relative_gap, solve_reference
+from bench.qp_reference import clarabel_form, relative_gap, solve_reference
 from bench.stats import median, ms, p99
 
 FloatArray = npt.NDArray[np.float64]
@@ -172,7 +173,7 @@ def _solve_result(problem: QpProblem, ok: bool, z: FloatArray, iters: int, t: fl
 class FixedPattern:
     """The union sparsity pattern of same-shape sparse matrices, so that each of them can be
     given as a value array on one fixed CSC pattern (explicit zeros kept): what an update-only
-    solver needs. ``DrhcQp`` keeps such a pattern itself; ``DrhcQp.matrices()`` may drop
+    solver needs. ``DrhcQp`` keeps such a pattern itself; ``DrhcQp.problem()`` may drop
     entries that are zero at a step, hence the union."""
 
     def __init__(self, matrices: Sequence[sp.spmatrix]) -> None:

@@ -43,12 +43,12 @@ def candidate_violations(qp: DrhcQp, states: FloatArray, inputs: FloatArray) -> 
     """How far the candidate (states (H+1, 4), inputs (H, 2)) is from feasible in ``qp``: the
     worst violation of the dynamics, the boxes and the hard rows (soft rows get their slack),
     and how many rows are hard."""
-    mats = qp.matrices()
-    z = np.zeros(mats["c"].shape[0])  # type: ignore[union-attr]
+    problem = qp.problem()
+    z = np.zeros(problem.n)
     z[qp.iu : qp.ix] = inputs.ravel()
     z[qp.ix : qp.isl] = states[1:].ravel()
-    G = sp.csr_matrix(mats["G"])
-    h_l = np.asarray(mats["h_l"])
+    G = sp.csr_matrix(problem.G)
+    h_l = problem.h_l
     H = qp.H
     rows = (G @ z - h_l).reshape(qp.N, H)
     hard = np.ones((qp.N, H), dtype=bool)
@@ -58,7 +58,7 @@ def candidate_violations(qp: DrhcQp, states: FloatArray, inputs: FloatArray) -> 
             coefficient = G[j * H + h, col]
             if coefficient != 0.0:
                 hard[j, h] = False
-    A, b = sp.csr_matrix(mats["A"]), np.asarray(mats["b"])
+    A, b = sp.csr_matrix(problem.A), problem.b
     for slot in range(len(qp.structure.tails)):
         # a faulty neighbour's tail with zero inputs: its dynamics alone (the rows are soft)
         row = qp._tail_rows[slot]
@@ -72,7 +72,7 @@ def candidate_violations(qp: DrhcQp, states: FloatArray, inputs: FloatArray) -> 
             col = qp.slack_index(j, h + 1)
             if not hard[j, h]:
                 z[col] = max(0.0, -rows[j, h] / G[j * H + h, col])
-    x_l, x_u = np.asarray(mats["x_l"]), np.asarray(mats["x_u"])
+    x_l, x_u = problem.x_l, problem.x_u
     return {
         "dynamics": float(np.max(np.abs(A @ z - b))),
         "box": float(max(np.max(x_l - z), np.max(z - x_u), 0.0)),

@@ -66,7 +66,7 @@ def test_solution_equals_the_reference_solver(seed: int, which: int, mu: bool) -
         data = random_data(rng, structure, mu)
         qp.update(data)
         result = qp.solve(data.x0)
-        ref = solve_reference(qp.matrices())
+        ref = solve_reference(qp.problem())
         if not ref.solved:
             assert not result.ok or result.status != "solved"
             continue
@@ -82,13 +82,9 @@ def test_sparsity_pattern_is_fixed_across_updates() -> None:
     patterns = []
     for _ in range(5):
         qp.update(random_data(rng, structure, True))
-        m = qp.matrices()
-        patterns.append(
-            tuple(
-                (m[k].indices.tobytes(), m[k].indptr.tobytes())  # type: ignore[attr-defined]
-                for k in ("A", "G")
-            )
-        )
+        m = qp.problem()
+        assert m.G is not None
+        patterns.append(tuple((x.indices.tobytes(), x.indptr.tobytes()) for x in (m.A, m.G)))
     assert len(set(patterns)) == 1
 
 
@@ -255,18 +251,19 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
             if rng.random() > 0.5:  # some rows made hard (no slack), in any pattern
                 nbs.hard[j] = rng.random(structure.horizon) > 0.5
         qp.update(data)
-        m = qp.matrices()
-        P, c, A, b, G = m["P"], m["c"], m["A"], m["b"], m["G"]
+        m = qp.problem()
+        P, c, A, b, G = m.P, m.c, m.A, m.b, m.G
         z1, z2 = rng.normal(size=qp.nz), rng.normal(size=qp.nz)
-        f1, f2 = (float(0.5 * z @ (P @ z) + c @ z) for z in (z1, z2))  # type: ignore[operator]
+        f1, f2 = (float(0.5 * z @ (P @ z) + c @ z) for z in (z1, z2))
         want = _documented_cost(qp, data, z1) - _documented_cost(qp, data, z2)
         assert f1 - f2 == pytest.approx(want, rel=1e-9, abs=1e-6)
         if structure.n_neighbours:
-            got = G @ z1 - m["h_l"]  # type: ignore[operator]
+            assert G is not None
+            got = G @ z1 - m.h_l
             np.testing.assert_allclose(got, _documented_rows(qp, data, z1), atol=1e-9)
         # dynamics: x_1 - B u_0 = A x_0, tails y_1 - B v_0 = A y_0 (zero when the tail is unused)
         H = structure.horizon
-        res = A @ z1 - b  # type: ignore[operator]
+        res = A @ z1 - b
         x1 = z1[qp.x_index(1) : qp.x_index(1) + 4]
         u0 = z1[qp.u_index(0) : qp.u_index(0) + 2]
         np.testing.assert_allclose(res[:4], x1 - MODEL.B @ u0 - MODEL.A @ data.x0, atol=1e-9)
@@ -280,7 +277,7 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
             v0 = z1[qp.v_index(slot, 0) : qp.v_index(slot, 0) + 2]
             start = MODEL.A @ nb.tail_start if a else np.zeros(4)  # type: ignore[operator]
             np.testing.assert_allclose(res[row : row + 4], y1 - MODEL.B @ v0 - start, atol=1e-9)
-        lo = m["x_l"][qp.iu : qp.ix]  # type: ignore[index]
+        lo = m.x_l[qp.iu : qp.ix]
         np.testing.assert_array_equal(lo, data.u_lower.ravel())
 
 
@@ -316,12 +313,12 @@ def test_a_read_only_box_seen_before_is_not_rewritten_and_a_new_one_is() -> None
     qp.update(shared)
     first = qp.solve(data.x0)
     qp.update(random_data(rng, structure, mu_box=True))  # a tight, writable box
-    tight = qp.matrices()["x_l"][qp.iu : qp.ix]  # type: ignore[index]
+    tight = qp.problem().x_l[qp.iu : qp.ix]
     assert (tight > -3.0).any()
     qp.update(shared)  # the read-only pair again, but not the last one seen: written
-    np.testing.assert_array_equal(qp.matrices()["x_l"][qp.iu : qp.ix], full[0].ravel())  # type: ignore[index]
+    np.testing.assert_array_equal(qp.problem().x_l[qp.iu : qp.ix], full[0].ravel())
     qp.update(shared)  # seen last: left in place
-    np.testing.assert_array_equal(qp.matrices()["x_u"][qp.iu : qp.ix], full[1].ravel())  # type: ignore[index]
+    np.testing.assert_array_equal(qp.problem().x_u[qp.iu : qp.ix], full[1].ravel())
     again = qp.solve(data.x0)
     np.testing.assert_allclose(again.inputs, first.inputs, atol=1e-6)
 

@@ -17,10 +17,11 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # ``bench`` is not an installed package; run from anywhere
     sys.path.insert(0, str(ROOT))
 
+from agents.qp_problem import QpProblem  # noqa: E402
 from bench import controller as bc  # noqa: E402
 from bench import sim_throughput as st  # noqa: E402
 from bench.__main__ import main  # noqa: E402
-from bench.qp_reference import QpProblem, relative_gap, solve_reference  # noqa: E402
+from bench.qp_reference import relative_gap, solve_reference  # noqa: E402
 
 GAP = 1e-6
 
@@ -28,22 +29,22 @@ GAP = 1e-6
 def test_reference_solves_a_known_qp() -> None:
     # min 0.5 (z0^2 + z1^2) - z0 - z1  s.t.  z0 + z1 = 1, z0 - z1 >= 0.5, z1 >= 0, z0 <= inf
     # optimum on the equality line with z0 - z1 = 0.5: z = (0.75, 0.25), f = 0.3125 - 1
-    m: dict[str, object] = {
-        "P": sp.csc_matrix(np.eye(2)),
-        "c": np.array([-1.0, -1.0]),
-        "A": sp.csc_matrix(np.array([[1.0, 1.0]])),
-        "b": np.array([1.0]),
-        "G": sp.csc_matrix(np.array([[1.0, -1.0], [1.0, 0.0]])),
-        "h_l": np.array([0.5, -1e9]),  # the second row is "unused" (DrhcQp's -1e9 marker)
-        "h_u": np.array([np.inf, np.inf]),
-        "x_l": np.array([-np.inf, 0.0]),
-        "x_u": np.array([np.inf, np.inf]),
-    }
+    m = QpProblem(
+        P=sp.csc_matrix(np.eye(2)),
+        c=np.array([-1.0, -1.0]),
+        A=sp.csc_matrix(np.array([[1.0, 1.0]])),
+        b=np.array([1.0]),
+        G=sp.csc_matrix(np.array([[1.0, -1.0], [1.0, 0.0]])),
+        h_l=np.array([0.5, -1e9]),  # the second row cannot bind (beyond the reference's infinity)
+        h_u=np.array([np.inf, np.inf]),
+        x_l=np.array([-np.inf, 0.0]),
+        x_u=np.array([np.inf, np.inf]),
+    )
     res = solve_reference(m)
     assert res.solved, res.status
     np.testing.assert_allclose(res.x, [0.75, 0.25], atol=1e-6)
     assert relative_gap(res.objective, 0.3125 - 1.0) < 1e-7
-    assert QpProblem.from_matrices(m).objective(np.array([0.75, 0.25])) == pytest.approx(-0.6875)
+    assert m.objective(np.array([0.75, 0.25])) == pytest.approx(-0.6875)
 
 
 def test_controller_bench_tiny() -> None:

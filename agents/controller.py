@@ -64,8 +64,8 @@ import numpy.typing as npt
 from agents.algorithm import Algorithm
 from agents.dynamics import NX, DiscreteModel, Prediction, braking_input
 from agents.plans import align, braking_rollout, shifted
-from agents.qp import (
-    DrhcQp,
+from agents.qp import DrhcQp, all_finite
+from agents.qp_data import (
     FaultKind,
     Neighbours,
     QpData,
@@ -74,7 +74,6 @@ from agents.qp import (
     QpWeights,
     SolverFault,
     Tail,
-    all_finite,
 )
 from agents.tube import Tube, free_reach, latch_offset, lost_reach, paper_half_widths, support
 

@@ -17,7 +17,7 @@ import numpy.typing as npt
 from agents.controller import ControllerConfig
 from agents.dynamics import NX, DiscreteModel, discretize, terminal_weight
 from agents.fault_detector import DetectorParams
-from agents.qp import QpWeights
+from agents.qp_data import QpWeights
 from bus.channel import ChannelParams
 from orchestrator.scenario import Formation, Scenario
 

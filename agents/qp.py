@@ -43,9 +43,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
-from enum import StrEnum
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -53,6 +51,14 @@ import piqp
 import scipy.sparse as sp
 
 from agents.dynamics import NU, NX, DiscreteModel
+from agents.qp_data import (
+    FaultKind,
+    QpData,
+    QpResult,
+    QpStructure,
+    QpWeights,
+)
+from agents.qp_layout import QpLayout, upper_values
 from agents.qp_problem import QpProblem
 
 FloatArray = npt.NDArray[np.float64]
@@ -62,170 +68,6 @@ MAX_ITERATIONS = 100  # PIQP iterations per solve (a failsafe QP of the certific
 _OFF = 1e3  # m: how far below its row value an unused collision row's bound sits. Finite
 # because PIQP warns about rows infinite on both sides; moderate because a huge slack hurts its
 # interior-point scaling (1e9 made it hit max_iter).
-
-
-class FaultKind(StrEnum):
-    """What an injected solver fault does to one solve."""
-
-    STATUS = "status"  # PIQP solves, but the status is forced to primal infeasible
-    MAX_ITER = "max_iter"  # a real PIQP run stopped by an iteration limit of 1
-    NAN = "nan"  # the solution vector comes back with NaN in it
-    OVERRUN = "overrun"  # the solve takes ``delay_s`` longer (an injected clock, no sleep)
-
-
-@dataclass(frozen=True, slots=True)
-class SolverFault:
-    """An injectable solver fault: every solve at a step in ``steps`` suffers ``kind``."""
-
-    kind: FaultKind
-    steps: frozenset[int]
-    delay_s: float = 0.25  # s, for OVERRUN: how much later the clock reads after the solve
-
-    @classmethod
-    def at(cls, kind: FaultKind | str, steps: Iterable[int], delay_s: float = 0.25) -> SolverFault:
-        return cls(FaultKind(kind), frozenset(int(k) for k in steps), float(delay_s))
-
-    @classmethod
-    def consecutive(
-        cls, kind: FaultKind | str, first: int, count: int, delay_s: float = 0.25
-    ) -> SolverFault:
-        """``count`` consecutive faulty steps from step ``first``."""
-        return cls.at(kind, range(first, first + count), delay_s)
-
-    def kind_at(self, k: int) -> FaultKind | None:
-        return self.kind if k in self.steps else None
-
-
-@dataclass(frozen=True, slots=True)
-class QpWeights:
-    """Cost matrices (consistent SI units: errors in m and m/s, inputs in m/s^2)."""
-
-    Q: FloatArray  # (4,4) state tracking, diagonal
-    R: FloatArray  # (2,2) input, diagonal, positive
-    P: FloatArray  # (4,4) terminal, from the Riccati equation
-    S: FloatArray  # (4,4) formation, diagonal
-    slack_linear: float
-    slack_quadratic: float
-
-
-@dataclass(frozen=True, slots=True)
-class QpStructure:
-    """What fixes the sparsity pattern: horizon, neighbour count, which neighbours have tails."""
-
-    horizon: int
-    n_neighbours: int
-    tails: tuple[int, ...] = ()  # indices into the neighbour list that have tail variables
-    tail_length: int = 0  # L, steps
-    terminal_rest: bool = False  # two equality rows: the plan's last velocity is zero
-
-
-@dataclass(slots=True)
-class NeighbourTerm:
-    """Per-step data of one neighbour, all over our steps ``tau = 1..H``: the record one
-    neighbour is described with (:meth:`Neighbours.of` stacks them; indexing a
-    :class:`Neighbours` gives one back, its arrays views of the stack)."""
-
-    predicted: FloatArray  # (H, 4) the neighbour's states from its aligned plan (extrapolated)
-    offset: FloatArray  # (4,) desired x_me - x_neighbour (position offset, zero velocity)
-    normals: FloatArray  # (H, 2) unit vectors from the neighbour to us (linearization)
-    margins: FloatArray  # (H,) m added to d_min (tube support); zero without a tube
-    active: bool = True  # False: no plan held, the neighbour contributes nothing
-    tail_age: int = 0  # for tail neighbours: plan age a; 1..L uses the tail, otherwise not
-    tail_start: FloatArray | None = None  # (4,) last state of the stale plan
-    tail_target: FloatArray | None = None  # (L, 4) the neighbour's target states on the tail
-    hard: npt.NDArray[np.bool_] | None = None  # (H,) rows without slack (tau = 1 always is)
-
-
-@dataclass(frozen=True, slots=True)
-class Tail:
-    """A faulty neighbour's predicted tail beyond the end of its stale plan (Problem 3)."""
-
-    age: int  # plan age a (steps); 1..L uses the tail, otherwise it is unused
-    start: FloatArray  # (4,) the stale plan's last state (m, m/s)
-    target: FloatArray  # (L, 4) the neighbour's target states on the tail
-
-
-@dataclass(slots=True)
-class Neighbours:
-    """Per-step data of all ``N`` neighbours, stacked (neighbour index first), over our steps
-    ``tau = 1..H``: what one step of the QP reads, in arrays it writes with a few whole-stack
-    operations (per-neighbour loops cost more than the solve at H = 20)."""
-
-    predicted: FloatArray  # (N, H, 4) states from each aligned plan (m, m/s)
-    offsets: FloatArray  # (N, 4) desired x_me - x_neighbour
-    normals: FloatArray  # (N, H, 2) unit vectors from each neighbour to us
-    margins: FloatArray  # (N, H) m added to d_min (tube support); zero without a tube
-    active: npt.NDArray[np.bool_]  # (N,) False: no plan held, contributes nothing
-    hard: npt.NDArray[np.bool_]  # (N, H) rows without slack (tau = 1 always is)
-    tails: dict[int, Tail] = field(default_factory=dict)  # neighbour index -> its tail
-
-    @classmethod
-    def of(cls, terms: Sequence[NeighbourTerm], horizon: int) -> Neighbours:
-        """Stack per-neighbour records (``horizon`` fixes the shapes when there are none)."""
-        n, H = len(terms), horizon
-        hard = np.zeros((n, H), dtype=bool)
-        tails = {}
-        for i, t in enumerate(terms):
-            if t.hard is not None:
-                hard[i] = t.hard
-            if t.tail_start is not None and t.tail_target is not None:
-                tails[i] = Tail(t.tail_age, t.tail_start, t.tail_target)
-        return cls(
-            predicted=np.array([t.predicted for t in terms]).reshape(n, H, NX),
-            offsets=np.array([t.offset for t in terms]).reshape(n, NX),
-            normals=np.array([t.normals for t in terms]).reshape(n, H, 2),
-            margins=np.array([t.margins for t in terms]).reshape(n, H),
-            active=np.array([t.active for t in terms], dtype=bool).reshape(n),
-            hard=hard,
-            tails=tails,
-        )
-
-    def __len__(self) -> int:
-        return int(self.active.shape[0])
-
-    def __getitem__(self, i: int) -> NeighbourTerm:
-        """Neighbour ``i`` as a record; its arrays are views of the stack."""
-        if not 0 <= i < len(self):
-            raise IndexError(i)
-        tail = self.tails.get(i)
-        return NeighbourTerm(
-            self.predicted[i],
-            self.offsets[i],
-            self.normals[i],
-            self.margins[i],
-            bool(self.active[i]),
-            tail.age if tail is not None else 0,
-            tail.start if tail is not None else None,
-            tail.target if tail is not None else None,
-            self.hard[i],
-        )
-
-    def __iter__(self) -> Iterator[NeighbourTerm]:
-        return (self[i] for i in range(len(self)))
-
-
-@dataclass(slots=True)
-class QpData:
-    x0: FloatArray  # (4,) measured own state
-    target: FloatArray  # (H, 4) own target states at tau = 1..H
-    u_lower: FloatArray  # (H, 2)
-    u_upper: FloatArray  # (H, 2)
-    neighbours: Neighbours
-    d_min: float
-
-
-@dataclass(frozen=True, slots=True)
-class QpResult:
-    """What a solve returned; ``ok`` only when it may be applied."""
-
-    ok: bool
-    status: str
-    inputs: FloatArray  # (H, 2)
-    states: FloatArray  # (H+1, 4), states[0] = x0
-    objective: float
-    iterations: int
-    solve_time: float  # s, PIQP's own solve time
-    max_slack: float  # m
 
 
 @dataclass(frozen=True, slots=True)
@@ -238,57 +80,6 @@ class _TailViews:
     cy: FloatArray
 
 
-@dataclass
-class _Pattern:
-    """A sparse matrix assembled from entries in a fixed order: values in that order are
-    scattered into the CSC data array through ``perm``."""
-
-    rows: IntArray
-    cols: IntArray
-    shape: tuple[int, int]
-    matrix: sp.csc_matrix = field(init=False)
-    perm: IntArray = field(init=False)
-
-    def __post_init__(self) -> None:
-        ids = np.arange(1, self.rows.size + 1, dtype=np.float64)
-        m = sp.csc_matrix((ids, (self.rows, self.cols)), shape=self.shape)
-        if m.nnz != self.rows.size:
-            raise AssertionError("duplicate entries in a QP sparsity pattern")
-        m.sort_indices()
-        self.perm = (m.data - 1).astype(np.int64)
-        self.matrix = m
-
-    def with_values(self, values: FloatArray) -> sp.csc_matrix:
-        self.matrix.data = values[self.perm]
-        return self.matrix
-
-
-class _Builder:
-    """Collects sparse entries with named value slots."""
-
-    def __init__(self) -> None:
-        self.rows: list[IntArray] = []
-        self.cols: list[IntArray] = []
-        self.count = 0
-
-    def add(self, rows: IntArray | list[int], cols: IntArray | list[int]) -> slice:
-        r = np.asarray(rows, dtype=np.int64).ravel()
-        c = np.asarray(cols, dtype=np.int64).ravel()
-        self.rows.append(r)
-        self.cols.append(c)
-        start = self.count
-        self.count += r.size
-        return slice(start, self.count)
-
-    def pattern(self, shape: tuple[int, int]) -> _Pattern:
-        rows = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
-        cols = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
-        return _Pattern(rows, cols, shape)
-
-
-_UPPER_4 = [(r, c) for r in range(NX) for c in range(r, NX)]
-
-
 class DrhcQp:
     """One PIQP problem of fixed structure, updated and solved once per control step."""
 
@@ -299,30 +90,28 @@ class DrhcQp:
         structure: QpStructure,
         max_iter: int = MAX_ITERATIONS,
     ) -> None:
-        H, N, L = structure.horizon, structure.n_neighbours, structure.tail_length
-        if H < 2:
-            raise ValueError(f"horizon must be >= 2 (got {H})")
-        if structure.tails and not L >= 1:
-            raise ValueError("tail neighbours need tail_length >= 1")
-        if any(not 0 <= f < N for f in structure.tails):
-            raise ValueError(f"tail index out of range: {structure.tails}")
+        layout = self.layout = QpLayout(model, structure)
+        H, N, L = layout.H, layout.N, layout.L
         self.model, self.weights, self.structure = model, weights, structure
         self._S2 = 2.0 * np.diag(weights.S)  # (4,) the formation weight's diagonal, doubled
         self._m2Q, self._m2P = -2.0 * weights.Q, -2.0 * weights.P  # tracking: c = -2 Q xt
         self.H, self.N, self.L = H, N, L
-        self._tail_slot = {f: i for i, f in enumerate(structure.tails)}
 
-        # ---- variable layout
-        self.iu = 0
-        self.ix = 2 * H
-        self.isl = 6 * H
-        self.itail = self.isl + N * (H - 1)
-        self.nz = self.itail + 6 * L * len(structure.tails)
-
-        self._build_equalities()
-        self._build_cost_pattern()
-        self._build_collision_pattern()
-        self._build_bounds()
+        # ---- the per-step values, written in place (patterns and views fixed from here on)
+        self.b_eq = np.zeros(layout.n_eq)
+        self._p_values = np.zeros(layout.P.rows.size)
+        self.c = np.zeros(layout.nz)  # written in place by update(); the slack part is constant
+        self.c[layout.isl : layout.itail] = weights.slack_linear
+        self._g_values = np.zeros(layout.G.rows.size)
+        self._g_p = self._g_values[: N * H * 2].reshape(N, H, 2)  # n^T on p_tau
+        self._g_slack = self._g_values[N * H * 2 : N * (3 * H - 1)].reshape(N, H - 1)
+        self._g_slack[:] = 1.0  # the slack's coefficients, tau >= 2 (0: a hard row)
+        self.h_l = np.full(layout.n_ineq, -INF)
+        self.h_u = np.full(layout.n_ineq, INF)
+        self.x_l, self.x_u = layout.z_lower.copy(), layout.z_upper.copy()
+        self._unit_normal = np.array([1.0, 0.0])  # the normal of an unused row: +x
+        # per tail slot and plan age a (1..L): the y-coupling entries a tail of that age uses
+        self._tail_hits: dict[tuple[int, int], tuple[IntArray, IntArray]] = {}
         self._build_views()
 
         self.solver = piqp_solver(max_iter)
@@ -332,115 +121,6 @@ class DrhcQp:
         self._box: tuple[FloatArray | None, FloatArray | None] = (None, None)  # last written
         self.last_update_s = 0.0  # s, wall time of the last PIQP update (or setup) call
         self.last_solve_s = 0.0  # s, wall time of the last PIQP solve call
-
-    # ------------------------------------------------------------------ layout helpers
-    def u_index(self, tau: int) -> int:
-        return self.iu + NU * tau
-
-    def x_index(self, tau: int) -> int:
-        """Index of x_tau, tau = 1..H."""
-        return self.ix + NX * (tau - 1)
-
-    def slack_index(self, j: int, tau: int) -> int:
-        """Index of s_{j,tau}, tau = 2..H."""
-        return self.isl + j * (self.H - 1) + (tau - 2)
-
-    def v_index(self, slot: int, q: int) -> int:
-        """Index of tail input v_q, q = 0..L-1, of tail slot ``slot``."""
-        return self.itail + slot * 6 * self.L + NU * q
-
-    def y_index(self, slot: int, q: int) -> int:
-        """Index of tail state y_q, q = 1..L."""
-        return self.itail + slot * 6 * self.L + NU * self.L + NX * (q - 1)
-
-    # ------------------------------------------------------------------ equalities
-    def _chain_rows(
-        self, b: _Builder, row0: int, first_x: int, first_u: int, n: int
-    ) -> tuple[list[float], int]:
-        """Rows ``x_{t+1} - A x_t - B u_t = 0`` for ``t = 0..n-1`` (x_0 is data)."""
-        A, B = self.model.A, self.model.B
-        vals: list[float] = []
-        for t in range(n):
-            r = row0 + NX * t
-            xi = first_x + NX * t
-            ui = first_u + NU * t
-            b.add(np.arange(r, r + NX), np.arange(xi, xi + NX))
-            vals += [1.0] * NX
-            if t > 0:
-                rr, cc = np.nonzero(A)
-                b.add(r + rr, xi - NX + cc)
-                vals += list(-A[rr, cc])
-            rr, cc = np.nonzero(B)
-            b.add(r + rr, ui + cc)
-            vals += list(-B[rr, cc])
-        return vals, row0 + NX * n
-
-    def _build_equalities(self) -> None:
-        b = _Builder()
-        vals, row = self._chain_rows(b, 0, self.x_index(1), self.u_index(0), self.H)
-        self._tail_rows: list[int] = []
-        for slot in range(len(self.structure.tails)):
-            self._tail_rows.append(row)
-            v, row = self._chain_rows(b, row, self.y_index(slot, 1), self.v_index(slot, 0), self.L)
-            vals += v
-        if self.structure.terminal_rest:
-            last = self.x_index(self.H)
-            b.add([row, row + 1], [last + 2, last + 3])
-            vals += [1.0, 1.0]
-            row += 2
-        self.n_eq = row
-        pat = b.pattern((self.n_eq, self.nz))
-        self.A_eq = pat.with_values(np.asarray(vals)).copy()
-        self.b_eq = np.zeros(self.n_eq)
-
-    # ------------------------------------------------------------------ cost
-    def _build_cost_pattern(self) -> None:
-        H, L = self.H, self.L
-        b = _Builder()
-        ui = np.arange(self.iu, self.iu + NU * H)
-        self._p_u = b.add(ui, ui)
-        xr, xc = [], []
-        for tau in range(1, H + 1):
-            x = self.x_index(tau)
-            for r, c in _UPPER_4:
-                xr.append(x + r)
-                xc.append(x + c)
-        self._p_x = b.add(xr, xc)
-        si = np.arange(self.isl, self.itail)
-        self._p_s = b.add(si, si)
-        self._p_tail: list[tuple[slice, slice, slice, list[tuple[int, int]]]] = []
-        for slot in range(len(self.structure.tails)):
-            vi = np.arange(self.v_index(slot, 0), self.v_index(slot, 0) + NU * L)
-            pv = b.add(vi, vi)
-            yr, yc = [], []
-            for q in range(1, L + 1):
-                y = self.y_index(slot, q)
-                for r, c in _UPPER_4:
-                    yr.append(y + r)
-                    yc.append(y + c)
-            py = b.add(yr, yc)
-            # x_tau - y_q couplings for every (tau, q) some age 1..L can produce
-            pairs = [
-                (tau, q)
-                for q in range(1, L + 1)
-                for tau in range(max(1, H - L + q), H + 1)
-                if tau - q >= H - L and tau - q <= H - 1
-            ]
-            cr, cc = [], []
-            for tau, q in pairs:
-                for d in range(NX):
-                    cr.append(self.x_index(tau) + d)
-                    cc.append(self.y_index(slot, q) + d)
-            pc = b.add(cr, cc)
-            self._p_tail.append((pv, py, pc, pairs))
-        self._P = b.pattern((self.nz, self.nz))
-        self._p_values = np.zeros(b.count)
-        self.c = np.zeros(self.nz)  # written in place by update(); the slack part is constant
-        self.c[self.isl : self.itail] = self.weights.slack_linear
-
-    @staticmethod
-    def _upper(M: FloatArray) -> FloatArray:
-        return np.array([M[r, c] for r, c in _UPPER_4])
 
     def _cost_values(self, data: QpData) -> tuple[FloatArray, tuple[object, ...]]:
         """P values for this step's ages and active neighbours (cached by that signature)."""
@@ -456,15 +136,15 @@ class DrhcQp:
         if signature == self._p_signature:
             return self._p_values, signature
         v = np.zeros_like(self._p_values)
-        v[self._p_u] = np.tile(2.0 * np.diag(w.R), H)
+        v[self.layout.p_u] = np.tile(2.0 * np.diag(w.R), H)
         n_active = sum(active)
-        run = self._upper(2.0 * (w.Q + n_active * w.S))
-        term = self._upper(2.0 * (w.P + n_active * w.S))
-        v[self._p_x] = np.concatenate([np.tile(run, H - 1), term])
-        v[self._p_s] = 2.0 * w.slack_quadratic
+        run = upper_values(2.0 * (w.Q + n_active * w.S))
+        term = upper_values(2.0 * (w.P + n_active * w.S))
+        v[self.layout.p_x] = np.concatenate([np.tile(run, H - 1), term])
+        v[self.layout.p_s] = 2.0 * w.slack_quadratic
         S2 = 2.0 * np.diag(w.S)
         for slot, _f in enumerate(self.structure.tails):
-            pv, py, pc, pairs = self._p_tail[slot]
+            pv, py, pc, pairs = self.layout.p_tail[slot]
             v[pv] = np.tile(2.0 * np.diag(w.R), self.L)
             a = ages[slot] if 1 <= ages[slot] <= self.L else 0
             blocks = []
@@ -476,7 +156,7 @@ class DrhcQp:
                     M += 2.0 * w.P
                 if q <= a:
                     M += 2.0 * w.S
-                blocks.append(self._upper(M))
+                blocks.append(upper_values(M))
             v[py] = np.concatenate(blocks)
             cv = np.zeros((len(pairs), NX))
             for i, (tau, q) in enumerate(pairs):
@@ -486,92 +166,25 @@ class DrhcQp:
         self._p_values = v
         return v, signature
 
-    # ------------------------------------------------------------------ collision rows
-    def _build_collision_pattern(self) -> None:
-        H, N, L = self.H, self.N, self.L
-        b = _Builder()
-        # G's values in this order: n^T on p_tau of every neighbour ((N, H, 2) values), the
-        # +1 on the slack of tau = 2..H of every neighbour ((N, H-1)), then the tails' couplings:
-        # each step writes the first two blocks as whole-stack views
-        for j in range(N):
-            rows = np.repeat(np.arange(j * H, (j + 1) * H), 2)
-            cols = np.array([self.x_index(t) + d for t in range(1, H + 1) for d in range(2)])
-            b.add(rows, cols)
-        for j in range(N):
-            srows = np.arange(j * H + 1, (j + 1) * H)
-            scols = np.array([self.slack_index(j, t) for t in range(2, H + 1)])
-            b.add(srows, scols)
-        self._g_y: dict[int, tuple[slice, IntArray]] = {}
-        for j in range(N):
-            if j in self._tail_slot:
-                slot = self._tail_slot[j]
-                pairs = [
-                    (tau, q)
-                    for tau in range(1, H + 1)
-                    for q in range(max(1, tau - H + 1), min(L, tau - H + L) + 1)
-                ]
-                yr, yc = [], []
-                for tau, q in pairs:
-                    for d in range(2):
-                        yr.append(j * H + tau - 1)
-                        yc.append(self.y_index(slot, q) + d)
-                self._g_y[j] = (b.add(yr, yc), np.array(pairs, dtype=np.int64).reshape(-1, 2))
-        self.n_ineq = N * H
-        self._G = b.pattern((max(self.n_ineq, 1) if N else 0, self.nz))
-        self._g_values = np.zeros(b.count)
-        self._g_p = self._g_values[: N * H * 2].reshape(N, H, 2)  # n^T on p_tau
-        self._g_slack = self._g_values[N * H * 2 : N * (3 * H - 1)].reshape(N, H - 1)
-        self._g_slack[:] = 1.0  # the slack's coefficients, tau >= 2 (0: a hard row)
-        self.h_l = np.full(self.n_ineq, -INF)
-        self.h_u = np.full(self.n_ineq, INF)
-        # the executed-step rows (tau = 1 of every neighbour), checked after each solve: their
-        # entries as (value slot, column, neighbour), in the column order of the CSC product
-        hard_rows = np.arange(N) * H
-        rows, cols = self._G.rows, self._G.cols
-        slots = np.flatnonzero(np.isin(rows, hard_rows))
-        slots = slots[np.lexsort((cols[slots], rows[slots]))]
-        self._hard_slots = slots
-        self._hard_cols = cols[slots]
-        self._hard_which = rows[slots] // H  # which neighbour each entry belongs to
-        self._unit_normal = np.array([1.0, 0.0])  # the normal of an unused row: +x
-        # per tail slot and plan age a (1..L): the y-coupling entries a tail of that age uses
-        self._tail_hits: dict[tuple[int, int], tuple[IntArray, IntArray]] = {}
-
-    # ------------------------------------------------------------------ bounds
-    def _build_bounds(self) -> None:
-        m = self.model
-        self.x_l = np.full(self.nz, -INF)
-        self.x_u = np.full(self.nz, INF)
-        vel = np.array([False, False, True, True])
-        xs = slice(self.ix, self.isl)
-        xl = np.where(np.tile(vel, self.H), -m.v_max, -INF)
-        self.x_l[xs], self.x_u[xs] = xl, -xl
-        self.x_l[self.isl : self.itail] = 0.0
-        for slot in range(len(self.structure.tails)):
-            v0 = self.v_index(slot, 0)
-            self.x_l[v0 : v0 + NU * self.L] = -m.u_max
-            self.x_u[v0 : v0 + NU * self.L] = m.u_max
-            y0 = self.y_index(slot, 1)
-            yl = np.where(np.tile(vel, self.L), -m.v_max, -INF)
-            self.x_l[y0 : y0 + NX * self.L], self.x_u[y0 : y0 + NX * self.L] = yl, -yl
-
     # ------------------------------------------------------------------ per-step views
     def _build_views(self) -> None:
         """Views into the problem's arrays that each step writes, per block (the arrays are
         allocated once and only ever written in place)."""
         H, L = self.H, self.L
-        self._cx = self.c[self.ix : self.isl].reshape(H, NX)  # linear cost of x_1..x_H
+        self._cx = self.c[self.layout.ix : self.layout.isl].reshape(
+            H, NX
+        )  # linear cost of x_1..x_H
         self._cx_run, self._cx_end = self._cx[:-1], self._cx[-1]
         self._b_x0 = self.b_eq[:NX]  # the first dynamics rows: A x_0
-        self._u_lo = self.x_l[self.iu : self.ix]  # the input box, flat
-        self._u_hi = self.x_u[self.iu : self.ix]
+        self._u_lo = self.x_l[self.layout.iu : self.layout.ix]  # the input box, flat
+        self._u_hi = self.x_u[self.layout.iu : self.layout.ix]
         self._u_lower = self._u_lo.reshape(H, NU)
         self._u_upper = self._u_hi.reshape(H, NU)
         self._h_l_rows = self.h_l.reshape(self.N, H)  # the rows' lower bounds, per neighbour
         self._tails: dict[int, _TailViews] = {}
-        for j, (gy, _pairs) in self._g_y.items():
-            slot = self._tail_slot[j]
-            row, y0 = self._tail_rows[slot], self.y_index(slot, 1)
+        for j, (gy, _pairs) in self.layout.g_y.items():
+            slot = self.layout.tail_slot[j]
+            row, y0 = self.layout.tail_rows[slot], self.layout.y_index(slot, 1)
             self._tails[j] = _TailViews(
                 gy=self._g_values[gy].reshape(-1, 2),
                 b=self.b_eq[row : row + NX],
@@ -585,7 +198,7 @@ class DrhcQp:
         key = (j, a)
         hit = self._tail_hits.get(key)
         if hit is None:
-            pairs = self._g_y[j][1]
+            pairs = self.layout.g_y[j][1]
             taus, qs = pairs[:, 0], pairs[:, 1]
             used = np.flatnonzero((taus >= self.H - a + 1) & (qs == taus - self.H + a))
             hit = self._tail_hits[key] = (used, taus[used] - 1)
@@ -625,15 +238,15 @@ class DrhcQp:
             self._write_rows(data)
         p_values, signature = self._cost_values(data)
         g, c, b_eq, h_l = self._g_values, self.c, self.b_eq, self.h_l
-        G = self._G.with_values(g) if self.N else None
+        G = self.layout.G.with_values(g) if self.N else None
         self._check_solver_input(p_values, g)
         t0 = time.perf_counter()
         if not self._is_setup:
-            P = self._P.with_values(p_values)
+            P = self.layout.P.with_values(p_values)
             self.solver.setup(
                 P,
                 c,
-                self.A_eq,
+                self.layout.A_eq,
                 b_eq,
                 G,
                 h_l if self.N else None,
@@ -643,7 +256,7 @@ class DrhcQp:
             )
             self._is_setup = True
         else:
-            P = self._P.with_values(p_values) if signature != self._p_signature else None
+            P = self.layout.P.with_values(p_values) if signature != self._p_signature else None
             self.solver.update(
                 P=P,
                 c=c,
@@ -717,7 +330,7 @@ class DrhcQp:
         if p_values is not self._checked_p:
             finite.append(p_values)
         if not self._is_setup:
-            finite.append(self.A_eq.data)
+            finite.append(self.layout.A_eq.data)
             bounds = np.concatenate((self.h_u, self.x_l, self.x_u))
             if np.isnan(bounds).any():
                 raise ValueError("non-finite value in front of the solver: refusing to call PIQP")
@@ -749,10 +362,10 @@ class DrhcQp:
             z = z.copy()
             z[:: max(1, z.size // 7)] = np.nan
         H = self.H
-        u = z[self.iu : self.ix]
+        u = z[self.layout.iu : self.layout.ix]
         inputs = u.reshape(H, NU).copy()
-        states = np.concatenate((x0[None, :], z[self.ix : self.isl].reshape(H, NX)))
-        slack = z[self.isl : self.itail]
+        states = np.concatenate((x0[None, :], z[self.layout.ix : self.layout.isl].reshape(H, NX)))
+        slack = z[self.layout.isl : self.layout.itail]
         finite = all_finite(z)
         solved = status == piqp.PIQP_SOLVED
         ok = solved and finite
@@ -781,22 +394,23 @@ class DrhcQp:
     def _executed_rows(self, z: FloatArray) -> FloatArray:
         """``G z`` of every neighbour's executed-step row (tau = 1), (N,): its normal on our
         position at step 1, plus the coupling to a tail that starts there (age ``H``)."""
-        if not self._g_y:
-            return np.asarray(self._g_p[:, 0, :] @ z[self.ix : self.ix + 2])
-        products = self._g_values[self._hard_slots] * z[self._hard_cols]
+        if not self.layout.g_y:
+            return np.asarray(self._g_p[:, 0, :] @ z[self.layout.ix : self.layout.ix + 2])
+        products = self._g_values[self.layout.hard_slots] * z[self.layout.hard_cols]
         return np.asarray(
-            np.bincount(self._hard_which, weights=products, minlength=self.N), dtype=np.float64
+            np.bincount(self.layout.hard_which, weights=products, minlength=self.N),
+            dtype=np.float64,
         )
 
     def problem(self) -> QpProblem:
         """The problem as last updated, as typed copies (``P`` full symmetric)."""
-        P = self._P.with_values(self._p_values).copy()
+        P = self.layout.P.with_values(self._p_values).copy()
         return QpProblem(
             P=sp.csc_matrix(P + sp.triu(P, k=1).T),
             c=self.c.copy(),
-            A=self.A_eq.copy(),
+            A=self.layout.A_eq.copy(),
             b=self.b_eq.copy(),
-            G=self._G.with_values(self._g_values).copy() if self.N else None,
+            G=self.layout.G.with_values(self._g_values).copy() if self.N else None,
             h_l=self.h_l.copy(),
             h_u=self.h_u.copy(),
             x_l=self.x_l.copy(),

@@ -31,7 +31,8 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.controller import Controller, Decision, Situation
-from agents.qp import DrhcQp, FaultKind, QpResult, QpStructure
+from agents.qp import DrhcQp
+from agents.qp_data import FaultKind, QpResult, QpStructure
 from agents.qp_problem import QpProblem
 from agents.vehicle import StepOutput, VehicleNode
 from orchestrator.scenario import Algorithm, Scenario, load_scenario
@@ -112,10 +113,10 @@ class _Context:
 def state_indices(qp: DrhcQp) -> IntArray:
     """Indices of the state variables of ``qp``'s decision vector (``x_1..x_H`` and every tail
     ``y_1..y_L``), in the order of ``qp``'s equality rows."""
-    parts = [np.arange(qp.x_index(1), qp.x_index(qp.H) + 4)]
+    parts = [np.arange(qp.layout.x_index(1), qp.layout.x_index(qp.H) + 4)]
     for slot in range(len(qp.structure.tails)):
-        first = qp.y_index(slot, 1)
-        parts.append(np.arange(first, qp.y_index(slot, qp.L) + 4))
+        first = qp.layout.y_index(slot, 1)
+        parts.append(np.arange(first, qp.layout.y_index(slot, qp.L) + 4))
     return np.concatenate(parts).astype(np.int64)
 
 

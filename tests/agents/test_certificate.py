@@ -45,8 +45,8 @@ def candidate_violations(qp: DrhcQp, states: FloatArray, inputs: FloatArray) -> 
     and how many rows are hard."""
     problem = qp.problem()
     z = np.zeros(problem.n)
-    z[qp.iu : qp.ix] = inputs.ravel()
-    z[qp.ix : qp.isl] = states[1:].ravel()
+    z[qp.layout.iu : qp.layout.ix] = inputs.ravel()
+    z[qp.layout.ix : qp.layout.isl] = states[1:].ravel()
     G = sp.csr_matrix(problem.G)
     h_l = problem.h_l
     H = qp.H
@@ -54,22 +54,22 @@ def candidate_violations(qp: DrhcQp, states: FloatArray, inputs: FloatArray) -> 
     hard = np.ones((qp.N, H), dtype=bool)
     for j in range(qp.N):
         for h in range(1, H):
-            col = qp.slack_index(j, h + 1)
+            col = qp.layout.slack_index(j, h + 1)
             coefficient = G[j * H + h, col]
             if coefficient != 0.0:
                 hard[j, h] = False
     A, b = sp.csr_matrix(problem.A), problem.b
     for slot in range(len(qp.structure.tails)):
         # a faulty neighbour's tail with zero inputs: its dynamics alone (the rows are soft)
-        row = qp._tail_rows[slot]
+        row = qp.layout.tail_rows[slot]
         y = b[row : row + 4].copy()
         for q in range(1, qp.L + 1):
-            z[qp.y_index(slot, q) : qp.y_index(slot, q) + 4] = y
+            z[qp.layout.y_index(slot, q) : qp.layout.y_index(slot, q) + 4] = y
             y = qp.model.A @ y
     rows = (G @ z - h_l).reshape(qp.N, H)
     for j in range(qp.N):
         for h in range(1, H):
-            col = qp.slack_index(j, h + 1)
+            col = qp.layout.slack_index(j, h + 1)
             if not hard[j, h]:
                 z[col] = max(0.0, -rows[j, h] / G[j * H + h, col])
     x_l, x_u = problem.x_l, problem.x_u

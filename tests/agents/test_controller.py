@@ -186,7 +186,8 @@ def test_non_finite_plans_never_leave_the_controller(mission: Mission) -> None:
 
 
 def test_the_qp_refuses_non_finite_data(mission: Mission) -> None:
-    from agents.qp import DrhcQp, Neighbours, QpData, QpStructure
+    from agents.qp import DrhcQp
+    from agents.qp_data import Neighbours, QpData, QpStructure
 
     qp = DrhcQp(mission.model, mission.controller.weights, QpStructure(5, 0))
     x0 = np.array([0.0, np.nan, 0, 0])
@@ -372,7 +373,7 @@ def test_rows_the_previous_plan_keeps_are_hard_and_stay_kept(mission: Mission) -
                 hard = np.flatnonzero(qp._g_slack[j] == 0.0) + 2  # taus
                 seen_hard += hard.size
                 for tau in hard:
-                    p = z[qp.x_index(tau) : qp.x_index(tau) + 2]
+                    p = z[qp.layout.x_index(tau) : qp.layout.x_index(tau) + 2]
                     g = qp._g_p[j, tau - 1]
                     assert g @ p >= qp.h_l[j * H + tau - 1] - 1e-6, (k, j, tau)
         x = mission.model.step(x, d.applied)

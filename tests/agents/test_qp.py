@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.dynamics import discretize, terminal_weight
-from agents.qp import DrhcQp, Neighbours, NeighbourTerm, QpData, QpStructure, QpWeights
+from agents.qp import DrhcQp
+from agents.qp_data import Neighbours, NeighbourTerm, QpData, QpStructure, QpWeights
 from bench.qp_reference import solve_reference
 
 MODEL = discretize(0.5, 0.1, 3.0, 6.0)
@@ -183,20 +184,29 @@ def _documented_cost(qp: DrhcQp, data: QpData, z: np.ndarray) -> float:
     """The objective of the module docstring, evaluated at the decision vector ``z`` straight
     from the problem's definition (not from the assembled P and c)."""
     H, L, w = qp.H, qp.L, qp.weights
-    u = np.array([z[qp.u_index(t) : qp.u_index(t) + 2] for t in range(H)])
-    x = np.array([z[qp.x_index(t) : qp.x_index(t) + 4] for t in range(1, H + 1)])
+    u = np.array([z[qp.layout.u_index(t) : qp.layout.u_index(t) + 2] for t in range(H)])
+    x = np.array([z[qp.layout.x_index(t) : qp.layout.x_index(t) + 4] for t in range(1, H + 1)])
     e = x - data.target
     cost = sum(e[t] @ w.Q @ e[t] for t in range(H - 1)) + e[-1] @ w.P @ e[-1]
     cost += sum(ut @ w.R @ ut for ut in u)
     for j, nb in enumerate(data.neighbours):
         slot = qp.structure.tails.index(j) if j in qp.structure.tails else None
         if slot is not None:
-            v = np.array([z[qp.v_index(slot, q) : qp.v_index(slot, q) + 2] for q in range(L)])
+            v = np.array(
+                [z[qp.layout.v_index(slot, q) : qp.layout.v_index(slot, q) + 2] for q in range(L)]
+            )
             cost += sum(vq @ w.R @ vq for vq in v)  # the tail inputs always carry R
         if not nb.active:
             continue
         a = nb.tail_age if slot is not None and 1 <= nb.tail_age <= L else 0
-        y = [z[qp.y_index(slot, q) : qp.y_index(slot, q) + 4] for q in range(1, L + 1)] if a else []
+        y = (
+            [
+                z[qp.layout.y_index(slot, q) : qp.layout.y_index(slot, q) + 4]
+                for q in range(1, L + 1)
+            ]
+            if a
+            else []
+        )
         for tau in range(1, H + 1):
             # on the tail: the neighbour is its predicted tail state y_q, q = tau - H + a
             xj = y[tau - H + a - 1] if a and tau >= H - a + 1 else nb.predicted[tau - 1]
@@ -206,7 +216,7 @@ def _documented_cost(qp: DrhcQp, data: QpData, z: np.ndarray) -> float:
             assert nb.tail_target is not None
             ey = [y[q] - nb.tail_target[q] for q in range(a)]
             cost += sum(ey[q] @ w.Q @ ey[q] for q in range(a - 1)) + ey[-1] @ w.P @ ey[-1]
-    s = z[qp.isl : qp.itail]
+    s = z[qp.layout.isl : qp.layout.itail]
     return float(cost + w.slack_linear * s.sum() + w.slack_quadratic * (s @ s))
 
 
@@ -219,14 +229,16 @@ def _documented_rows(qp: DrhcQp, data: QpData, z: np.ndarray) -> np.ndarray:
         slot = qp.structure.tails.index(j) if j in qp.structure.tails else None
         a = nb.tail_age if slot is not None and nb.active and 1 <= nb.tail_age <= L else 0
         for tau in range(1, H + 1):
-            p = z[qp.x_index(tau) : qp.x_index(tau) + 2]
+            p = z[qp.layout.x_index(tau) : qp.layout.x_index(tau) + 2]
             soft = tau >= 2 and (nb.hard is None or not nb.active or not nb.hard[tau - 1])
-            s = z[qp.slack_index(j, tau)] if soft else 0.0
+            s = z[qp.layout.slack_index(j, tau)] if soft else 0.0
             if not nb.active:
                 out.append(p[0] + s - (data.x0[0] - 1e3))
                 continue
             if a and tau >= H - a + 1:
-                pj = z[qp.y_index(slot, tau - H + a) : qp.y_index(slot, tau - H + a) + 2]
+                pj = z[
+                    qp.layout.y_index(slot, tau - H + a) : qp.layout.y_index(slot, tau - H + a) + 2
+                ]
             else:
                 pj = nb.predicted[tau - 1, :2]
             n = nb.normals[tau - 1]
@@ -253,7 +265,7 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
         qp.update(data)
         m = qp.problem()
         P, c, A, b, G = m.P, m.c, m.A, m.b, m.G
-        z1, z2 = rng.normal(size=qp.nz), rng.normal(size=qp.nz)
+        z1, z2 = rng.normal(size=qp.layout.nz), rng.normal(size=qp.layout.nz)
         f1, f2 = (float(0.5 * z @ (P @ z) + c @ z) for z in (z1, z2))
         want = _documented_cost(qp, data, z1) - _documented_cost(qp, data, z2)
         assert f1 - f2 == pytest.approx(want, rel=1e-9, abs=1e-6)
@@ -264,8 +276,8 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
         # dynamics: x_1 - B u_0 = A x_0, tails y_1 - B v_0 = A y_0 (zero when the tail is unused)
         H = structure.horizon
         res = A @ z1 - b
-        x1 = z1[qp.x_index(1) : qp.x_index(1) + 4]
-        u0 = z1[qp.u_index(0) : qp.u_index(0) + 2]
+        x1 = z1[qp.layout.x_index(1) : qp.layout.x_index(1) + 4]
+        u0 = z1[qp.layout.u_index(0) : qp.layout.u_index(0) + 2]
         np.testing.assert_allclose(res[:4], x1 - MODEL.B @ u0 - MODEL.A @ data.x0, atol=1e-9)
         for slot, f_ in enumerate(structure.tails):
             nb = data.neighbours[f_]
@@ -273,11 +285,11 @@ def test_assembly_matches_the_documented_problem(seed: int, which: int) -> None:
                 continue  # an unused tail keeps its last dynamics offset: no cost, no coupling
             a = nb.tail_age if 1 <= nb.tail_age <= structure.tail_length else 0
             row = 4 * H + slot * 4 * structure.tail_length
-            y1 = z1[qp.y_index(slot, 1) : qp.y_index(slot, 1) + 4]
-            v0 = z1[qp.v_index(slot, 0) : qp.v_index(slot, 0) + 2]
+            y1 = z1[qp.layout.y_index(slot, 1) : qp.layout.y_index(slot, 1) + 4]
+            v0 = z1[qp.layout.v_index(slot, 0) : qp.layout.v_index(slot, 0) + 2]
             start = MODEL.A @ nb.tail_start if a else np.zeros(4)  # type: ignore[operator]
             np.testing.assert_allclose(res[row : row + 4], y1 - MODEL.B @ v0 - start, atol=1e-9)
-        lo = m.x_l[qp.iu : qp.ix]
+        lo = m.x_l[qp.layout.iu : qp.layout.ix]
         np.testing.assert_array_equal(lo, data.u_lower.ravel())
 
 
@@ -313,12 +325,12 @@ def test_a_read_only_box_seen_before_is_not_rewritten_and_a_new_one_is() -> None
     qp.update(shared)
     first = qp.solve(data.x0)
     qp.update(random_data(rng, structure, mu_box=True))  # a tight, writable box
-    tight = qp.problem().x_l[qp.iu : qp.ix]
+    tight = qp.problem().x_l[qp.layout.iu : qp.layout.ix]
     assert (tight > -3.0).any()
     qp.update(shared)  # the read-only pair again, but not the last one seen: written
-    np.testing.assert_array_equal(qp.problem().x_l[qp.iu : qp.ix], full[0].ravel())
+    np.testing.assert_array_equal(qp.problem().x_l[qp.layout.iu : qp.layout.ix], full[0].ravel())
     qp.update(shared)  # seen last: left in place
-    np.testing.assert_array_equal(qp.problem().x_u[qp.iu : qp.ix], full[1].ravel())
+    np.testing.assert_array_equal(qp.problem().x_u[qp.layout.iu : qp.layout.ix], full[1].ravel())
     again = qp.solve(data.x0)
     np.testing.assert_allclose(again.inputs, first.inputs, atol=1e-6)
 

@@ -20,7 +20,8 @@ import pytest
 
 import agents.qp as qp_mod
 from agents.mission import mission_for
-from agents.qp import QpData, _require_finite
+from agents.qp import _require_finite
+from agents.qp_data import QpData
 from agents.vehicle import VehicleNode
 from bus.codec import RejectReason, encode
 from bus.messages import Channel, PlanMsg, TelemetryMsg, VehicleMode

@@ -25,7 +25,8 @@ import orchestrator.sim as sim_module
 from agents.controller import Controller, Problem
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
-from agents.qp import DrhcQp, FaultKind, Neighbours, QpData, QpStructure, SolverFault
+from agents.qp import DrhcQp
+from agents.qp_data import FaultKind, Neighbours, QpData, QpStructure, SolverFault
 from agents.vehicle import StepOutput
 from bus.codec import decode, encode
 from bus.messages import PlanMsg, VehicleMode

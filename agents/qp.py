@@ -1,42 +1,8 @@
-"""The one QP builder for Problems 1 and 3 of the paper, solved by PIQP.
+"""The one QP builder for Problems 1 and 3 of the paper (eqs. 5, 11, 19), solved by PIQP.
 
-Decision vector ``z`` (all blocks stacked in this order)::
-
-    u_0 .. u_{H-1}          own inputs, m/s^2                     (2H)
-    x_1 .. x_H              own predicted states                   (4H)
-    s_{j,2} .. s_{j,H}      collision slack per neighbour, m       (N (H-1))
-    per tail neighbour f:   v_0 .. v_{L-1}, y_1 .. y_L             (6L each)
-
-``y`` is the predicted tail of a faulty neighbour beyond the end of its stale plan, with that
-neighbour's own cost, dynamics and input bounds (paper eqs. 11 and 19c-19e). For a plan of age
-``a`` (``1 <= a <= L``) tail state ``y_q`` sits at our step ``tau = H - a + q`` (``q = 1..a``);
-states ``y_q`` with ``q > a`` lie beyond our horizon and carry no state cost.
-
-Objective (eq. 5 / 11, steps of the horizon, the measured state ``x_0`` is data)::
-
-    sum_{tau<H} |x_tau - xt_tau|_Q^2 + |x_H - xt_H|_P^2 + sum |u_tau|_R^2
-  + sum_j sum_tau |x_tau - xj_tau - r_j|_S^2           xj: aligned stale plan, or the tail y
-  + sum_f (sum_{q<a} |y_q - yt_q|_Q^2 + |y_a - yt_a|_P^2 + sum |v_q|_R^2)
-  + sum slack_linear * s + slack_quadratic * s^2
-
-Constraints: exact ZOH dynamics (equalities), the input box (tightened to the rate bound 19f by
-the caller in Problem 3), the velocity box, and per neighbour and step the linearized collision
-avoidance ``n^T (p_tau - pj_tau) >= d_min + margin_tau``, hard at ``tau = 1`` (the executed step)
-and softened by slack on later steps so the QP stays feasible. The caller may make later rows
-hard too (:attr:`Neighbours.hard`: the slack's coefficient in that row is set to zero, the
-pattern is unchanged); the controller does so for the rows its previous plan already satisfies,
-which keeps the problem feasible by construction (see ``agents/controller.py``).
-
-The sparsity pattern is fixed per :class:`QpStructure`: ``setup()`` runs once, every later step
-only updates values (``update()``); rows or couplings not used at a step keep their place with
-infinite bounds or zero values. Problem 1 is the structure without tails (and the caller leaves
-the input box untightened).
-
-Two guards surround the solver: no non-finite value ever reaches it (:func:`_require_finite` on
-the step's data, and a check of the assembled vectors and matrices in front of every
-``setup``/``update``, both raising ``ValueError``), and a result is only ``ok`` when PIQP says
-solved, every value is finite and the hard rows hold. :class:`SolverFault` injects failures for
-tests (a failure status, the iteration limit, NaN in the solution, an overrun).
+:class:`DrhcQp` writes one step's values into a problem of fixed structure
+(:mod:`agents.qp_layout`), solves it and accepts a result only when it is solved, finite and
+keeps its hard rows. The formulation, objective and constraints: ``docs/qp.md``.
 """
 
 from __future__ import annotations

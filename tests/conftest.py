@@ -10,6 +10,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from tests.figures import markdown_tables
 from tests.integration.procs import ProcessTracker
 
 
@@ -32,3 +33,12 @@ def tracker() -> Iterator[ProcessTracker]:
 def module_tracker() -> Iterator[ProcessTracker]:
     with _tracking() as t:
         yield t
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The figure tables the tests recorded (:mod:`tests.figures`)."""
+    lines = markdown_tables()
+    if lines:
+        terminalreporter.section("measured figures")
+        for line in lines:
+            terminalreporter.write_line(line)

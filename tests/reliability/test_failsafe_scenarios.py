@@ -23,9 +23,18 @@ from bus.messages import Channel, FaultAction, TelemetryMsg, VehicleMode
 from orchestrator.metrics import distance_stats
 from orchestrator.scenario import FaultEvent, Scenario, load_scenario, parse_scenario
 from orchestrator.sim import RunRecord, run_sim
+from tests import figures
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-FIGURES: dict[str, list[str]] = {}
+FIGURE_TABLE = "both channels of one vehicle fail (sim, Algorithm 2)"
+FIGURE_HEAD = (
+    "run",
+    "min distance m",
+    "steps < d_min",
+    "fallbacks",
+    "braking steps (survivors)",
+    "max survivor travel while latched m",
+)
 
 
 def both_channels_fail(
@@ -104,13 +113,8 @@ def check_silent_run(
         path = np.array([r.state[:2] for r, _ in by[v][first : last + 1]])
         disp = max(disp, float(np.max(np.linalg.norm(path - path[0], axis=1))))
     braking = sum(1 for v in survivors for r, _ in by[v] if r.qp_status.startswith("braking"))
-    FIGURES[name] = [
-        f"{stats.min_distance:.3f}",
-        str(stats.steps_below_d_min),
-        str(sum(fallback.values())),
-        str(braking),
-        f"{disp:.2f}",
-    ]
+    row = [f"{stats.min_distance:.3f}", str(stats.steps_below_d_min), str(sum(fallback.values()))]
+    figures.record(FIGURE_TABLE, FIGURE_HEAD, [name, *row, str(braking), f"{disp:.2f}"])
     return by
 
 
@@ -154,21 +158,3 @@ def test_the_latch_is_released_after_the_hysteresis_and_the_fleet_flies_again() 
     slots = np.array([sc.slot(v, sc.timing.duration) for v in record.ids])
     error = (final - final.mean(axis=0)) - (slots - slots.mean(axis=0))
     assert float(np.max(np.linalg.norm(error, axis=1))) < 0.1
-
-
-def test_print_failsafe_figures() -> None:
-    if not FIGURES:
-        pytest.skip("run with the tests above")
-    head = [
-        "run",
-        "min distance m",
-        "steps < d_min",
-        "fallbacks",
-        "braking steps (survivors)",
-        "max survivor travel while latched m",
-    ]
-    print("\nboth channels of one vehicle fail (sim, Algorithm 2)")
-    print("| " + " | ".join(head) + " |")
-    print("|" + "---|" * len(head))
-    for name, r in FIGURES.items():
-        print(f"| {name} | " + " | ".join(r) + " |")

@@ -35,6 +35,7 @@ from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.metrics import distance_stats
 from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
+from tests import figures
 from tests.controller_support import hover_plan, situation
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
@@ -46,7 +47,16 @@ STATUS = {
     FaultKind.NAN: "non_finite_solution",
     FaultKind.OVERRUN: "overrun",
 }
-FIGURES: list[list[str]] = []
+FIGURE_TABLE = "solver faults on vehicle 1 of paper_triangle from k = 25 (sim)"
+FIGURE_HEAD = (
+    "fault",
+    "steps",
+    "fallback",
+    "failsafe",
+    "min distance m",
+    "max deviation of vehicle 1 m",
+    "first step after",
+)
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +148,9 @@ def test_injected_solver_fault_follows_the_shifted_plan_then_the_failsafe(
     base = distance_stats(baseline.ids, baseline.positions, paper.safety.d_min)
     i = record.ids.index(VICTIM)
     dev = float(np.max(np.linalg.norm(record.positions[:, i] - baseline.positions[:, i], axis=1)))
-    FIGURES.append(
+    figures.record(
+        FIGURE_TABLE,
+        FIGURE_HEAD,
         [
             kind.value,
             str(count),
@@ -147,28 +159,8 @@ def test_injected_solver_fault_follows_the_shifted_plan_then_the_failsafe(
             f"{stats.min_distance:.3f} (no solver fault: {base.min_distance:.3f})",
             f"{dev:.3f}",
             f"k={FIRST + count} {after.decision.problem.value}",
-        ]
+        ],
     )
-
-
-def test_print_solver_fault_figures() -> None:
-    """The table of the runs above (in the order pytest ran them)."""
-    if not FIGURES:
-        pytest.skip("run with the parametrized tests")
-    head = [
-        "fault",
-        "steps",
-        "fallback",
-        "failsafe",
-        "min distance m",
-        "max deviation of vehicle 1 m",
-        "first step after",
-    ]
-    print("\nsolver faults on vehicle 1 of paper_triangle from k = 25 (sim)")
-    print("| " + " | ".join(head) + " |")
-    print("|" + "---|" * len(head))
-    for r in FIGURES:
-        print("| " + " | ".join(r) + " |")
 
 
 def test_the_degraded_state_is_on_the_dashboard(paper: Scenario) -> None:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from agents.algorithm import Algorithm
 from agents.runtime import MAX_STAGGER, VehicleOptions, run_vehicle
+from bus.credentials import Credentials
+from bus.zenoh_config import validate_endpoint
 from orchestrator.scenario import ScenarioError
 
 
@@ -47,7 +49,13 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         help="spread the fleet's control computations over this fraction of the step (0-0.8)",
     )
     p.add_argument(
-        "--credentials", type=Path, metavar="FILE", help="Zenoh user/password file (--secure)"
+        "--credentials",
+        type=Path,
+        metavar="FILE",
+        help="this vehicle's credentials (vehicle-<id>.json of the fleet's credentials folder)",
+    )
+    p.add_argument(
+        "--tls-ca", type=Path, metavar="FILE", help="CA certificate of a tls/<host>:<port> router"
     )
     # tests of the shutdown escalation only: ignore SIGTERM and the stop command
     p.add_argument("--ignore-sigterm", action="store_true", help=argparse.SUPPRESS)
@@ -58,6 +66,15 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         p.error(f"--epoch must be a finite time >= 0 (got {a.epoch})")
     if not 0.0 <= a.stagger <= MAX_STAGGER:
         p.error(f"--stagger must be in [0, {MAX_STAGGER}] (got {a.stagger})")
+    try:
+        for ep in a.connect:
+            validate_endpoint(ep, allow_remote=a.allow_remote)
+        if a.credentials is not None:
+            Credentials.read(a.credentials)
+    except ValueError as exc:
+        p.error(str(exc))
+    if a.tls_ca is not None and not a.tls_ca.is_file():
+        p.error(f"--tls-ca {a.tls_ca}: no such file")
     return VehicleOptions(
         scenario=a.scenario,
         vehicle=a.vehicle,
@@ -72,6 +89,7 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         start_timeout=a.start_timeout,
         ignore_sigterm=a.ignore_sigterm,
         credentials=a.credentials,
+        tls_ca=a.tls_ca,
         stagger=a.stagger,
         run_id=a.run_id,
         epoch=a.epoch,

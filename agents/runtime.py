@@ -58,15 +58,17 @@ from agents.profiling import from_env
 from agents.vehicle import VehicleNode
 from bus.channel import DualChannel
 from bus.codec import DecodeError, decode, encode
+from bus.credentials import Credentials
 from bus.keys import KeyBuilder
 from bus.messages import FaultCmd, HangCmd, StartMsg, StopMsg, TelemetryMsg
-from bus.zenoh_config import Credentials
-from bus.zenoh_transport import ZenohLivelinessToken, ZenohTransport
+from bus.zenoh_config import TlsFiles
+from bus.zenoh_transport import ZenohError, ZenohLivelinessToken, ZenohTransport
 from orchestrator.scenario import Scenario, load_scenario
 
 FloatArray = npt.NDArray[np.float64]
 
 EXIT_NO_START = 4  # no start command arrived in time
+EXIT_NO_ROUTER = 5  # no router accepted the session (unreachable, or credentials refused)
 
 _WAIT_SLICE = 0.1  # s of wall time between two checks of the stop flag while waiting
 
@@ -85,7 +87,8 @@ class VehicleOptions:
     initial_step: int | None = None  # the step at which initial_state held (coasts from there)
     start_timeout: float = 60.0  # s of wall time to wait for the start command
     ignore_sigterm: bool = False  # tests of the shutdown escalation: ignore SIGTERM and stop
-    credentials: Path | None = None  # Zenoh user/password file (fleet live --secure)
+    credentials: Path | None = None  # Zenoh user/password file (a secure fleet, the default)
+    tls_ca: Path | None = None  # CA certificate of a tls/ router
     stagger: float = 0.0  # fraction of the step over which the fleet spreads its computations
     run_id: str = ""  # the orchestrator's run: control of any other run id is ignored
     epoch: float | None = None  # restart: the run's start epoch (wall s), no start awaited
@@ -180,12 +183,23 @@ def _fly(opts: VehicleOptions, stop: _Stop) -> int:
     control: queue.SimpleQueue[bytes] = queue.SimpleQueue()
     gate = ControlGate(opts.run_id, scenario.timing.dt / speed)
     token: ZenohLivelinessToken | None = None
-    transport = ZenohTransport.client(
-        opts.connect,
-        allow_remote=opts.allow_remote,
-        blocking_keys=(keys.telemetry_all(),),
-        auth=Credentials.read(opts.credentials) if opts.credentials is not None else None,
-    )
+    try:
+        transport = ZenohTransport.client(
+            opts.connect,
+            allow_remote=opts.allow_remote,
+            blocking_keys=(keys.telemetry_all(),),
+            auth=Credentials.read(opts.credentials) if opts.credentials is not None else None,
+            tls=TlsFiles(ca=opts.tls_ca) if opts.tls_ca is not None else None,
+        )
+    except ZenohError as exc:
+        why = " ".join(str(exc).split(" at ")[0].split())
+        who = "with" if opts.credentials is not None else "without"
+        stop.set(
+            f"no router at {', '.join(opts.connect)} accepted this session ({who} credentials):"
+            f" {why}",
+            EXIT_NO_ROUTER,
+        )
+        return EXIT_NO_ROUTER
     try:
         fast, slow = channel_params(scenario)
         rng = np.random.default_rng([scenario.seed, opts.vehicle, secrets.randbits(32)])

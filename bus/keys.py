@@ -171,6 +171,10 @@ class KeyBuilder:
         """``fleet/<ns>/ctl/**``: every control key (start, stop and all fault keys)."""
         return f"{self._prefix}/ctl/**"
 
+    def everything(self) -> str:
+        """``fleet/<ns>/**``: every key of the namespace."""
+        return f"{self._prefix}/**"
+
 
 def _chunks(text: str) -> list[str] | None:
     if not isinstance(text, str) or text == "":

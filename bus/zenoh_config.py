@@ -18,21 +18,26 @@ pure, so tests can assert on exactly what was inserted; :func:`effective_setting
 security-relevant settings back from a built config.
 
 Endpoints are validated: by default only ``tcp/127.0.0.1:<port>`` and ``tcp/localhost:<port>``
-(normalised to ``127.0.0.1``, so nothing ever binds to ``::1`` or a wildcard address) are
-accepted. ``allow_remote=True`` permits other hosts (``tcp``/``tls``/``quic``, including a
-wildcard listen address) for a multi-machine fleet; multicast addresses are always rejected and
-multicast scouting stays off regardless. Shared memory is disabled (separate processes exchange
-small plans; SHM adds a pool per process and a ``/dev/shm`` footprint for no gain here).
+(normalised to ``127.0.0.1``, so nothing ever binds to ``::1`` or a wildcard address), and the
+same with ``tls/``, are accepted. ``allow_remote=True`` permits other hosts (``tcp``/``tls``/
+``quic``, including a wildcard listen address) for a multi-machine fleet; multicast addresses
+are always rejected and multicast scouting stays off regardless. Shared memory is disabled
+(separate processes exchange small plans; SHM adds a pool per process and a ``/dev/shm``
+footprint for no gain here).
 
-Security (optional, ``fleet live --secure``): Zenoh user/password authentication
-(``transport/auth/usrpwd``) and an access-control list (``access_control``), both part of the
-installed zenoh 1.x build. The router gets a dictionary file (``user:password`` lines) and the
-ACL; every client gets its own credentials. A session without credentials, or with a wrong
-password, is refused during the transport handshake (``zenoh.open`` times out), so it cannot
-even connect; the ACL (default deny) then limits each authenticated vehicle to what it needs:
-publishing only on its own plan and telemetry keys, subscribing only to its neighbours' plan
-keys and the control keys, announcing only its own liveliness token.
-:func:`fleet_access_control` builds the ACL, :func:`write_fleet_secrets` the files.
+Security (the default of ``fleet live``; :mod:`bus.credentials` holds the credentials and the
+access-control list): Zenoh user/password authentication (``transport/auth/usrpwd``) and an
+access-control list (``access_control``), both part of the installed zenoh 1.x build. The
+router gets a dictionary file (``user:password`` lines) and the ACL; every client gets its own
+credentials. A session without credentials, or with a wrong password, is refused during the
+transport handshake (``zenoh.open`` times out), so it cannot even connect.
+
+TLS (:class:`TlsFiles`, ``tls/<host>:<port>`` endpoints; the installed build has Zenoh's TLS
+link): a router listening on ``tls/`` presents a certificate (``listen_certificate``,
+``listen_private_key``); a client connecting to ``tls/`` verifies it against the given CA
+(``root_ca_certificate``) and the endpoint's host name or address
+(``verify_name_on_connect``), never against the system's roots. Clients are authenticated by
+user/password inside the encrypted link; mutual TLS is not configured.
 """
 
 from __future__ import annotations
@@ -42,7 +47,6 @@ import json
 import os
 import random
 import re
-import secrets
 import socket
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -51,25 +55,22 @@ from typing import Any
 
 import zenoh
 
+from bus.credentials import Credentials
+
 __all__ = [
-    "ACL_MESSAGES",
     "DEFAULT_CONNECT_TIMEOUT",
     "MAX_MESSAGE_SIZE",
-    "ORCHESTRATOR_USER",
     "PORT_RANGE",
-    "Credentials",
-    "FleetSecrets",
+    "TlsFiles",
     "client_config",
     "config_dict",
     "effective_settings",
-    "fleet_access_control",
     "free_port",
     "loopback_endpoint",
     "router_config",
     "security_settings",
+    "tcp_answers",
     "validate_endpoint",
-    "vehicle_user",
-    "write_fleet_secrets",
 ]
 
 PORT_RANGE = (20000, 32000)
@@ -84,7 +85,7 @@ DEFAULT_CONNECT_TIMEOUT = 10.0
 """Seconds a client keeps retrying to reach the router before ``zenoh.open`` fails."""
 
 _LOOPBACK_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1"}
-_LOOPBACK_RE = re.compile(r"tcp/(127\.0\.0\.1|localhost):([0-9]{1,5})")
+_LOOPBACK_RE = re.compile(r"(tcp|tls)/(127\.0\.0\.1|localhost):([0-9]{1,5})")
 _REMOTE_RE = re.compile(r"(tcp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})")
 
 _MODES = ("router", "client")
@@ -111,6 +112,39 @@ _BASE_SETTINGS: dict[str, Any] = {
 }
 
 
+@dataclass(frozen=True, slots=True)
+class TlsFiles:
+    """PEM files of the TLS link (see the module docstring). ``ca``: the certificate authority
+    a client verifies the router's certificate against; ``cert`` / ``key``: the certificate and
+    private key a router listening on ``tls/`` presents."""
+
+    ca: Path | None = None
+    cert: Path | None = None
+    key: Path | None = None
+
+    def settings(self, mode: str, listen: Sequence[str], connect: Sequence[str]) -> dict[str, Any]:
+        """The ``transport/link/tls`` settings for a session of ``mode`` with these (canonical)
+        endpoints; ValueError for files missing for a ``tls/`` endpoint, or given without one."""
+        tls_listen = any(e.startswith("tls/") for e in listen)
+        tls_connect = any(e.startswith("tls/") for e in connect)
+        if not (tls_listen or tls_connect):
+            raise ValueError("TLS files given, but no endpoint is tls/<host>:<port>")
+        out: dict[str, Any] = {}
+        if tls_listen:
+            if self.cert is None or self.key is None:
+                raise ValueError("a router listening on tls/ needs a certificate and its key")
+            out["transport/link/tls/listen_certificate"] = os.fspath(self.cert)
+            out["transport/link/tls/listen_private_key"] = os.fspath(self.key)
+        elif mode == "client" and (self.cert is not None or self.key is not None):
+            raise ValueError("a client presents no certificate (only routers listen on tls/)")
+        if tls_connect:
+            if self.ca is None:
+                raise ValueError("connecting to tls/ needs the CA certificate to verify against")
+            out["transport/link/tls/root_ca_certificate"] = os.fspath(self.ca)
+            out["transport/link/tls/verify_name_on_connect"] = True
+        return out
+
+
 def _check_port(endpoint: str, text: str) -> int:
     port = int(text)
     if not 1 <= port <= 65535:
@@ -121,8 +155,8 @@ def _check_port(endpoint: str, text: str) -> int:
 def validate_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
     """Return ``endpoint`` in canonical form, or raise ValueError.
 
-    Without ``allow_remote`` only ``tcp/127.0.0.1:<port>`` and ``tcp/localhost:<port>`` are
-    accepted, and ``localhost`` is rewritten to ``127.0.0.1``. With ``allow_remote``,
+    Without ``allow_remote`` only ``tcp/127.0.0.1:<port>`` and ``tcp/localhost:<port>`` (or the
+    same with ``tls/``) are accepted, and ``localhost`` is rewritten to ``127.0.0.1``. With ``allow_remote``,
     ``<tcp|tls|quic>/<host>:<port>`` with any host name, IPv4 or ``[IPv6]`` address is accepted,
     except multicast addresses. Endpoint metadata (``?...``/``#...``) is never accepted.
     """
@@ -130,12 +164,12 @@ def validate_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
         raise ValueError(f"endpoint must be a string, got {endpoint!r}")
     m = _LOOPBACK_RE.fullmatch(endpoint)
     if m is not None:
-        port = _check_port(endpoint, m.group(2))
-        return f"tcp/{_LOOPBACK_HOSTS[m.group(1)]}:{port}"
+        port = _check_port(endpoint, m.group(3))
+        return f"{m.group(1)}/{_LOOPBACK_HOSTS[m.group(2)]}:{port}"
     if not allow_remote:
         raise ValueError(
-            f"endpoint {endpoint!r} is not tcp/127.0.0.1:<port> (pass allow_remote=True for a "
-            "multi-machine fleet)"
+            f"endpoint {endpoint!r} is not tcp/127.0.0.1:<port> or tls/127.0.0.1:<port> (pass "
+            "allow_remote=True for a multi-machine fleet)"
         )
     m = _REMOTE_RE.fullmatch(endpoint)
     if m is None:
@@ -167,6 +201,7 @@ def config_dict(
     auth: Credentials | None = None,
     dictionary_file: str | os.PathLike[str] | None = None,
     access_control: Mapping[str, Any] | None = None,
+    tls: TlsFiles | None = None,
 ) -> dict[str, Any]:
     """The settings (``insert_json5`` path -> JSON value) a config of ``mode`` gets.
 
@@ -178,8 +213,9 @@ def config_dict(
     Security (see the module docstring): ``auth`` is the session's own user/password
     (``transport/auth/usrpwd``); a router may also get ``dictionary_file`` (the credentials it
     accepts; then it refuses any session without valid ones) and ``access_control`` (the
-    ``access_control`` block, e.g. from :func:`fleet_access_control`). A client takes only
-    ``auth``. None of them is set by default.
+    ``access_control`` block, e.g. from :func:`bus.credentials.fleet_access_control`). A
+    client takes only ``auth``. ``tls``: the PEM files of ``tls/`` endpoints (required with
+    one, refused without). None of them is set by default.
     """
     if mode not in _MODES:
         raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
@@ -221,6 +257,10 @@ def config_dict(
         settings["transport/auth/usrpwd/dictionary_file"] = os.fspath(dictionary_file)
     if access_control is not None:
         settings["access_control"] = dict(access_control)
+    if tls is not None:
+        settings.update(tls.settings(mode, listen_eps, connect_eps))
+    elif any(e.startswith("tls/") for e in [*listen_eps, *connect_eps]):
+        raise ValueError("tls/ endpoints need TLS files (a CA, or a certificate and its key)")
     return settings
 
 
@@ -240,10 +280,11 @@ def router_config(
     auth: Credentials | None = None,
     dictionary_file: str | os.PathLike[str] | None = None,
     access_control: Mapping[str, Any] | None = None,
+    tls: TlsFiles | None = None,
 ) -> zenoh.Config:
     """Config of the fleet's router: listens on ``listen`` (``connect``: other routers, for a
-    multi-machine fleet), no scouting, no shared memory; optionally authentication and an ACL
-    (see :func:`config_dict`)."""
+    multi-machine fleet), no scouting, no shared memory; optionally authentication, an ACL and
+    TLS (see :func:`config_dict`)."""
     return _build_config(
         config_dict(
             "router",
@@ -253,6 +294,7 @@ def router_config(
             auth=auth,
             dictionary_file=dictionary_file,
             access_control=access_control,
+            tls=tls,
         )
     )
 
@@ -263,11 +305,12 @@ def client_config(
     allow_remote: bool = False,
     connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
     auth: Credentials | None = None,
+    tls: TlsFiles | None = None,
 ) -> zenoh.Config:
     """Config of a vehicle (or any other participant): a client connected to the router at
     ``connect``, listening on nothing, no scouting, no shared memory. ``zenoh.open`` retries for
     up to ``connect_timeout`` seconds, then fails. ``auth``: the client's credentials, for a
-    router that requires them."""
+    router that requires them; ``tls``: the CA to verify a ``tls/`` router against."""
     return _build_config(
         config_dict(
             "client",
@@ -275,6 +318,7 @@ def client_config(
             allow_remote=allow_remote,
             connect_timeout=connect_timeout,
             auth=auth,
+            tls=tls,
         )
     )
 
@@ -313,6 +357,20 @@ def free_port(host: str = "127.0.0.1", *, attempts: int = 200) -> int:
     raise RuntimeError(f"no free TCP port found on {host} in {PORT_RANGE}")
 
 
+def tcp_answers(endpoint: str, timeout: float = 2.0) -> bool:
+    """Whether something accepts TCP connections at ``endpoint``'s host and port (a
+    ``tcp``/``tls`` endpoint; the connection is closed at once). Tells a router that refused a
+    session (wrong credentials, a certificate that does not verify) from no router at all."""
+    m = _REMOTE_RE.fullmatch(endpoint)
+    if m is None or m.group(1) == "quic":
+        return False
+    try:
+        with socket.create_connection((m.group(2).strip("[]"), int(m.group(3))), timeout):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
 def loopback_endpoint(port: int) -> str:
     """``tcp/127.0.0.1:<port>``."""
     if isinstance(port, bool) or not isinstance(port, int):
@@ -320,224 +378,19 @@ def loopback_endpoint(port: int) -> str:
     return validate_endpoint(f"tcp/127.0.0.1:{port}")
 
 
-# ---------------------------------------------------------------------------------------------
-# security: credentials and the access-control list of ``fleet live --secure``
-
-ORCHESTRATOR_USER = "orchestrator"
-"""User name of the router's own credentials (the orchestrator hosts the router)."""
-
-ACL_MESSAGES = (
-    "put",
-    "delete",
-    "declare_subscriber",
-    "query",
-    "reply",
-    "declare_queryable",
-    "liveliness_token",
-    "liveliness_query",
-    "declare_liveliness_subscriber",
-)
-"""The message kinds zenoh 1.x access control filters (``AclMessage``)."""
-
-_USER_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
-
-
-def vehicle_user(vehicle: int) -> str:
-    """The user name of vehicle ``vehicle``'s credentials: ``vehicle-<id>``."""
-    return f"vehicle-{int(vehicle)}"
-
-
-@dataclass(frozen=True, slots=True)
-class Credentials:
-    """A Zenoh user/password pair (``transport/auth/usrpwd``). ``repr`` hides the password."""
-
-    user: str
-    password: str
-
-    def __post_init__(self) -> None:
-        for name in ("user", "password"):
-            value = getattr(self, name)
-            if not isinstance(value, str) or _USER_RE.fullmatch(value) is None:
-                raise ValueError(f"{name} must be 1-64 characters of [A-Za-z0-9_-]")
-
-    def __repr__(self) -> str:
-        return f"Credentials(user={self.user!r}, password=<hidden>)"
-
-    @classmethod
-    def generate(cls, user: str) -> Credentials:
-        """``user`` with a fresh random password (128 bits, hex)."""
-        return cls(user, secrets.token_hex(16))
-
-    def write(self, path: Path) -> None:
-        """Write as JSON to ``path``, readable by its owner only (mode 0600)."""
-        _write_private(path, json.dumps({"user": self.user, "password": self.password}) + "\n")
-
-    @classmethod
-    def read(cls, path: str | os.PathLike[str]) -> Credentials:
-        """Read a file written by :meth:`write`; ValueError if it is not one."""
-        try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{os.fspath(path)}: not a credentials file: {exc}") from exc
-        if not isinstance(data, dict) or set(data) != {"user", "password"}:
-            raise ValueError(f"{os.fspath(path)}: expected {{user, password}}")
-        return cls(data["user"], data["password"])
-
-
-def _write_private(path: Path, text: str) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(path, 0o600)  # also when the file existed with wider permissions
-
-
-def fleet_access_control(namespace: str, neighbours: Mapping[int, Sequence[int]]) -> dict[str, Any]:
-    """The ``access_control`` block of a secure fleet (pure).
-
-    Default deny. For each vehicle ``i`` (user :func:`vehicle_user`) with neighbours
-    ``neighbours[i]``, under ``fleet/<namespace>/``:
-
-    * ingress ``put`` only on its own keys ``v/<i>/fast``, ``v/<i>/slow``, ``telemetry/<i>``;
-    * ingress ``liveliness_token`` only on ``alive/v/<i>``;
-    * ingress ``declare_subscriber`` only on its neighbours' plan keys and ``ctl/**``;
-      ``declare_liveliness_subscriber`` / ``liveliness_query`` only on ``alive/orchestrator``;
-    * egress ``put`` (samples delivered to it) only from its neighbours' plan keys and ``ctl/**``;
-    * egress declarations (``declare_subscriber``, ``declare_liveliness_subscriber``,
-      ``liveliness_token``, ``reply``) anywhere in the namespace: they carry key expressions,
-      never data, and its publishers need them to see their subscribers.
-
-    The orchestrator's own session lives in the router process and is not filtered. Nothing
-    outside ``fleet/<namespace>/`` is allowed to anyone.
-    """
-    prefix = f"fleet/{namespace}"
-    if not isinstance(namespace, str) or re.fullmatch(r"[A-Za-z0-9_-]+", namespace) is None:
-        raise ValueError(f"namespace must be [A-Za-z0-9_-], got {namespace!r}")
-    rules: list[dict[str, Any]] = [
-        {
-            "id": "declarations",
-            "permission": "allow",
-            "flows": ["egress"],
-            "messages": [
-                "declare_subscriber",
-                "declare_liveliness_subscriber",
-                "liveliness_token",
-                "reply",
-            ],
-            "key_exprs": [f"{prefix}/**"],
-        }
-    ]
-    subjects: list[dict[str, Any]] = []
-    policies: list[dict[str, Any]] = []
-    for vid in sorted(neighbours):
-        nbs = sorted(int(j) for j in neighbours[vid])
-        own = [f"{prefix}/v/{vid}/fast", f"{prefix}/v/{vid}/slow", f"{prefix}/telemetry/{vid}"]
-        heard = [f"{prefix}/v/{j}/{ch}" for j in nbs for ch in ("fast", "slow")]
-        heard.append(f"{prefix}/ctl/**")
-        rid = f"v{vid}"
-        rules += [
-            {
-                "id": f"{rid}-publish",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["put"],
-                "key_exprs": own,
-            },
-            {
-                "id": f"{rid}-token",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["liveliness_token"],
-                "key_exprs": [f"{prefix}/alive/v/{vid}"],
-            },
-            {
-                "id": f"{rid}-subscribe",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["declare_subscriber"],
-                "key_exprs": heard,
-            },
-            {
-                "id": f"{rid}-watch",
-                "permission": "allow",
-                "flows": ["ingress"],
-                "messages": ["declare_liveliness_subscriber", "liveliness_query"],
-                "key_exprs": [f"{prefix}/alive/orchestrator"],
-            },
-            {
-                "id": f"{rid}-receive",
-                "permission": "allow",
-                "flows": ["egress"],
-                "messages": ["put"],
-                "key_exprs": heard,
-            },
-        ]
-        subjects.append({"id": f"{rid}-user", "usernames": [vehicle_user(vid)]})
-        policies.append(
-            {
-                "id": f"{rid}-policy",
-                "rules": [
-                    "declarations",
-                    *(f"{rid}-{r}" for r in ("publish", "token", "subscribe", "watch", "receive")),
-                ],
-                "subjects": [f"{rid}-user"],
-            }
-        )
-    return {
-        "enabled": True,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    }
-
-
-@dataclass(frozen=True, slots=True)
-class FleetSecrets:
-    """The files of a secure run (all mode 0600 in a 0700 folder)."""
-
-    folder: Path
-    dictionary_file: Path  # the router's ``user:password`` lines
-    router: Credentials  # the router's own credentials
-    vehicle_files: dict[int, Path]  # vehicle id -> its credentials file (JSON)
-    access_control: dict[str, Any]
-
-    def vehicle(self, vid: int) -> Credentials:
-        return Credentials.read(self.vehicle_files[vid])
-
-
-def write_fleet_secrets(
-    folder: Path, namespace: str, neighbours: Mapping[int, Sequence[int]]
-) -> FleetSecrets:
-    """Generate fresh credentials for the router and every vehicle of ``neighbours`` and write
-    them to ``folder`` (created 0700): ``credentials.txt`` (the router's dictionary),
-    ``vehicle-<id>.json`` (one per vehicle, passed to it with ``--credentials``) and
-    ``access_control.json`` (the ACL, for reading; the router gets it in its config)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    os.chmod(folder, 0o700)
-    router = Credentials.generate(ORCHESTRATOR_USER)
-    creds = {vid: Credentials.generate(vehicle_user(vid)) for vid in sorted(neighbours)}
-    dictionary = folder / "credentials.txt"
-    lines = [f"{c.user}:{c.password}" for c in (router, *creds.values())]
-    _write_private(dictionary, "\n".join(lines) + "\n")
-    files = {}
-    for vid, c in creds.items():
-        files[vid] = folder / f"{c.user}.json"
-        c.write(files[vid])
-    acl = fleet_access_control(namespace, neighbours)
-    _write_private(folder / "access_control.json", json.dumps(acl, indent=2) + "\n")
-    return FleetSecrets(folder, dictionary, router, files, acl)
-
-
 def security_settings(config: zenoh.Config) -> dict[str, Any]:
-    """The authentication and access-control settings of a built config, read back from it
+    """The authentication, access-control and TLS settings of a built config, read back from it
     (never the password): ``user``, ``password_set``, ``dictionary_file``, ``acl_enabled``,
-    ``acl_default``."""
+    ``acl_default``, ``tls_ca``, ``tls_certificate``."""
     usrpwd = json.loads(config.get_json("transport/auth/usrpwd"))
     acl = json.loads(config.get_json("access_control"))
+    tls = json.loads(config.get_json("transport/link/tls"))
     return {
         "user": usrpwd.get("user"),
         "password_set": usrpwd.get("password") is not None,
         "dictionary_file": usrpwd.get("dictionary_file"),
         "acl_enabled": bool(acl.get("enabled")),
         "acl_default": acl.get("default_permission"),
+        "tls_ca": tls.get("root_ca_certificate"),
+        "tls_certificate": tls.get("listen_certificate"),
     }

@@ -51,11 +51,12 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import zenoh
 
+from bus.credentials import Credentials
 from bus.keys import is_valid_key, is_valid_key_expr, key_expr_matches
 from bus.transport import Handler, Transport
 from bus.zenoh_config import (
     DEFAULT_CONNECT_TIMEOUT,
-    Credentials,
+    TlsFiles,
     client_config,
     free_port,
     loopback_endpoint,
@@ -64,6 +65,7 @@ from bus.zenoh_config import (
 
 __all__ = [
     "LivelinessHandler",
+    "ZenohError",
     "ZenohLivelinessToken",
     "ZenohStats",
     "ZenohSubscription",
@@ -71,6 +73,10 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+
+ZenohError = zenoh.ZError
+"""What Zenoh raises, e.g. from :meth:`ZenohTransport.client` when no router accepts the
+session (for callers that do not import zenoh themselves)."""
 _PUT = zenoh.SampleKind.PUT
 
 LivelinessHandler = Callable[[str, bool], None]
@@ -253,13 +259,17 @@ class ZenohTransport:
         blocking_keys: Sequence[str] = (),
         attempts: int = 5,
         security: Mapping[str, Any] | None = None,
+        tls: TlsFiles | None = None,
     ) -> ZenohTransport:
         """A router session listening on ``listen``; if None, on ``tcp/127.0.0.1:<port>`` with a
         free port from :func:`bus.zenoh_config.free_port` (retried up to ``attempts`` times if
         the port is taken in the meantime). Its endpoints are :attr:`listen_endpoints`.
         ``security``: keyword arguments ``auth``, ``dictionary_file``, ``access_control`` of
-        :func:`bus.zenoh_config.router_config` (authentication and ACL; none by default)."""
+        :func:`bus.zenoh_config.router_config` (authentication and ACL; none by default);
+        ``tls``: the certificate and key of ``tls/`` listen endpoints."""
         extra = dict(security or {})
+        if tls is not None:
+            extra["tls"] = tls
         if listen is not None:
             config = router_config(listen, connect=connect, allow_remote=allow_remote, **extra)
             return cls(config, blocking_keys=blocking_keys)
@@ -287,12 +297,18 @@ class ZenohTransport:
         blocking_keys: Sequence[str] = (),
         connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
         auth: Credentials | None = None,
+        tls: TlsFiles | None = None,
     ) -> ZenohTransport:
         """A client session connected to the router at ``connect`` (waits up to
         ``connect_timeout`` s for it; raises ``zenoh.ZError`` if it cannot connect, also when
-        the router requires credentials and ``auth`` is missing or wrong)."""
+        the router requires credentials and ``auth`` is missing or wrong, or when a ``tls/``
+        router's certificate does not verify against ``tls.ca``)."""
         config = client_config(
-            connect, allow_remote=allow_remote, connect_timeout=connect_timeout, auth=auth
+            connect,
+            allow_remote=allow_remote,
+            connect_timeout=connect_timeout,
+            auth=auth,
+            tls=tls,
         )
         return cls(config, blocking_keys=blocking_keys)
 

@@ -43,6 +43,7 @@ from pathlib import Path
 from types import FrameType
 
 from bus.codec import encode
+from bus.credentials import FleetSecrets, write_fleet_secrets
 from bus.keys import KeyBuilder
 from bus.messages import (
     Channel,
@@ -53,7 +54,6 @@ from bus.messages import (
     StopMsg,
     TelemetryMsg,
 )
-from bus.zenoh_config import FleetSecrets, write_fleet_secrets
 from bus.zenoh_transport import ZenohTransport
 from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.inbox import BudgetQueue, Tally, TelemetryInbox
@@ -331,7 +331,7 @@ class LiveRun:
 
     def _security(self) -> dict[str, object] | None:
         """--secure: fresh credentials for the router and every vehicle, and the fleet's ACL
-        (``bus.zenoh_config.write_fleet_secrets``); None otherwise."""
+        (``bus.credentials.write_fleet_secrets``); None otherwise."""
         if not self.opts.secure:
             return None
         folder = self.opts.secrets_dir
@@ -340,7 +340,7 @@ class LiveRun:
         neighbours = {vid: self.scenario.neighbours(vid) for vid in self.scenario.vehicle_ids}
         self._secrets = write_fleet_secrets(folder, self.keys.namespace, neighbours)
         return {
-            "auth": self._secrets.router,
+            "auth": self._secrets.orchestrator,
             "dictionary_file": self._secrets.dictionary_file,
             "access_control": self._secrets.access_control,
         }

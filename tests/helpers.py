@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
 import time
 from collections.abc import Callable
+from pathlib import Path
+
+from bus.zenoh_config import TlsFiles
 
 
 def wait_until(
@@ -24,3 +30,37 @@ def wait_until(
             detail = f": {message}" if message else ""
             raise AssertionError(f"condition not met within {timeout} s{detail}")
         time.sleep(interval)
+
+
+def make_tls_files(folder: Path, hosts: tuple[str, ...] = ("127.0.0.1",)) -> TlsFiles | None:
+    """A fresh certificate authority and a router certificate for ``hosts`` (IP addresses,
+    in its subjectAltName) signed by it, made with the ``openssl`` command in ``folder``:
+    ``ca.pem``, ``router.pem``, ``router.key`` (and ``other-ca.pem``, a second authority that
+    signed nothing). None when ``openssl`` is missing or fails (callers skip)."""
+    if shutil.which("openssl") is None:
+        return None
+    folder.mkdir(parents=True, exist_ok=True)
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    ext = folder / "router.ext"
+    ext.write_text(
+        "subjectAltName=" + ",".join(f"IP:{h}" for h in hosts) + "\n"
+        "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth\n"
+    )
+    steps = [
+        ["req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
+         "-subj", "/CN=fleet test CA"],
+        ["req", "-x509", *ec, "-keyout", "other-ca.key", "-out", "other-ca.pem", "-days", "2",
+         "-subj", "/CN=another CA"],
+        ["req", *ec, "-keyout", "router.key", "-out", "router.csr", "-subj", "/CN=fleet router"],
+        ["x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+         "-CAcreateserial", "-out", "router.pem", "-days", "2", "-extfile", "router.ext"],
+    ]  # fmt: skip
+    for args in steps:
+        done = subprocess.run(
+            ["openssl", *args], cwd=folder, capture_output=True, text=True, check=False
+        )
+        if done.returncode != 0:
+            return None
+    for name in ("ca.key", "other-ca.key", "router.key"):
+        os.chmod(folder / name, 0o600)
+    return TlsFiles(ca=folder / "ca.pem", cert=folder / "router.pem", key=folder / "router.key")

@@ -53,6 +53,7 @@ def test_exact_key_strings() -> None:
     assert KB.ctl("stop") == "fleet/run-1_A/ctl/stop"
     assert KB.fault(7) == "fleet/run-1_A/ctl/fault/7"
     assert KB.ctl_all() == "fleet/run-1_A/ctl/**"
+    assert KB.everything() == "fleet/run-1_A/**"
 
 
 @pytest.mark.parametrize("bad", [-1, True, 1.0, "1", MAX_VEHICLE_ID + 1])
@@ -99,6 +100,9 @@ def test_wildcards_match_exactly_their_family() -> None:
         assert key_expr_matches(KB.ctl_all(), key)
     assert not key_expr_matches(KB.ctl_all(), KB.telemetry(1))
     other = KeyBuilder("other")
+    for key in (KB.plan(1, Channel.FAST), KB.telemetry(2), KB.fault(3), KB.alive(4)):
+        assert key_expr_matches(KB.everything(), key)
+        assert not key_expr_matches(other.everything(), key)
     assert not key_expr_matches(KB.ctl_all(), other.ctl("start"))
     assert not key_expr_matches(KB.plans(Channel.FAST), other.plan(1, Channel.FAST))
 

@@ -9,6 +9,7 @@ import os
 import re
 import socket
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -18,7 +19,8 @@ from bus.zenoh_transport import ZenohTransport
 from tests.helpers import wait_until
 from tests.integration.sockets import Sock, sockets_of
 
-LOOPBACK_EP = re.compile(r"tcp/127\.0\.0\.1:[0-9]+")
+LOOPBACK_EP = re.compile(r"(tcp|tls)/127\.0\.0\.1:[0-9]+")
+TLS = zc.TlsFiles(ca=Path("ca.pem"), cert=Path("router.pem"), key=Path("router.key"))
 
 # Every public function of bus.zenoh_config that returns a zenoh.Config, with the calls that
 # exercise it. test_every_config_builder_is_covered fails when a builder is added here
@@ -29,11 +31,13 @@ BUILDER_CASES: dict[str, list[Callable[[], Any]]] = {
         lambda: zc.router_config([zc.loopback_endpoint(P1)]),
         lambda: zc.router_config([f"tcp/127.0.0.1:{P1}", f"tcp/localhost:{P2}"]),
         lambda: zc.router_config([zc.loopback_endpoint(P1)], connect=[zc.loopback_endpoint(P2)]),
+        lambda: zc.router_config([f"tls/localhost:{P1}"], tls=TLS),
     ],
     "client_config": [
         lambda: zc.client_config([zc.loopback_endpoint(P1)]),
         lambda: zc.client_config([f"tcp/localhost:{P1}"], connect_timeout=1.0),
         lambda: zc.client_config([zc.loopback_endpoint(P1), zc.loopback_endpoint(P2)]),
+        lambda: zc.client_config([f"tls/127.0.0.1:{P1}"], tls=zc.TlsFiles(ca=TLS.ca)),
     ],
 }
 ALL_CASES = [
@@ -54,7 +58,8 @@ BAD_ENDPOINTS = [
     "tcp/example.com:7447",
     "udp/127.0.0.1:7447",
     f"udp/{ZENOH_MULTICAST_GROUP}:7446",
-    "tls/127.0.0.1:7447",
+    "tls/192.168.1.10:7447",
+    "tls/[::1]:7447",
     "tcp/127.0.0.1:0",
     "tcp/127.0.0.1:70000",
     "tcp/127.0.0.1",

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 import zenoh
 
+import bus.credentials as cr
 import bus.zenoh_config as zc
 from bus.messages import Channel
 from bus.zenoh_transport import ZenohTransport
@@ -49,7 +50,7 @@ NEIGHBOURS = {1: (2, 3), 2: (1, 3), 3: (1, 2)}
 
 
 def test_secure_configs_stay_loopback_and_carry_the_secrets(tmp_path: Path) -> None:
-    secrets = zc.write_fleet_secrets(tmp_path / "secrets", "ns1", NEIGHBOURS)
+    secrets = cr.write_fleet_secrets(tmp_path / "secrets", "ns1", NEIGHBOURS)
     assert stat.S_IMODE(secrets.folder.stat().st_mode) == 0o700
     for f in [secrets.dictionary_file, *secrets.vehicle_files.values()]:
         assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
@@ -61,7 +62,7 @@ def test_secure_configs_stay_loopback_and_carry_the_secrets(tmp_path: Path) -> N
     assert v2.user == "vehicle-2" and v2.password not in repr(v2)
     router = zc.router_config(
         [zc.loopback_endpoint(21001)],
-        auth=secrets.router,
+        auth=secrets.orchestrator,
         dictionary_file=secrets.dictionary_file,
         access_control=secrets.access_control,
     )
@@ -77,6 +78,8 @@ def test_secure_configs_stay_loopback_and_carry_the_secrets(tmp_path: Path) -> N
         "dictionary_file": str(secrets.dictionary_file),
         "acl_enabled": True,
         "acl_default": "deny",
+        "tls_ca": None,
+        "tls_certificate": None,
     }
     assert zc.security_settings(client)["user"] == "vehicle-1"
     plain = zc.client_config([zc.loopback_endpoint(21001)])
@@ -87,7 +90,7 @@ def test_secure_configs_stay_loopback_and_carry_the_secrets(tmp_path: Path) -> N
 
 
 def test_acl_gives_each_vehicle_its_own_keys_only() -> None:
-    acl = zc.fleet_access_control("ns1", NEIGHBOURS)
+    acl = cr.fleet_access_control("ns1", NEIGHBOURS)
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
     assert rules["v2-publish"]["key_exprs"] == [
@@ -100,9 +103,10 @@ def test_acl_gives_each_vehicle_its_own_keys_only() -> None:
         "fleet/ns1/ctl/**",
     }  # fmt: skip
     for rule in acl["rules"]:
-        assert set(rule["messages"]) <= set(zc.ACL_MESSAGES)
+        assert set(rule["messages"]) <= set(cr.ACL_MESSAGES)
         assert all(k.startswith("fleet/ns1/") for k in rule["key_exprs"])
     assert [s["usernames"] for s in acl["subjects"]] == [
+        ["orchestrator"],
         ["vehicle-1"],
         ["vehicle-2"],
         ["vehicle-3"],
@@ -138,7 +142,7 @@ class KeyLog:
             return dict(self.keys)
 
 
-def _refused(endpoint: str, auth: zc.Credentials | None) -> tuple[bool, str, int]:
+def _refused(endpoint: str, auth: cr.Credentials | None) -> tuple[bool, str, int]:
     """Try to open a client session; (refused, error, samples seen if it did open)."""
     try:
         session = ZenohTransport.client([endpoint], auth=auth, connect_timeout=3.0)
@@ -165,7 +169,7 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     secrets_dir = out / "secrets"
     clock = FleetClock(fleet)
     clock.sync(1.5)
-    creds = {vid: zc.Credentials.read(secrets_dir / f"vehicle-{vid}.json") for vid in (1, 2, 3)}
+    creds = {vid: cr.Credentials.read(secrets_dir / f"vehicle-{vid}.json") for vid in (1, 2, 3)}
     # never on a command line
     for pid in fleet.vehicles().values():
         cmdline = " ".join(proc_cmdline(pid))
@@ -200,12 +204,12 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     # strangers, in parallel, while the fleet still flies
     strangers = {
         "no credentials": None,
-        "wrong password": zc.Credentials("vehicle-1", "0" * 32),
-        "unknown user": zc.Credentials("mallory", creds[1].password),
+        "wrong password": cr.Credentials("vehicle-1", "0" * 32),
+        "unknown user": cr.Credentials("mallory", creds[1].password),
     }
     refused: dict[str, tuple[bool, str, int]] = {}
 
-    def attempt(name: str, auth: zc.Credentials | None) -> None:
+    def attempt(name: str, auth: cr.Credentials | None) -> None:
         refused[name] = _refused(fleet.endpoint, auth)
 
     threads = [threading.Thread(target=attempt, args=item) for item in strangers.items()]

@@ -11,10 +11,15 @@
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
 it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
 
+    fleet live SCENARIO [--insecure] [--credentials DIR] [--connect EP | --listen EP] ...
+    fleet router --listen EP (--credentials DIR [--vehicles IDS] | --insecure)
+
 Exit codes: 0 when the run completed, whatever its safety verdict; 2 for an invalid scenario
-(one line on stderr, ``error: <file>: <dotted.path>: <reason>``), for usage errors and for a
-``live`` output folder in use by another run; 1 when a result file cannot be written; 128 + the
-signal's number (130 for SIGINT) for a live run interrupted before it flew (no verdict).
+(one line on stderr, ``error: <file>: <dotted.path>: <reason>``), for usage errors (a bad or
+missing credentials folder included) and for a ``live`` output folder in use by another run; 1
+when a result file cannot be written or the live run cannot start (a router that refuses the
+orchestrator's credentials, say); 128 + the signal's number (130 for SIGINT) for a live run
+interrupted before it flew (no verdict).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from orchestrator import cli_types
 from orchestrator.scenario import Algorithm, Scenario, ScenarioError, load_scenario
 
 if TYPE_CHECKING:
+    from bus.credentials import FleetSecrets
+    from bus.zenoh_config import TlsFiles
     from orchestrator.live import LiveRun
 
 __all__ = ["COMMANDS", "Command", "build_parser", "main"]
@@ -216,12 +223,118 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
         type=cli_types.namespace,
         help="key namespace, A-Z a-z 0-9 _ - (default: a fresh random one)",
     )
+    _configure_security(p)
     p.add_argument(
+        "--credentials",
+        type=Path,
+        metavar="DIR",
+        help="a credentials folder (made by `fleet router --credentials DIR`, or made here if"
+        " missing): with --connect, the orchestrator's credentials; hosting, the router's; and"
+        " the vehicles' (default when hosting: fresh ones per run in <out>/secrets)",
+    )
+    _configure_tls(p, ca=True)
+
+
+INSECURE_WARNING = (
+    "--insecure: no authentication and no access control: anyone who can reach the router"
+    " (any process on this machine, at least) can read the fleet, forge its plans and steer it"
+)
+
+
+def _configure_security(p: argparse.ArgumentParser) -> None:
+    group = p.add_mutually_exclusive_group()
+    group.add_argument(
         "--secure",
         action="store_true",
-        help="Zenoh user/password authentication and a per-vehicle access-control list "
-        "(credentials generated in <out>/secrets; needs the hosted router, not --connect)",
+        help="Zenoh user/password authentication and a per-participant access-control list:"
+        " the default (the option is kept for scripts that pass it)",
     )
+    group.add_argument(
+        "--insecure",
+        action="store_true",
+        help=f"UNSAFE, {INSECURE_WARNING.partition(': ')[2]}",
+    )
+
+
+def _configure_tls(p: argparse.ArgumentParser, *, ca: bool) -> None:
+    if ca:
+        p.add_argument(
+            "--tls-ca",
+            type=cli_types.existing_file,
+            metavar="FILE",
+            help="CA certificate (PEM) that the router's certificate must verify against, for"
+            " tls/<host>:<port> endpoints (also given to the vehicles)",
+        )
+    p.add_argument(
+        "--tls-cert",
+        type=cli_types.existing_file,
+        metavar="FILE",
+        help="the router's certificate (PEM) for tls/ listen endpoints",
+    )
+    p.add_argument(
+        "--tls-key",
+        type=cli_types.existing_file,
+        metavar="FILE",
+        help="the private key (PEM) of --tls-cert",
+    )
+
+
+def _tls_files(args: argparse.Namespace, mode: str) -> TlsFiles | None:
+    """The TLS files of the options, checked against the endpoints (ValueError)."""
+    from bus.zenoh_config import TlsFiles, config_dict
+
+    files = TlsFiles(getattr(args, "tls_ca", None), args.tls_cert, args.tls_key)
+    tls = None if files == TlsFiles() else files
+    listen = args.listen or ([] if mode == "client" else ["tcp/127.0.0.1:1"])
+    config_dict(
+        mode,
+        listen=listen if mode == "router" else (),
+        connect=args.connect if mode == "client" else (),
+        allow_remote=args.allow_remote,
+        tls=tls,
+    )
+    return tls
+
+
+def _live_credentials(args: argparse.Namespace, scenario: Scenario) -> FleetSecrets | None:
+    """The credentials folder of a live run (None: fresh secrets per run, or --insecure);
+    ValueError for options that do not fit together or a folder that does not fit."""
+    from bus.credentials import open_fleet_secrets, read_fleet_secrets
+
+    if args.insecure:
+        if args.credentials is not None:
+            raise ValueError("--credentials and --insecure contradict each other")
+        return None
+    if args.credentials is None:
+        if args.connect:
+            raise ValueError(
+                "--connect joins a router that requires credentials: pass --credentials DIR"
+                " (the folder `fleet router --credentials DIR` made), or --insecure for a router"
+                " without authentication (unsafe)"
+            )
+        return None
+    folder: Path = args.credentials
+    if args.connect:
+        secrets = read_fleet_secrets(folder)
+    else:
+        exists = (folder / "fleet.json").exists()
+        vehicles = None if exists else scenario.vehicle_ids
+        secrets, _ = open_fleet_secrets(folder, vehicles, args.namespace)
+    if args.namespace is not None and args.namespace != secrets.namespace:
+        raise ValueError(
+            f"--namespace {args.namespace}: {folder} was made for namespace {secrets.namespace}"
+        )
+    problem = secrets.coverage_problem(
+        {vid: scenario.neighbours(vid) for vid in scenario.vehicle_ids}
+    )
+    if problem is not None:
+        raise ValueError(problem)
+    lacking = [vid for vid in scenario.vehicle_ids if vid not in secrets.vehicle_files]
+    if lacking:
+        raise ValueError(
+            f"{folder} lacks the credentials of vehicles {lacking}, which the orchestrator spawns"
+        )
+    return secrets
 
 
 def _run_live(args: argparse.Namespace, console: Console) -> int:
@@ -236,10 +349,18 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
     if not 0.0 <= stagger <= MAX_STAGGER:
         _error(f"--stagger must be in [0, {MAX_STAGGER}] (got {stagger})")
         return EXIT_INVALID
-    if args.secure and args.connect:
-        _error("--secure needs the orchestrator to host the router (not --connect)")
-        return EXIT_INVALID
     scenario = _sim_variant(load_scenario(args.scenario), args)
+    try:
+        credentials = _live_credentials(args, scenario)
+        tls = _tls_files(args, "client" if args.connect else "router")
+    except ValueError as exc:
+        _error(str(exc))
+        return EXIT_INVALID
+    if tls is not None and not args.connect and tls.ca is None:
+        _error("the vehicles connecting to a tls/ router need --tls-ca (the CA of --tls-cert)")
+        return EXIT_INVALID
+    if args.insecure:
+        print(f"warning: {INSECURE_WARNING}", file=sys.stderr, flush=True)
     out = args.out if args.out is not None else Path("runs") / "live" / scenario.name
     opts = LiveOptions(
         scenario_path=args.scenario,
@@ -252,8 +373,10 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         namespace=args.namespace,
         log_dir=out / "logs",
         pid_file=out / "processes.json",
-        secure=args.secure,
-        secrets_dir=out / "secrets" if args.secure else None,
+        secure=not args.insecure,
+        secrets_dir=out / "secrets" if credentials is None and not args.insecure else None,
+        credentials=credentials,
+        tls=tls,
     )
     from orchestrator.folder_lock import FolderInUse, locked_folder
 
@@ -299,6 +422,31 @@ def _configure_router(p: argparse.ArgumentParser) -> None:
         "--listen", type=cli_types.endpoint_list, required=True, help="endpoints to listen on"
     )
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback endpoints")
+    p.add_argument(
+        "--credentials",
+        type=Path,
+        metavar="DIR",
+        help="credentials folder: reused if DIR holds one, else made there (needs --vehicles)"
+        " with fresh credentials for the orchestrator and each vehicle; the router then refuses"
+        " every other session and enforces the fleet's access-control list",
+    )
+    p.add_argument(
+        "--vehicles",
+        type=cli_types.vehicle_ids,
+        metavar="IDS",
+        help="the vehicles to make credentials for (e.g. 1-3); must match a reused folder",
+    )
+    p.add_argument(
+        "--namespace",
+        type=cli_types.namespace,
+        help="the fleet's key namespace in a new folder (default: a fresh random one)",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help=f"UNSAFE, no credentials: {INSECURE_WARNING.partition(': ')[2]}",
+    )
+    _configure_tls(p, ca=False)
 
 
 def _run_router(args: argparse.Namespace, console: Console) -> int:
@@ -306,20 +454,55 @@ def _run_router(args: argparse.Namespace, console: Console) -> int:
     import signal
     import threading
 
-    import zenoh
+    from bus.credentials import open_fleet_secrets
+    from bus.zenoh_transport import ZenohError, ZenohTransport
 
-    from bus.zenoh_transport import ZenohTransport
-
+    if args.insecure and args.credentials is not None:
+        _error("--credentials and --insecure contradict each other")
+        return EXIT_INVALID
+    if not args.insecure and args.credentials is None:
+        _error("the router needs --credentials DIR (a secure fleet), or --insecure (unsafe)")
+        return EXIT_INVALID
+    new_folder = args.credentials is not None and not (args.credentials / "fleet.json").exists()
+    if new_folder and args.vehicles is None:
+        _error(f"{args.credentials} holds no credentials yet: pass --vehicles IDS to make them")
+        return EXIT_INVALID
+    try:
+        tls = _tls_files(args, "router")
+        security = None
+        if args.credentials is not None:
+            secrets, created = open_fleet_secrets(args.credentials, args.vehicles, args.namespace)
+            security = {
+                "dictionary_file": secrets.dictionary_file,
+                "access_control": secrets.access_control,
+            }
+        elif args.vehicles is not None or args.namespace is not None:
+            raise ValueError("--vehicles and --namespace go with --credentials")
+    except ValueError as exc:
+        _error(str(exc))
+        return EXIT_INVALID
+    if args.insecure:
+        print(f"warning: {INSECURE_WARNING}", file=sys.stderr, flush=True)
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
     try:
-        router = ZenohTransport.router(args.listen, allow_remote=args.allow_remote)
-    except zenoh.ZError as exc:
+        router = ZenohTransport.router(
+            args.listen, allow_remote=args.allow_remote, security=security, tls=tls
+        )
+    except ZenohError as exc:
         _error(f"cannot listen on {', '.join(args.listen)}: {' '.join(str(exc).split())}")
         return EXIT_IO
     with router:
         console.print(f"router listening on {', '.join(router.listen_endpoints)}")
+        if args.credentials is not None:
+            ids = ",".join(str(v) for v in secrets.vehicles)
+            how = "made" if created else "reused"
+            print(
+                f"credentials {how} in {secrets.folder}: namespace {secrets.namespace},"
+                f" vehicles {ids}; fleet live SCENARIO --connect {router.listen_endpoints[0]}"
+                f" --credentials {secrets.folder}"
+            )
         sys.stdout.flush()
         stop.wait()
     return EXIT_OK

@@ -2,8 +2,9 @@
 text into its value or raise :class:`argparse.ArgumentTypeError`, so that a bad value ends in
 argparse's one-line ``fleet <command>: error: argument --x: <reason>`` and exit code 2.
 
-Endpoints are ``tcp/<host>:<port>`` with an explicit host (an IPv4 address, an ``[IPv6]``
-address or a host name), never a wildcard (``0.0.0.0``, ``[::]``) or multicast address.
+Endpoints are ``tcp/<host>:<port>`` or ``tls/<host>:<port>`` with an explicit host (an IPv4
+address, an ``[IPv6]`` address or a host name), never a wildcard (``0.0.0.0``, ``[::]``) or
+multicast address.
 Whether a host other than this machine is allowed depends on ``--allow-remote``, which a type
 cannot see: :func:`endpoint_problem` checks that once all options are parsed.
 """
@@ -13,9 +14,10 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import re
+from pathlib import Path
 
-from bus.keys import KeyBuilder
-from orchestrator.scenario_checks import MAX_SEED
+from bus.keys import MAX_VEHICLE_ID, KeyBuilder
+from orchestrator.scenario_checks import MAX_SEED, MAX_VEHICLES
 
 __all__ = [
     "MAX_JOBS",
@@ -26,12 +28,14 @@ __all__ = [
     "endpoint",
     "endpoint_list",
     "endpoint_problem",
+    "existing_file",
     "index",
     "jobs",
     "namespace",
     "runs",
     "seed",
     "speed",
+    "vehicle_ids",
 ]
 
 MIN_SPEED = 0.01
@@ -141,14 +145,14 @@ def _host_problem(host: str) -> str | None:
 
 
 def endpoint(text: str) -> str:
-    """One endpoint ``tcp/<host>:<port>`` (returned as given)."""
+    """One endpoint ``tcp/<host>:<port>`` or ``tls/<host>:<port>`` (returned as given)."""
     match = _ENDPOINT.fullmatch(text)
     if match is None:
         raise argparse.ArgumentTypeError(f"endpoint {_shown(text)} is not tcp/<host>:<port>")
     protocol, host, port = match.groups()
-    if protocol != "tcp":
+    if protocol not in ("tcp", "tls"):
         raise argparse.ArgumentTypeError(
-            f"endpoint {_shown(text)}: only tcp is supported (got {protocol})"
+            f"endpoint {_shown(text)}: only tcp and tls are supported (got {protocol})"
         )
     if not 1 <= int(port) <= 65535:
         raise argparse.ArgumentTypeError(
@@ -168,10 +172,42 @@ def endpoint_list(text: str) -> list[str]:
     return [endpoint(part) for part in parts]
 
 
+_ID = r"(0|[1-9][0-9]{0,15})"
+_ID_PART = re.compile(rf"{_ID}(?:-{_ID})?")
+
+
+def vehicle_ids(text: str) -> tuple[int, ...]:
+    """Vehicle ids: comma-separated ids and ranges (``1-3``, ``2,3``, ``1-3,7``), each in
+    ``[0, MAX_VEHICLE_ID]``, at most ``MAX_VEHICLES`` of them; sorted, without repeats."""
+    found: set[int] = set()
+    for part in (p.strip() for p in text.split(",")):
+        match = _ID_PART.fullmatch(part)
+        low = int(match.group(1)) if match else -1
+        high = int(match.group(2) or low) if match else -1
+        if match is None or not 0 <= low <= high <= MAX_VEHICLE_ID:
+            raise argparse.ArgumentTypeError(
+                f"must be vehicle ids and ranges such as 1-3 or 2,3 (got {_shown(text)})"
+            )
+        if high - low + 1 + len(found) > MAX_VEHICLES:
+            raise argparse.ArgumentTypeError(f"at most {MAX_VEHICLES} vehicles")
+        found.update(range(low, high + 1))
+    if len(found) > MAX_VEHICLES:
+        raise argparse.ArgumentTypeError(f"at most {MAX_VEHICLES} vehicles")
+    return tuple(sorted(found))
+
+
+def existing_file(text: str) -> Path:
+    """A path to a file that exists (a PEM certificate or key)."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {_shown(text)}")
+    return path
+
+
 def endpoint_problem(args: argparse.Namespace) -> str | None:
     """Why the parsed ``--listen`` / ``--connect`` endpoints are not allowed, or None: without
-    ``--allow-remote`` every endpoint must be on this machine (``tcp/127.0.0.1:<port>``, the
-    bus's rule, :func:`bus.zenoh_config.validate_endpoint`)."""
+    ``--allow-remote`` every endpoint must be on this machine (``tcp/127.0.0.1:<port>`` or
+    ``tls/127.0.0.1:<port>``, the bus's rule, :func:`bus.zenoh_config.validate_endpoint`)."""
     given = [
         (option, value)
         for option in ("listen", "connect")

@@ -6,6 +6,12 @@ vehicle announces itself, broadcasts the start epoch, plays the fault script, ga
 draws the dashboard, and stops everyone: a stop command first, then SIGTERM, then SIGKILL.
 It writes the same result files as ``fleet sim``, with ``mode`` "live".
 
+Secure by default (:mod:`bus.credentials`): the hosted router requires user/password
+authentication and enforces the fleet's access-control list, with fresh credentials per run in
+``secrets_dir`` (or those of a credentials folder); joining a router (``connect``), the
+orchestrator authenticates with the folder's orchestrator credentials. ``secure=False`` is the
+unsafe ``--insecure``: whoever reaches the router can read and steer the fleet.
+
 Process faults of the script (and the dashboard's ``k`` key): ``kill`` SIGKILLs the vehicle's
 process group through the supervisor, ``stop`` / ``cont`` send SIGSTOP / SIGCONT, ``hang`` sends
 the vehicle a :class:`bus.messages.HangCmd` (its control loop blocks; process, session and
@@ -54,7 +60,8 @@ from bus.messages import (
     StopMsg,
     TelemetryMsg,
 )
-from bus.zenoh_transport import ZenohTransport
+from bus.zenoh_config import TlsFiles, tcp_answers
+from bus.zenoh_transport import ZenohError, ZenohTransport
 from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.inbox import BudgetQueue, Tally, TelemetryInbox
 from orchestrator.live_record import live_record
@@ -86,8 +93,10 @@ class LiveOptions:
     grace: float = 3.0  # s for vehicles to stop by themselves before SIGTERM
     log_dir: Path | None = None
     pid_file: Path | None = None  # kept up to date: {"orchestrator": pid, "vehicles": {id: pid}}
-    secure: bool = False  # Zenoh user/password auth + per-vehicle ACL (needs a hosted router)
-    secrets_dir: Path | None = None  # where --secure writes the credentials (default: a temp dir)
+    secure: bool = True  # Zenoh user/password auth + per-vehicle ACL; False: --insecure (unsafe)
+    secrets_dir: Path | None = None  # fresh credentials of a hosted run (default: a temp dir)
+    credentials: FleetSecrets | None = None  # a credentials folder: its namespace and secrets
+    tls: TlsFiles | None = None  # PEM files of tls/ endpoints (the CA goes to the vehicles too)
 
 
 class LiveError(RuntimeError):
@@ -114,7 +123,8 @@ class LiveRun:
             list(scenario.process_faults) if fault_script else []
         )
         self.on_tick = on_tick
-        self.keys = KeyBuilder(opts.namespace or f"f{uuid.uuid4().hex[:10]}")
+        namespace = opts.credentials.namespace if opts.credentials is not None else None
+        self.keys = KeyBuilder(namespace or opts.namespace or f"f{uuid.uuid4().hex[:10]}")
         # in every control message and on every vehicle's command line (agents/control_gate.py)
         self.run_id = secrets.token_hex(8)
         self.state = FleetState.from_scenario(scenario)
@@ -313,6 +323,8 @@ class LiveRun:
             argv += ["--connect", ep]
         if self._secrets is not None:
             argv += ["--credentials", str(self._secrets.vehicle_files[vid])]
+        if self.opts.tls is not None and self.opts.tls.ca is not None:
+            argv += ["--tls-ca", str(self.opts.tls.ca)]
         if self.opts.allow_remote:
             argv.append("--allow-remote")
         if restart and self.epoch is not None:
@@ -330,15 +342,22 @@ class LiveRun:
             os.replace(tmp, self.opts.pid_file)  # readers never see a half-written file
 
     def _security(self) -> dict[str, object] | None:
-        """--secure: fresh credentials for the router and every vehicle, and the fleet's ACL
-        (``bus.credentials.write_fleet_secrets``); None otherwise."""
+        """The hosted router's authentication and ACL (keyword arguments of
+        ``bus.zenoh_config.router_config``): the credentials folder's, or fresh credentials for
+        the router and every vehicle (``bus.credentials.write_fleet_secrets``); None when
+        insecure."""
         if not self.opts.secure:
             return None
-        folder = self.opts.secrets_dir
-        if folder is None:
-            folder = Path(tempfile.mkdtemp(prefix="fleet-secrets-"))
-        neighbours = {vid: self.scenario.neighbours(vid) for vid in self.scenario.vehicle_ids}
-        self._secrets = write_fleet_secrets(folder, self.keys.namespace, neighbours)
+        if self.opts.credentials is not None:
+            self._secrets = self.opts.credentials
+            if self._secrets.dictionary_file is None:
+                raise LiveError(f"{self._secrets.folder}: no router dictionary to host with")
+        else:
+            folder = self.opts.secrets_dir
+            if folder is None:
+                folder = Path(tempfile.mkdtemp(prefix="fleet-secrets-"))
+            neighbours = {vid: self.scenario.neighbours(vid) for vid in self.scenario.vehicle_ids}
+            self._secrets = write_fleet_secrets(folder, self.keys.namespace, neighbours)
         return {
             "auth": self._secrets.orchestrator,
             "dictionary_file": self._secrets.dictionary_file,
@@ -348,8 +367,8 @@ class LiveRun:
     # ------------------------------------------------------------------ main
     def run(self) -> RunRecord:
         sc = self.scenario
-        if self.opts.secure and self.opts.connect:
-            raise LiveError("--secure needs the orchestrator to host the router (not --connect)")
+        if self.opts.secure and self.opts.connect and self.opts.credentials is None:
+            raise LiveError("joining a router securely needs a credentials folder")
         try:
             transport = self._open_transport()
             transport.declare_liveliness(self.keys.alive_orchestrator())
@@ -379,11 +398,18 @@ class LiveRun:
 
     def _open_transport(self) -> ZenohTransport:
         if self.opts.connect:
-            transport = ZenohTransport.client(
-                self.opts.connect,
-                allow_remote=self.opts.allow_remote,
-                blocking_keys=(self.keys.ctl_all(),),
-            )
+            secrets = self.opts.credentials if self.opts.secure else None
+            try:
+                transport = ZenohTransport.client(
+                    self.opts.connect,
+                    allow_remote=self.opts.allow_remote,
+                    blocking_keys=(self.keys.ctl_all(),),
+                    auth=secrets.orchestrator if secrets is not None else None,
+                    tls=self.opts.tls,
+                )
+            except ZenohError:
+                raise LiveError(refusal(self.opts.connect, secure=secrets is not None)) from None
+            self._secrets = secrets
             self._endpoints = self.opts.connect
         else:
             transport = ZenohTransport.router(
@@ -391,6 +417,7 @@ class LiveRun:
                 allow_remote=self.opts.allow_remote,
                 blocking_keys=(self.keys.ctl_all(),),
                 security=self._security(),
+                tls=self.opts.tls,
             )
             self._endpoints = transport.listen_endpoints
         self._transport = transport
@@ -595,6 +622,19 @@ class LiveRun:
         """The record built from the rows kept so far (also after a failure)."""
         exits = [{"kind": "exit", **e} for e in self.exits]
         return live_record(self.scenario, self.recorder.rows, [*self.events, *exits])
+
+
+def refusal(endpoints: tuple[str, ...], *, secure: bool) -> str:
+    """Why joining the router at ``endpoints`` failed, as far as can be told from here."""
+    where = ", ".join(endpoints)
+    if any(tcp_answers(ep) for ep in endpoints):
+        why = (
+            "wrong or missing credentials, or a TLS certificate that does not verify"
+            if secure
+            else "it requires credentials (pass --credentials DIR), or TLS settings differ"
+        )
+        return f"the router at {where} accepts connections but refused this session: {why}"
+    return f"no router answers at {where}"
 
 
 def install_signal_handlers(run: LiveRun) -> Callable[[], None]:

@@ -12,6 +12,8 @@ each process ended: ``finished`` after its last step, or ``exited`` / ``terminat
 events, with their times), ``vehicles`` (per vehicle: boots seen, last step and the counters of
 its last telemetry), ``stop_reason``, ``complete`` (flown to the end of the scenario),
 ``verdict`` ("safe" / "violated" over the steps flown; null when nothing was flown),
+``secure`` (authentication and access control on the bus; false only with ``--insecure``),
+``tls``,
 ``telemetry_rows`` (the rows of ``telemetry.jsonl`` the summary is computed from), ``intake``
 (what the orchestrator received, kept, refused and ignored: :attr:`LiveRun.intake`) and
 ``telemetry_rejected`` (refused rows, ignored foreign telemetry keys and tokens).
@@ -147,6 +149,8 @@ def _summary(run: LiveRun, out: Path, record: RunRecord | None = None) -> dict[s
         summary["stop_reason"] = "interrupted"
         summary["interrupted_by"] = run.stop_reason
         summary["verdict"] = None
+    summary["secure"] = run.opts.secure
+    summary["tls"] = run.opts.tls is not None
     summary["telemetry_rows"] = len(record.telemetry)
     summary["intake"] = run.intake
     summary["telemetry_rejected"] = run.intake["rejected"] + run.foreign

@@ -72,6 +72,15 @@ def fleet_pids(out: Path) -> tuple[int | None, dict[int, int]]:
     return (int(orch) if orch is not None else None), vehicles
 
 
+def short_scenario(folder: Path, duration: float) -> Path:
+    """paper_triangle cut to ``duration`` s (its fault still at 1 s), written into ``folder``."""
+    text = (REPO / SCENARIO).read_text()
+    assert "duration = 12.0" in text
+    path = folder / f"paper_triangle_{duration:g}s.toml"
+    path.write_text(text.replace("duration = 12.0", f"duration = {duration!r}"))
+    return path
+
+
 def wait_for(
     predicate: Callable[[], Any], timeout: float, message: str, interval: float = 0.05
 ) -> Any:
@@ -200,13 +209,23 @@ class ProcessTracker:
         self._remember(proc.pid)
         return proc
 
-    def live(self, out: Path, *args: str, headless: bool = True) -> Proc:
-        """Start ``fleet live paper_triangle ... --out out`` (``args`` appended)."""
+    def live(
+        self, out: Path, *args: str, headless: bool = True, scenario: str | Path = SCENARIO
+    ) -> Proc:
+        """Start ``fleet live <scenario> ... --out out`` (``args`` appended; the scenario is
+        paper_triangle unless given)."""
         self.watch(out)
-        argv = [sys.executable, "-m", "orchestrator", "live", SCENARIO, "--out", str(out)]
+        argv = [sys.executable, "-m", "orchestrator", "live", str(scenario), "--out", str(out)]
         if headless:
             argv.append("--headless")
         return self.spawn([*argv, *args])
+
+    def router(self, *args: str, prefix: Sequence[str] = ()) -> Proc:
+        """Start ``fleet router args...`` (after ``prefix``, e.g. ``ip netns exec NS``) and wait
+        until it listens."""
+        proc = self.spawn([*prefix, sys.executable, "-m", "orchestrator", "router", *args])
+        proc.wait_line(lambda line: "router listening" in line, 30.0, "router listening")
+        return proc
 
     def add_child(self, child: Any) -> None:
         """A ``pexpect.spawn`` child to close (forcibly, if need be) on cleanup."""

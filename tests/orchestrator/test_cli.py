@@ -199,3 +199,67 @@ def test_live_refuses_a_stagger_outside_its_range_before_anything_starts(
     assert main(["live", str(scenario), "--headless", "--stagger", bad, "--out", str(out)]) == 2
     assert "--stagger" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ---- live and router: security options, checked before anything starts -------------------
+
+
+def _made_folder(tmp_path: Path) -> Path:
+    from bus.credentials import open_fleet_secrets
+
+    folder = tmp_path / "creds"
+    open_fleet_secrets(folder, vehicles=[1, 2])  # not the triangle's 1, 2, 3
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--connect", "tcp/127.0.0.1:7447"], "--connect joins a router that requires credentials"),
+        (["--credentials", "{tmp}/c", "--insecure"], "contradict"),
+        (["--connect", "tcp/127.0.0.1:7447", "--credentials", "{tmp}/none"], "credentials folder"),
+        (["--connect", "tcp/127.0.0.1:7447", "--credentials", "{made}"], "vehicles [3]"),
+        (["--listen", "tls/127.0.0.1:7447"], "tls/ endpoints need TLS files"),
+        (["--tls-ca", "{paper}"], "no endpoint is tls"),
+        (
+            ["--listen", "tls/127.0.0.1:7447", "--tls-cert", "{paper}", "--tls-key", "{paper}"],
+            "need --tls-ca",
+        ),
+        (["--namespace", "other", "--credentials", "{made}"], "namespace"),
+    ],
+)
+def test_live_security_options_that_do_not_fit_are_refused(
+    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    made = _made_folder(tmp_path)
+    fill = {"tmp": str(tmp_path), "made": str(made), "paper": str(PAPER)}
+    out = tmp_path / "never"
+    argv = ["live", str(PAPER), "--headless", "--out", str(out)]
+    assert main([*argv, *(a.format(**fill) for a in args)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err, err
+    assert err.count("\n") == 1, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "needs --credentials DIR (a secure fleet), or --insecure"),
+        (["--credentials", "{tmp}/new"], "pass --vehicles IDS"),
+        (["--credentials", "{made}", "--vehicles", "1-3"], "holds credentials for vehicles"),
+        (["--credentials", "{made}", "--insecure"], "contradict"),
+        (["--insecure", "--vehicles", "1-3"], "go with --credentials"),
+        (["--insecure", "--tls-cert", "{paper}", "--tls-key", "{paper}"], "no endpoint is tls"),
+    ],
+)
+def test_router_security_options_that_do_not_fit_are_refused(
+    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    made = _made_folder(tmp_path)
+    fill = {"tmp": str(tmp_path), "made": str(made), "paper": str(PAPER)}
+    argv = ["router", "--listen", "tcp/127.0.0.1:7447", *(a.format(**fill) for a in args)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err, err
+    assert not (tmp_path / "new").exists()

@@ -48,6 +48,10 @@ BAD = [
     *(["campaign", PAPER, "--runs", r] for r in ("0", str(10**7), "many")),
     *(["campaign", PAPER, "--jobs", j] for j in ("0", "100000")),
     *(["campaign", PAPER, "--index", i] for i in ("-1", str(10**6))),
+    ["router", "--listen", "tcp/127.0.0.1:7447", "--vehicles", "1-x"],
+    ["live", PAPER, "--tls-ca", "/no/such/ca.pem"],
+    ["router", "--listen", "tls/127.0.0.1:7447", "--tls-cert", "/no/such/cert.pem"],
+    ["live", PAPER, "--secure", "--insecure"],
 ]
 
 
@@ -128,6 +132,15 @@ def test_the_entry_point_exits_2_without_a_traceback() -> None:
             ["tcp/fleet-host.example:7447"],
         ),
         (["live", PAPER, "--namespace", "run_1-a"], "namespace", "run_1-a"),
+        (["live", PAPER, "--listen", "tls/127.0.0.1:7447"], "listen", ["tls/127.0.0.1:7447"]),
+        (["live", PAPER], "insecure", False),
+        (["live", PAPER, "--secure"], "insecure", False),
+        (["live", PAPER, "--insecure"], "insecure", True),
+        (
+            ["router", "--listen", "tcp/127.0.0.1:7447", "--vehicles", "1-3,7"],
+            "vehicles",
+            (1, 2, 3, 7),
+        ),
         (["live", PAPER], "namespace", None),
         (["sim", PAPER, "--seed", "0"], "seed", 0),
         (["sim", PAPER, "--seed", str(2**63 - 1)], "seed", 2**63 - 1),

@@ -3,6 +3,8 @@
 * :func:`start_fleet`: ``fleet live ... --headless --no-faults --listen tcp/127.0.0.1:<port>
   --namespace <ns>`` through a :class:`tests.integration.procs.ProcessTracker`, so the test
   knows the router's endpoint and the keys, and every PID is cleaned up and proven gone;
+  secure (the default) unless ``insecure``: the tests of what the vehicles and the
+  orchestrator refuse by themselves need an attacker that can reach every key;
 * :func:`attacker`: a Zenoh client session on that router whose publishers use congestion
   control BLOCK on every fleet key (a hostile payload is then never dropped silently on the
   way, so "rejected == received" can be checked exactly);
@@ -86,9 +88,11 @@ def start_fleet(
     *extra: str,
     scenario_path: Path = SCENARIO_PATH,
     namespace: str | None = None,
+    insecure: bool = False,
 ) -> Fleet:
-    """Start a headless fault-free live run on a known port and namespace; returns once all
-    its vehicle processes are listed in processes.json (not yet flying)."""
+    """Start a headless fault-free live run on a known port and namespace (``insecure``: with
+    ``--insecure``, an open bus); returns once all its vehicle processes are listed in
+    processes.json (not yet flying)."""
     port = free_port()
     endpoint = loopback_endpoint(port)
     ns = namespace or f"hostile{uuid.uuid4().hex[:8]}"
@@ -96,6 +100,7 @@ def start_fleet(
     argv = [
         sys.executable, "-m", "orchestrator", "live", str(scenario_path), "--out", str(out),
         "--headless", "--no-faults", "--listen", endpoint, "--namespace", ns, *extra,
+        *(["--insecure"] if insecure else []),
     ]  # fmt: skip
     proc = tracker.spawn(argv)
     scenario = load_scenario(scenario_path)
@@ -369,11 +374,13 @@ def check_own_messages(summary: dict[str, Any], base: dict[str, Any], per_plan: 
     assert got >= want - per_plan, (msgs, base_msgs)
 
 
-def baseline_run(out: Path, scenario_path: Path = SCENARIO_PATH) -> dict[str, Any]:
+def baseline_run(
+    out: Path, scenario_path: Path = SCENARIO_PATH, *, insecure: bool = False
+) -> dict[str, Any]:
     """A clean fault-free run of the scenario on this machine, for comparison."""
     t = ProcessTracker()
     try:
-        fleet = start_fleet(t, out, scenario_path=scenario_path)
+        fleet = start_fleet(t, out, scenario_path=scenario_path, insecure=insecure)
         summary = finish(fleet)
         rows = check_completed(fleet, summary)
         summary["late_ms"] = late_ms(rows)

@@ -1,4 +1,5 @@
-"""Oversized and flooding publishers, live, on ``paper_triangle`` without faults.
+"""Oversized and flooding publishers, live, on ``paper_triangle`` without faults (``--insecure``:
+the flood comes from a session on the fleet's router, as an insider's could).
 
 Defences, outermost first:
 
@@ -60,7 +61,7 @@ FLOODED = 1  # the vehicle whose fast key is flooded; its neighbours 2 and 3 rec
 
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run")
+    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
 
 
 def _scenario_with_duration(tmp_path: Path, duration: float) -> Path:
@@ -148,7 +149,7 @@ def test_rx_cap_bounds_one_flooded_key_and_spares_the_others() -> None:
 def _oversize(procs: ProcessTracker, out: Path, sizes: list[tuple[int, int]]) -> dict[str, Any]:
     """Publish ``count`` payloads of ``size`` bytes for each (size, count) on FLOODED's fast and
     slow keys during a run; returns the figures."""
-    fleet = start_fleet(procs, out)
+    fleet = start_fleet(procs, out, insecure=True)
     clock = FleetClock(fleet)
     session = attacker(fleet)
     rng = np.random.default_rng(11)
@@ -226,7 +227,7 @@ def _flood(
 ) -> dict[str, Any]:
     """Flood FLOODED's fast key for ``seconds`` with random payloads of ``size`` bytes, at
     ``rate`` per second or as fast as the session can (None)."""
-    fleet = start_fleet(procs, out, scenario_path=scenario_path)
+    fleet = start_fleet(procs, out, scenario_path=scenario_path, insecure=True)
     clock = FleetClock(fleet)
     session = attacker(fleet)
     rng = np.random.default_rng(7)
@@ -337,7 +338,7 @@ def test_paced_flood_30s_fleet_unaffected(
     tmp_path: Path,
 ) -> None:
     path = _scenario_with_duration(tmp_path, 45.0)
-    base = baseline_run(tmp_path / "baseline", scenario_path=path)
+    base = baseline_run(tmp_path / "baseline", scenario_path=path, insecure=True)
     r = _flood(tracker, tmp_path / "run", 30.0, MAX_PAYLOAD, 300.0, scenario_path=path)
     _print_flood("flood paced 30 s 300/s x 64 KiB", r, base)
     check_completed(r["fleet"], r["summary"])

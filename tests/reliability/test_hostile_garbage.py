@@ -2,7 +2,7 @@
 every vehicle's fast and slow keys while ``paper_triangle`` flies live (no faults).
 
 A test client joins the orchestrator's router (``--listen`` on a known port, ``--namespace``
-known), captures a few real plans from the fleet, and publishes, on each of the 6 plan keys,
+known, ``--insecure`` so that the vehicles' decoders are what stops it), captures a few real plans from the fleet, and publishes, on each of the 6 plan keys,
 N random byte strings (0-64 KiB) and N guaranteed-invalid mutations of the real plans (bit
 flips, truncation, appended bytes, splices), interleaved, from t >= 1 s and done well before the
 end (a slow-channel payload is only decoded 0.45 s after it arrives). Every payload's reject
@@ -111,7 +111,7 @@ def _report(name: str, b: Barrage, summary: dict[str, object], base: dict[str, o
 
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run")
+    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
 
 
 def test_garbage_rejected_exactly(
@@ -119,7 +119,7 @@ def test_garbage_rejected_exactly(
     tmp_path: Path,
     baseline: dict[str, object],
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run")
+    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
     until = fleet.scenario.timing.duration - END_MARGIN
     b = barrage(fleet, n=1000, seed=4, rate=3000.0, until=until)
     summary = finish(fleet)
@@ -156,12 +156,12 @@ def test_garbage_rejected_exactly_long(
     path = _long_scenario(tmp_path, LONG_S)
     base_tracker = ProcessTracker()
     try:
-        base = start_fleet(base_tracker, tmp_path / "baseline", scenario_path=path)
+        base = start_fleet(base_tracker, tmp_path / "baseline", scenario_path=path, insecure=True)
         base_summary = finish(base)
         check_completed(base, base_summary)
     finally:
         base_tracker.cleanup()
-    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=path)
+    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=path, insecure=True)
     b = barrage(fleet, n=n, seed=5, rate=1500.0, until=LONG_S - END_MARGIN)
     summary = finish(fleet)
     _report("garbage N=10000", b, summary, base_summary)

@@ -1,5 +1,6 @@
-"""Hostile input to the orchestrator, live: a foreign Zenoh session on its router (no
-``--secure``) during a short fault-free run (``process_hang.toml`` without its fault, 6 s).
+"""Hostile input to the orchestrator, live: a foreign Zenoh session on its router (``--insecure``,
+an open bus, so that the orchestrator's own checks are what stops it) during a short fault-free
+run (``process_hang.toml`` without its fault, 6 s).
 
 * Forgeries: a liveliness token of a vehicle the scenario does not define (declared while the
   fleet starts, withdrawn and declared again mid-run) and one on a key that is no vehicle id;
@@ -66,7 +67,7 @@ def _capture(session: Any, key: str) -> tuple[dict[int, TelemetryMsg], threading
 def test_forged_and_foreign_input_is_counted_and_ignored(
     tracker: ProcessTracker, tmp_path: Path
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=SCENARIO)
+    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=SCENARIO, insecure=True)
     keys, sc = fleet.keys, fleet.scenario
     clock = FleetClock(fleet)
     session = attacker(fleet)
@@ -121,7 +122,7 @@ def test_forged_and_foreign_input_is_counted_and_ignored(
 def test_telemetry_flood_keeps_the_orchestrator_bounded(
     tracker: ProcessTracker, tmp_path: Path
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=SCENARIO)
+    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=SCENARIO, insecure=True)
     keys, sc = fleet.keys, fleet.scenario
     clock = FleetClock(fleet)
     session = attacker(fleet)

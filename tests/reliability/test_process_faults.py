@@ -1,7 +1,9 @@
 """Process faults of a live fleet, with real processes over Zenoh: kill -9 and restart
 of a vehicle, SIGSTOP / SIGCONT, and a hung control loop. Each run is a shortened
 paper_triangle without its channel fault (``tests/reliability/scenarios/process_*.toml``); the
-faults come from the scenario's script, so their times are in the orchestrator's events.
+faults come from the scenario's script, so their times are in the orchestrator's events. The
+fleets are secure (the default): a killed vehicle's neighbours see its liveliness token go
+through the access-control list, and the restarted one rejoins with its credentials.
 
 Every assertion is a protocol fact read from ``summary.json``, ``telemetry.jsonl`` or the bus
 (steps, stamps, counts, boots) or a generous deadline; the measured figures are printed.
@@ -21,6 +23,7 @@ import pytest
 from agents.dynamics import braking_input, discretize
 from agents.runtime import initial_state_at
 from bus.codec import DecodeError, decode
+from bus.credentials import Credentials
 from bus.keys import KeyBuilder
 from bus.messages import Channel, PlanMsg, TelemetryMsg
 from bus.zenoh_config import free_port
@@ -124,10 +127,18 @@ def kill_restart(
     wait_vehicles(out, proc.pid)
     keys = KeyBuilder(ns)
     bus = BusLog()
-    client = ZenohTransport.client([endpoint])
+    # the fleet is secure (the default): insiders with the run's own credentials watch the
+    # telemetry (the orchestrator's), vehicle 2's plans (vehicle 1's) and replay on vehicle 2's
+    # key (vehicle 2's: the only credentials the router lets publish there)
+    secrets = out / "secrets"
+    sessions = [
+        ZenohTransport.client([endpoint], auth=Credentials.read(secrets / name))
+        for name in ("orchestrator.json", "vehicle-1.json", "vehicle-2.json")
+    ]
+    watcher, listener, client = sessions
     try:
-        client.subscribe(keys.plan(2, Channel.FAST), bus.on_plan)
-        client.subscribe(keys.telemetry_all(), bus.on_row)
+        listener.subscribe(keys.plan(2, Channel.FAST), bus.on_plan)
+        watcher.subscribe(keys.telemetry_all(), bus.on_row)
         first = wait_for(lambda: _latest(bus.snapshot(), 2), 60.0, "telemetry of vehicle 2")
         old_boot = first.boot
 
@@ -160,7 +171,8 @@ def kill_restart(
         wait_for(counted, 20.0, "the neighbours count the replayed old-boot plans")
         rc = proc.wait_exit(RUN_TIMEOUT)
     finally:
-        client.close()
+        for session in sessions:
+            session.close()
     s = summary(out)
     return KillRestart(out, rc, proc.output(), s, telemetry(out), bus, old_boot, new_boot)
 

@@ -1,6 +1,6 @@
-"""Spoofing, live: a client on the fleet's router (no ``--secure``) forges messages on
-vehicle 2's keys while ``paper_triangle`` flies without faults, built from the fleet's own real
-plans it captures:
+"""Spoofing, live: a client on the fleet's router (``--insecure``, an open bus, so that the
+vehicles' own checks are what stops it) forges messages on vehicle 2's keys while
+``paper_triangle`` flies without faults, built from the fleet's own real plans it captures:
 
 * vehicle 3's real plans re-published on vehicle 2's keys (wrong sender field);
 * vehicle 2's real plans under a fake boot id, with seqs ahead of the real ones (a forger trying
@@ -49,7 +49,7 @@ REPLAY_LAG = 3  # steps
 
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run")
+    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
 
 
 def test_forged_plans_rejected_live(
@@ -57,7 +57,7 @@ def test_forged_plans_rejected_live(
     tmp_path: Path,
     baseline: dict[str, Any],
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run")
+    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
     clock = FleetClock(fleet)
     session = attacker(fleet)
     # real plans by sender and seq (Zenoh also echoes our own forgeries to this session's

@@ -1,5 +1,5 @@
-"""Spoofing, at the transport: ``fleet live --secure`` turns on Zenoh user/password
-authentication and a per-vehicle access-control list (``bus/zenoh_config.py``).
+"""Spoofing, at the transport: ``fleet live`` (secure by default) turns on Zenoh user/password
+authentication and a per-vehicle access-control list (``bus/credentials.py``).
 
 * the fleet flies exactly as without it (every step, no detection, 0 rejects);
 * a session without credentials, with a wrong password or with an unknown user cannot even
@@ -113,14 +113,16 @@ def test_acl_gives_each_vehicle_its_own_keys_only() -> None:
     ]
 
 
-def test_secure_with_connect_is_refused() -> None:
+def test_connect_without_credentials_is_refused() -> None:
+    """Joining a router needs its credentials folder (or the unsafe --insecure)."""
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", "live", str(SCENARIO_PATH), "--secure",
+        [sys.executable, "-m", "orchestrator", "live", str(SCENARIO_PATH),
          "--connect", "tcp/127.0.0.1:21001", "--headless"],
         cwd=REPO, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr
-    assert "--secure" in proc.stderr
+    assert proc.stderr.startswith("error: --connect joins a router that requires credentials")
+    assert "--credentials DIR" in proc.stderr and "--insecure" in proc.stderr
 
 
 # -- live ------------------------------------------------------------------------------------
@@ -165,7 +167,7 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     out = tmp_path / "run"
     path = tmp_path / "paper_triangle_20s.toml"
     path.write_text(SCENARIO_PATH.read_text().replace("duration = 12.0", "duration = 20.0"))
-    fleet = start_fleet(tracker, out, "--secure", scenario_path=path)
+    fleet = start_fleet(tracker, out, scenario_path=path)
     secrets_dir = out / "secrets"
     clock = FleetClock(fleet)
     clock.sync(1.5)
@@ -249,7 +251,7 @@ def test_secure_fleet_flies_like_an_open_one(
     tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run", "--secure")
+    fleet = start_fleet(tracker, tmp_path / "run")
     summary = finish(fleet)
     rows = check_completed(fleet, summary)
     check_rejects(summary, {})

@@ -1,5 +1,6 @@
-"""Forged control and a plan hijack, live: an attacker client on the fleet's router (no
-``--secure``) while ``paper_triangle`` flies without faults.
+"""Forged control and a plan hijack, live: an attacker client on the fleet's router
+(``--insecure``, an open bus, so that the vehicles' own checks are what stops it) while
+``paper_triangle`` flies without faults.
 
 * Control forgeries without the run's id: ``ctl/stop`` ("end of scenario"), ``ctl/fault``
   failing both channels of vehicle 1, ``hang`` of vehicle 1 and a ``ctl/start`` an hour ahead.
@@ -39,7 +40,7 @@ ROUNDS = 20
 def test_forged_control_is_ignored_and_counted_live(
     tracker: ProcessTracker, tmp_path: Path
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run")
+    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
     clock = FleetClock(fleet)
     session = attacker(fleet)
     keys = fleet.keys
@@ -71,7 +72,7 @@ def test_forged_control_is_ignored_and_counted_live(
 
 
 def test_plan_hijack_is_caught_live(tracker: ProcessTracker, tmp_path: Path) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run")
+    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
     clock = FleetClock(fleet)
     session = attacker(fleet)
     boot: list[int] = []

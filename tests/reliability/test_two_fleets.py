@@ -1,6 +1,7 @@
 """Two fleets on one machine at once: different namespaces and router ports, the same
 vehicle ids (1, 2, 3), flying ``paper_triangle`` (no faults) side by side for about a minute
-(several minutes in the long test).
+(several minutes in the long test). ``--insecure``, so that namespaces alone keep them apart
+(with credentials each router would refuse the other fleet outright).
 
 0 cross-talk samples, checked four ways:
 
@@ -135,8 +136,12 @@ def _check_isolated(fleet: Fleet, other: Fleet, summary: dict[str, Any]) -> dict
 def _two_fleets(procs: ProcessTracker, tmp_path: Path, duration: float) -> None:
     path = _scenario(tmp_path, duration)
     tag = uuid.uuid4().hex[:6]
-    a = start_fleet(procs, tmp_path / "a", scenario_path=path, namespace=f"fleetA{tag}")
-    b = start_fleet(procs, tmp_path / "b", scenario_path=path, namespace=f"fleetB{tag}")
+    a = start_fleet(
+        procs, tmp_path / "a", scenario_path=path, namespace=f"fleetA{tag}", insecure=True
+    )
+    b = start_fleet(
+        procs, tmp_path / "b", scenario_path=path, namespace=f"fleetB{tag}", insecure=True
+    )
     assert _router_port(a) != _router_port(b)
     mon_a, mon_b = Monitor(a), Monitor(b)
     try:

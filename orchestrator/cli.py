@@ -11,7 +11,8 @@
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
 it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
 
-    fleet live SCENARIO [--insecure] [--credentials DIR] [--connect EP | --listen EP] ...
+    fleet live SCENARIO [--insecure] [--credentials DIR] [--connect EP | --listen EP]
+               [--external-vehicles IDS] [--tls-ca FILE] ...
     fleet router --listen EP (--credentials DIR [--vehicles IDS] | --insecure)
 
 Exit codes: 0 when the run completed, whatever its safety verdict; 2 for an invalid scenario
@@ -232,6 +233,14 @@ def _configure_live(p: argparse.ArgumentParser) -> None:
         " missing): with --connect, the orchestrator's credentials; hosting, the router's; and"
         " the vehicles' (default when hosting: fresh ones per run in <out>/secrets)",
     )
+    p.add_argument(
+        "--external-vehicles",
+        type=cli_types.vehicle_ids,
+        default=(),
+        metavar="IDS",
+        help="do not spawn these vehicles (e.g. 2,3): print the command that starts each, to be"
+        " run by hand (on another machine), and wait for them",
+    )
     _configure_tls(p, ca=True)
 
 
@@ -301,6 +310,21 @@ def _live_credentials(args: argparse.Namespace, scenario: Scenario) -> FleetSecr
     ValueError for options that do not fit together or a folder that does not fit."""
     from bus.credentials import open_fleet_secrets, read_fleet_secrets
 
+    external = args.external_vehicles
+    unknown = sorted(set(external) - set(scenario.vehicle_ids))
+    if unknown:
+        raise ValueError(f"--external-vehicles: the scenario has no vehicles {unknown}")
+    if not args.no_faults:
+        faults = [
+            f"{ev.action.value} of vehicle {ev.vehicle} at {ev.at:g} s"
+            for ev in scenario.process_faults
+            if ev.vehicle in external and ev.action.value != "hang"
+        ]
+        if faults:
+            raise ValueError(
+                f"--external-vehicles: the script's process faults need the process ("
+                f"{', '.join(faults)}): pass --no-faults, or let the orchestrator spawn them"
+            )
     if args.insecure:
         if args.credentials is not None:
             raise ValueError("--credentials and --insecure contradict each other")
@@ -311,6 +335,11 @@ def _live_credentials(args: argparse.Namespace, scenario: Scenario) -> FleetSecr
                 "--connect joins a router that requires credentials: pass --credentials DIR"
                 " (the folder `fleet router --credentials DIR` made), or --insecure for a router"
                 " without authentication (unsafe)"
+            )
+        if external:
+            raise ValueError(
+                "--external-vehicles: vehicles started by hand need their credentials before"
+                " the run: pass --credentials DIR (or --insecure, unsafe)"
             )
         return None
     folder: Path = args.credentials
@@ -329,7 +358,11 @@ def _live_credentials(args: argparse.Namespace, scenario: Scenario) -> FleetSecr
     )
     if problem is not None:
         raise ValueError(problem)
-    lacking = [vid for vid in scenario.vehicle_ids if vid not in secrets.vehicle_files]
+    lacking = [
+        vid
+        for vid in scenario.vehicle_ids
+        if vid not in external and vid not in secrets.vehicle_files
+    ]
     if lacking:
         raise ValueError(
             f"{folder} lacks the credentials of vehicles {lacking}, which the orchestrator spawns"
@@ -377,6 +410,7 @@ def _run_live(args: argparse.Namespace, console: Console) -> int:
         secrets_dir=out / "secrets" if credentials is None and not args.insecure else None,
         credentials=credentials,
         tls=tls,
+        external=tuple(args.external_vehicles),
     )
     from orchestrator.folder_lock import FolderInUse, locked_folder
 

@@ -12,6 +12,11 @@ authentication and enforces the fleet's access-control list, with fresh credenti
 orchestrator authenticates with the folder's orchestrator credentials. ``secure=False`` is the
 unsafe ``--insecure``: whoever reaches the router can read and steer the fleet.
 
+External vehicles (``external``): not spawned; the orchestrator prints the command line that
+starts each (on another machine, say) and waits for their liveliness tokens like for the
+others. Process faults need a process of its own: on an external vehicle they are skipped (the
+``hang`` command, a bus message, still works).
+
 Process faults of the script (and the dashboard's ``k`` key): ``kill`` SIGKILLs the vehicle's
 process group through the supervisor, ``stop`` / ``cont`` send SIGSTOP / SIGCONT, ``hang`` sends
 the vehicle a :class:`bus.messages.HangCmd` (its control loop blocks; process, session and
@@ -38,6 +43,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import shlex
 import signal
 import sys
 import tempfile
@@ -49,7 +55,7 @@ from pathlib import Path
 from types import FrameType
 
 from bus.codec import encode
-from bus.credentials import FleetSecrets, write_fleet_secrets
+from bus.credentials import FleetSecrets, vehicle_file, write_fleet_secrets
 from bus.keys import KeyBuilder
 from bus.messages import (
     Channel,
@@ -97,6 +103,7 @@ class LiveOptions:
     secrets_dir: Path | None = None  # fresh credentials of a hosted run (default: a temp dir)
     credentials: FleetSecrets | None = None  # a credentials folder: its namespace and secrets
     tls: TlsFiles | None = None  # PEM files of tls/ endpoints (the CA goes to the vehicles too)
+    external: tuple[int, ...] = ()  # vehicles started by hand, not spawned: waited for
 
 
 class LiveError(RuntimeError):
@@ -157,6 +164,8 @@ class LiveRun:
         self._channel_down: dict[tuple[int, Channel], bool] = {}
         self._last_state: dict[int, tuple[int, tuple[float, ...]]] = {}  # vid -> (step, x)
         self._stopped: set[int] = set()  # SIGSTOPped and not yet SIGCONTed
+        self._external = frozenset(opts.external)
+        self._present: set[int] = set()  # vehicles whose liveliness token is up
         self._stubborn = {
             int(v) for v in os.environ.get(STUBBORN_ENV, "").split(",") if v.strip().isdigit()
         }
@@ -247,14 +256,21 @@ class LiveRun:
         self.set_channel(vid, channel, not self._channel_down.get((vid, channel), False), "key")
 
     def kill_or_restart(self, vid: int) -> None:
-        running = vid in self._supervisor.running()
+        running = self._running(vid)
         self.process_fault(vid, ProcessAction.KILL if running else ProcessAction.RESTART, "key")
+
+    def _running(self, vid: int) -> bool:
+        """Whether vehicle ``vid`` runs: its process (spawned), or its liveliness token
+        (external: its process is not ours)."""
+        if vid in self._external:
+            return vid in self._present
+        return vid in self._supervisor.running()
 
     def process_fault(self, vid: int, action: ProcessAction, source: str) -> None:
         """Carry out a process fault on vehicle ``vid`` now (``source``: "script" or "key")."""
         assert self._transport is not None
         t = self.now()
-        running = vid in self._supervisor.running()
+        running = self._running(vid)
         what = {
             ProcessAction.KILL: "killed (SIGKILL)",
             ProcessAction.STOP: "stopped (SIGSTOP)",
@@ -263,7 +279,9 @@ class LiveRun:
             ProcessAction.RESTART: "restarted",
         }[action]
         done = True
-        if action == ProcessAction.RESTART:
+        if vid in self._external and action != ProcessAction.HANG:
+            done = False  # not our process: only the bus reaches it
+        elif action == ProcessAction.RESTART:
             if running:
                 done = False
             else:
@@ -287,6 +305,8 @@ class LiveRun:
             self.state.log(t, "inject", f"{source}: vehicle {vid} {what}")
         else:
             state = "running" if running else "not running"
+            if vid in self._external:
+                state = "external (not our process)"
             self.state.log(t, "inject", f"{source}: vehicle {vid} {state}: {action.value} skipped")
         event: dict[str, object] = {
             "t": round(t, 6),
@@ -298,7 +318,8 @@ class LiveRun:
             event["skipped"] = True
         self._event(event)
 
-    def _spawn(self, vid: int, restart: bool = False) -> None:
+    def _vehicle_argv(self, vid: int, restart: bool = False) -> list[str]:
+        """The command line of vehicle ``vid`` (spawned: with ``--parent-pid``)."""
         argv = [
             sys.executable,
             "-m",
@@ -316,13 +337,14 @@ class LiveRun:
             repr(self.opts.speed),
             "--stagger",
             repr(self.opts.stagger),
-            "--parent-pid",
-            str(os.getpid()),
         ]
+        if vid not in self._external:
+            argv += ["--parent-pid", str(os.getpid())]
         for ep in self._endpoints:
             argv += ["--connect", ep]
-        if self._secrets is not None:
-            argv += ["--credentials", str(self._secrets.vehicle_files[vid])]
+        if self._secrets is not None:  # (an external vehicle's file may be on its machine only)
+            path = self._secrets.vehicle_files.get(vid, self._secrets.folder / vehicle_file(vid))
+            argv += ["--credentials", str(path)]
         if self.opts.tls is not None and self.opts.tls.ca is not None:
             argv += ["--tls-ca", str(self.opts.tls.ca)]
         if self.opts.allow_remote:
@@ -334,12 +356,22 @@ class LiveRun:
             argv += ["--initial-state", *(repr(v) for v in x), "--initial-step", str(step)]
         if vid in self._stubborn:
             argv.append("--ignore-sigterm")
+        return argv
+
+    def _spawn(self, vid: int, restart: bool = False) -> None:
+        argv = self._vehicle_argv(vid, restart)
         self._supervisor.spawn(vid, ProcessSpec(f"vehicle-{vid}", argv))
         if self.opts.pid_file is not None:
             pids = {"orchestrator": os.getpid(), "vehicles": self._supervisor.running()}
             tmp = self.opts.pid_file.with_suffix(".tmp")
             tmp.write_text(json.dumps(pids, sort_keys=True) + "\n")
             os.replace(tmp, self.opts.pid_file)  # readers never see a half-written file
+
+    def _announce_external(self) -> None:
+        """Print the command line of each external vehicle (to be run by hand, elsewhere)."""
+        for vid in sorted(self._external):
+            self.state.log(-1.0, "process", f"vehicle {vid}: external, waiting for it")
+            print(f"external vehicle {vid}: {shlex.join(self._vehicle_argv(vid))}", flush=True)
 
     def _security(self) -> dict[str, object] | None:
         """The hosted router's authentication and ACL (keyword arguments of
@@ -377,8 +409,11 @@ class LiveRun:
             for vid in sc.vehicle_ids:
                 if self.stop_requested:
                     break
-                self._spawn(vid)
+                if vid not in self._external:
+                    self._spawn(vid)
                 self.state.set_process(vid, ProcessState.STARTING, -1.0)
+            if not self.stop_requested:
+                self._announce_external()
             self._wait_ready()
             if not self.stop_requested:
                 self._start()
@@ -440,9 +475,10 @@ class LiveRun:
             if self.stop_requested:
                 return
             if time.monotonic() > deadline:
-                raise LiveError(
-                    f"vehicles not ready after {READY_TIMEOUT_S:g} s: {sorted(want - ready)}"
-                )
+                late = sorted(want - ready)
+                hand = sorted(self._external.intersection(late))
+                note = f" (started by hand: {hand})" if hand else ""
+                raise LiveError(f"vehicles not ready after {READY_TIMEOUT_S:g} s: {late}{note}")
             for ev in self._supervisor.poll():
                 raise LiveError(
                     f"vehicle {ev.key} exited during start-up with code "
@@ -452,6 +488,7 @@ class LiveRun:
             if not changes:
                 time.sleep(0.05)
             for vid, alive in changes:
+                self._mark_present(vid, alive)
                 if alive and vid in want:
                     ready.add(vid)
                     self.state.set_process(vid, ProcessState.RUNNING, -1.0)
@@ -511,8 +548,7 @@ class LiveRun:
             if self.on_tick is not None:
                 self.on_tick(self)
             finished = all(
-                self._last_step(v) >= last_step or v not in self._supervisor.running()
-                for v in sc.vehicle_ids
+                self._last_step(v) >= last_step or not self._running(v) for v in sc.vehicle_ids
             )
             if t > sc.timing.duration and (finished or done_at is not None):
                 done_at = done_at or time.monotonic()
@@ -530,6 +566,7 @@ class LiveRun:
         """Take what the handlers queued: telemetry and liveliness changes."""
         self._take_telemetry()
         for vid, alive in self._alive.drain():
+            self._mark_present(vid, alive)
             t = self.now()
             if alive:
                 self.state.set_process(vid, ProcessState.RUNNING, t)
@@ -551,6 +588,12 @@ class LiveRun:
             self.state.on_telemetry(msg)
         self.recorder.flush()
         self.state.recorded = self.recorder.written
+
+    def _mark_present(self, vid: int, alive: bool) -> None:
+        if alive:
+            self._present.add(vid)
+        else:
+            self._present.discard(vid)
 
     def _note_foreign(self) -> None:
         """A dashboard event when foreign input was ignored (at most one per FOREIGN_NOTE_S)."""
@@ -603,6 +646,7 @@ class LiveRun:
             grace=self.opts.grace, term_grace=2.0, before_term=before_term
         )
         self.stop_report = report
+        external = self._external_endings(time.monotonic() + self.opts.grace)
         t_end = self.now()
         for key, outcome in report.outcomes.items():
             self.ends.append(
@@ -614,8 +658,22 @@ class LiveRun:
                     "ending": outcome.ending.value,
                 }
             )
+        for vid, ending in external.items():
+            self.ends.append({"t": round(t_end, 6), "vehicle": vid, "pid": None, "ending": ending})
         if transport is not None:
             transport.close()
+
+    def _external_endings(self, deadline: float) -> dict[int, str]:
+        """Wait until ``deadline`` (monotonic s) for the external vehicles, told to stop, to
+        withdraw their tokens; per vehicle "left" (gone) or "still announced"."""
+        while self._external & self._present and time.monotonic() < deadline:
+            for vid, alive in self._alive.drain():
+                self._mark_present(vid, alive)
+            time.sleep(0.02)
+        return {
+            vid: "still announced" if vid in self._present else "left"
+            for vid in sorted(self._external)
+        }
 
     # ------------------------------------------------------------------ result
     def result(self) -> RunRecord:

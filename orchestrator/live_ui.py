@@ -13,7 +13,7 @@ events, with their times), ``vehicles`` (per vehicle: boots seen, last step and 
 its last telemetry), ``stop_reason``, ``complete`` (flown to the end of the scenario),
 ``verdict`` ("safe" / "violated" over the steps flown; null when nothing was flown),
 ``secure`` (authentication and access control on the bus; false only with ``--insecure``),
-``tls``,
+``tls``, ``external_vehicles`` (started by hand, not spawned),
 ``telemetry_rows`` (the rows of ``telemetry.jsonl`` the summary is computed from), ``intake``
 (what the orchestrator received, kept, refused and ignored: :attr:`LiveRun.intake`) and
 ``telemetry_rejected`` (refused rows, ignored foreign telemetry keys and tokens).
@@ -151,6 +151,7 @@ def _summary(run: LiveRun, out: Path, record: RunRecord | None = None) -> dict[s
         summary["verdict"] = None
     summary["secure"] = run.opts.secure
     summary["tls"] = run.opts.tls is not None
+    summary["external_vehicles"] = list(run.opts.external)
     summary["telemetry_rows"] = len(record.telemetry)
     summary["intake"] = run.intake
     summary["telemetry_rejected"] = run.intake["rejected"] + run.foreign

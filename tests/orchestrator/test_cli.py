@@ -217,6 +217,8 @@ def _made_folder(tmp_path: Path) -> Path:
     [
         (["--connect", "tcp/127.0.0.1:7447"], "--connect joins a router that requires credentials"),
         (["--credentials", "{tmp}/c", "--insecure"], "contradict"),
+        (["--external-vehicles", "9"], "the scenario has no vehicles [9]"),
+        (["--external-vehicles", "2"], "vehicles started by hand need their credentials"),
         (["--connect", "tcp/127.0.0.1:7447", "--credentials", "{tmp}/none"], "credentials folder"),
         (["--connect", "tcp/127.0.0.1:7447", "--credentials", "{made}"], "vehicles [3]"),
         (["--listen", "tls/127.0.0.1:7447"], "tls/ endpoints need TLS files"),
@@ -239,6 +241,25 @@ def test_live_security_options_that_do_not_fit_are_refused(
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err, err
     assert err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_live_refuses_process_faults_on_external_vehicles(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    killing = write(
+        tmp_path,
+        paper_text() + '\n[[faults]]\nat = 2.0\nvehicle = 2\naction = "kill"\n',
+        "kill.toml",
+    )
+    out = tmp_path / "never"
+    argv = ["live", str(killing), "--headless", "--out", str(out), "--insecure"]
+    assert main([*argv, "--external-vehicles", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "error: --external-vehicles: the script's process faults need the process (kill of"
+        " vehicle 2 at 2 s): pass --no-faults, or let the orchestrator spawn them\n"
+    )
     assert not out.exists()
 
 

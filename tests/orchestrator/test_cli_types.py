@@ -48,6 +48,10 @@ BAD = [
     *(["campaign", PAPER, "--runs", r] for r in ("0", str(10**7), "many")),
     *(["campaign", PAPER, "--jobs", j] for j in ("0", "100000")),
     *(["campaign", PAPER, "--index", i] for i in ("-1", str(10**6))),
+    *(
+        ["live", PAPER, "--external-vehicles", v]
+        for v in ("", "a", "3-1", "-1", "1-65", "1,,2", "01", str(2**53 + 1))
+    ),
     ["router", "--listen", "tcp/127.0.0.1:7447", "--vehicles", "1-x"],
     ["live", PAPER, "--tls-ca", "/no/such/ca.pem"],
     ["router", "--listen", "tls/127.0.0.1:7447", "--tls-cert", "/no/such/cert.pem"],
@@ -136,6 +140,8 @@ def test_the_entry_point_exits_2_without_a_traceback() -> None:
         (["live", PAPER], "insecure", False),
         (["live", PAPER, "--secure"], "insecure", False),
         (["live", PAPER, "--insecure"], "insecure", True),
+        (["live", PAPER], "external_vehicles", ()),
+        (["live", PAPER, "--external-vehicles", "3,2"], "external_vehicles", (2, 3)),
         (
             ["router", "--listen", "tcp/127.0.0.1:7447", "--vehicles", "1-3,7"],
             "vehicles",

@@ -7,7 +7,8 @@ For each fleet size the run launches, side by side and sharing the same load:
 2-4 grid neighbours, cruising, the fast channel of a middle vehicle failed from 10 s to 30 s),
 a bare timing loop at the same period (``bench.timing_loop``: the host's own deadline misses,
 at each of the fleet's control phases: the worst of a fleet of do-nothing vehicles)
-and a raw Zenoh publisher/subscriber pair through the fleet's router (``bench.zenoh_ping``).
+and a raw Zenoh publisher/subscriber pair through the fleet's router (``bench.zenoh_ping``;
+the fleet runs ``--insecure`` so that this pair, which holds no credentials, may join it).
 While it runs, ``/proc`` is sampled for CPU time and resident memory of every process. "CPU
 per vehicle" is a process's whole CPU time over the run's duration (start-up included: imports,
 building the controller); "steady" is the CPU time between the first and the last sample of
@@ -158,6 +159,7 @@ def run_scale(n: int, duration: float, workdir: Path, stagger: float = 0.5) -> S
             endpoint,
             "--stagger",
             repr(stagger),
+            "--insecure",  # the zenoh_ping pair joins the fleet's router without credentials
         ],
         cwd=ROOT,
         stdout=subprocess.PIPE,

@@ -28,7 +28,8 @@ import zenoh
 
 import bus.credentials as cr
 import bus.zenoh_config as zc
-from bus.messages import Channel
+from bus.codec import encode
+from bus.messages import Channel, FaultAction, FaultCmd, HangCmd, StopMsg
 from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import REPO, ProcessTracker, proc_cmdline
 from tests.reliability.hostile_tools import (
@@ -172,11 +173,24 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     clock = FleetClock(fleet)
     clock.sync(1.5)
     creds = {vid: cr.Credentials.read(secrets_dir / f"vehicle-{vid}.json") for vid in (1, 2, 3)}
-    # never on a command line
+    # never on a command line; the run id is (the strongest forger knows it)
+    run_ids = set()
     for pid in fleet.vehicles().values():
-        cmdline = " ".join(proc_cmdline(pid))
+        argv = proc_cmdline(pid)
+        cmdline = " ".join(argv)
         assert "--credentials" in cmdline
         assert all(c.password not in cmdline for c in creds.values())
+        run_ids.add(argv[argv.index("--run-id") + 1])
+    (run_id,) = run_ids
+    # control as the orchestrator would send it, with the run's own id: obeyed, any of them
+    # would stop, fault or hang the fleet (check_completed below); the ACL lets only the
+    # orchestrator publish on ctl/**, so no vehicle even receives them (ctl_foreign stays 0)
+    forged_ctl = [
+        (fleet.keys.ctl("stop"), StopMsg("end of scenario", run_id)),
+        (fleet.keys.fault(2), FaultCmd(2, Channel.FAST, FaultAction.FAIL, run_id=run_id)),
+        (fleet.keys.fault(2), FaultCmd(2, Channel.SLOW, FaultAction.FAIL, run_id=run_id)),
+        (fleet.keys.fault(3), HangCmd(3, run_id)),
+    ]
     # an insider with vehicle 1's credentials
     insider = attacker(fleet, auth=creds[1])
     reads = KeyLog()
@@ -197,6 +211,8 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
                 insider.publish(fleet.keys.plan(1, ch), payload)  # its own key: delivered
                 own_on_1 += 1
                 expected[reason] += 2  # vehicles 2 and 3 hear vehicle 1
+            for key, msg in forged_ctl:
+                insider.publish(key, encode(msg))
             time.sleep(0.005)
         time.sleep(1.0)
         assert clock.now() < fleet.scenario.timing.duration - 1.5
@@ -237,6 +253,7 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     # published itself: Zenoh delivers to the publishing session's own subscriptions)
     permitted = {fleet.keys.plan(j, ch) for j in (1, 2, 3) for ch in Channel}
     permitted |= {fleet.keys.ctl("start"), fleet.keys.ctl("stop")}
+    permitted |= {key for key, _ in forged_ctl}  # its own forgeries, delivered locally
     assert set(seen) <= permitted, seen
     assert not any("/telemetry/" in k for k in seen), seen
     assert seen.get(fleet.keys.plan(3, Channel.FAST), 0) > 0  # positive control: it can read
@@ -244,6 +261,9 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     check_rejects(summary, expected)
     assert sum(expected.values()) == 2 * own_on_1
     assert counters[1].get("rejected_malformed", 0) == 0  # vehicle 1 hears 2 and 3 only
+    assert summary["stop_reason"] == "end of scenario"
+    for vid, c in counters.items():  # the forged control reached nobody
+        assert c.get("ctl_foreign", 0) == 0, (vid, c)
 
 
 @pytest.mark.integration

@@ -1,61 +1,10 @@
 """Fault detection and isolation of the fast channel (paper section III.A).
 
-A pure state machine: time is injected by the caller (seconds on the fleet's shared time axis),
-nothing here reads a clock, sleeps, threads or does I/O.
-
-Rules (see DESIGN.md section 6):
-
-- Per neighbour and channel a timer holds the last time an accepted message was heard. At
-  construction every neighbour counts as heard on both channels at ``start`` (grace period).
-- A neighbour is *fast-silent* when ``now - last_fast > t_c``. If every neighbour is fast-silent,
-  my own fast channel has failed and ``V_F`` is all neighbours; otherwise ``V_F`` holds the
-  fast-silent neighbours ("heard from some: the silent ones are faulty").
-- A neighbour silent on both channels, ``now - max(last_fast, last_slow) > lost_after``, is lost.
-  It is fast-silent too (``lost_after > t_c``), so it is also in ``V_F``. It is found again as soon
-  as anything is heard from it on either channel; it stays in ``V_F`` until its fast link
-  satisfies the hysteresis below.
-- A neighbour whose process is reported gone (:meth:`FaultDetector.departed`: its session
-  ended, e.g. its liveliness token was withdrawn when the OS closed its socket after a kill) is
-  lost and in ``V_F`` at the next update, without waiting for any timer: plans still in flight
-  on the slow channel were sent before it died and say nothing about it now. It is found again
-  only by :meth:`FaultDetector.arrived` (its token is back) or by a message of a new boot (it
-  restarted); then the rules above apply again from that time.
-- Only a *fresh* fast message (its content no older than ``t_c``, see :meth:`FaultDetector.heard`)
-  refreshes the fast timer: a fast link that delivers only old information has failed as a fast
-  link, whether it is slow or a replay.
-- Hysteresis: a neighbour in ``V_F`` (all of them while I am own-faulty) leaves only once fast
-  messages from it have spanned ``recovery_hold`` without a gap longer than ``t_c``: the *run*
-  starts at the first fast message after a gap ``> t_c`` and qualifies when
-  ``last_fast - run_start >= recovery_hold`` while the link is not silent. The span is measured
-  between messages actually heard, so the passing of time alone never recovers anything. My own
-  fault clears when at least one neighbour qualifies; ``V_F`` is then recomputed per neighbour.
-- A neighbour the receiver caught equivocating (:meth:`FaultDetector.distrust`: two different
-  plans under one name, see :mod:`agents.equivocation`) is in ``V_F`` at the next update, and
-  its recovery run restarts then: it leaves ``V_F`` only by the hysteresis, once fast messages
-  from it have spanned ``recovery_hold`` after the last equivocation.
-- Per (neighbour, channel) the last ``boot``, the newest ``seq`` and a bounded window of the
-  :data:`SEQ_WINDOW` seqs up to the newest (which of them were seen) are tracked. A new boot
-  resets the tracking (the sender restarted). ``seq > newest`` is accepted; a jump
-  ``seq > newest + 1`` counts ``seq - newest - 1`` lost packets. ``seq <= newest`` is never
-  accepted and never refreshes the timer; it is either a *duplicate* (that seq was already seen
-  on that channel, whether it was accepted or not) or *late* (a seq never seen, older than the
-  newest: a reordered message, or one older than the window so that nobody can tell). A late
-  message within the window takes back the lost packet its gap counted. Both are counted
-  separately (:attr:`DetectorState.duplicates`, :attr:`DetectorState.late`).
-
-Time comparisons tolerate ``_EPS`` (1 ns) of float rounding, so that grid-aligned times (``k *
-dt`` plus a latency) compare as intended.
-
-Events in :attr:`DetectorState.events` describe the membership changes of that update, so that
-replaying them reconstructs ``own_fast_failed``, ``faulty`` and ``lost``: ``own_fault`` /
-``own_recovered`` (neighbour ``None``), ``neighbour_fault`` / ``neighbour_recovered`` (entering
-or leaving ``V_F``, including the neighbours added to ``V_F`` because of an own fault), ``lost`` /
-``found``. Within one update the own event comes first, then neighbours in ascending id order,
-each with its ``V_F`` event before its lost/found event.
-
-Known limitation (the paper's): with fewer than two neighbours a vehicle cannot tell its own
-fault from its neighbour's; scenario validation must reject such graphs. A vehicle with no
-neighbours never raises an alarm (there is no one to hear).
+A pure state machine: time (s, on the fleet's shared time axis) is injected by the caller;
+nothing here reads a clock, sleeps, threads or does I/O. Per neighbour a fast timer ``t_c``
+(``V_F``), a both-channel timer ``lost_after`` (lost), a recovery hysteresis ``recovery_hold``
+and a window of seqs (duplicates, late, lost packets). The rules, events and limits:
+``docs/detector.md``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Tests of the fast-channel fault detector (paper III.A, DESIGN.md section 6).
+"""Tests of the fast-channel fault detector (paper III.A, docs/detector.md).
 
 Unit tests pin each rule; property tests run a small event-driven fleet over random graphs (the
 helper :func:`simulate` below) and check that every vehicle isolates a single fast-channel fault

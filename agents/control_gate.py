@@ -1,22 +1,8 @@
 """Which control commands a vehicle obeys: its own run's only, and only a plausible start.
 
-The orchestrator names its run with a random ``run_id``, gives it to every vehicle on the
-command line (``--run-id``) and puts it in every control message (start, stop, fault, hang).
-A vehicle obeys a command only when the ids are equal; any other command is counted
-(``ctl_foreign``) and ignored, so a stray or forged command from another session (or another
-fleet on the same router) cannot stop, fault, hang or start it.
-
-A start must also be *plausible* (:func:`start_plausible`): its epoch no more than one step in
-the past (the orchestrator sends it :data:`orchestrator.live.START_LEAD_S` ahead) and no more
-than :data:`MAX_START_AHEAD_S` ahead. Another start is counted (``ctl_implausible_start``) and
-refused; the vehicle keeps waiting for a plausible one. So a start an hour ahead cannot park
-the fleet, deaf to the real start and stop.
-
-Limits, stated: the run id is not a secret against whoever can read the bus or the process
-table. In insecure mode an attacker who reads it (from a control message on the bus, or from a
-vehicle's command line) can forge a command the vehicles obey; the defence against that is
-transport security (``fleet live --secure``: only the orchestrator may publish on the control
-keys). The run id keeps out commands of other runs and blind forgeries, nothing more.
+A command is obeyed when its ``run_id`` is the vehicle's (else ``ctl_foreign``); a start only
+when its epoch (wall s) lies at most one step past and :data:`MAX_START_AHEAD_S` ahead (else
+``ctl_implausible_start``). Why, and its limits: ``docs/protocol.md``, "Control commands".
 """
 
 from __future__ import annotations

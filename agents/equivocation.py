@@ -1,26 +1,8 @@
 """Equivocation: two different plans under one sender's ``(boot, seq)`` or ``(boot, step)``.
 
-An honest sender publishes one plan per step it runs, the same bytes on both channels, with a
-seq one larger than its previous one: within a boot every seq and every step names exactly one
-plan. A second, different plan under the same name can only be a forgery (or a broken
-sender). Without this rule a forger that publishes ``(step n + 1, seq q + 1)`` under a live
-vehicle's boot as soon as it sees that vehicle's plan ``(n, q)`` is accepted first, and the real
-plan ``(n + 1, q + 1)`` is then rejected as a duplicate: the forger steers what the neighbours
-predict.
-
-:class:`EquivocationLog` remembers a fingerprint of each plan heard per sender, under both
-names, for the last :data:`EQUIVOCATION_WINDOW` names; a plan whose name is known with another
-fingerprint is an equivocation, and both names are then *poisoned*: every later copy of either
-version is refused too. The receiver (:class:`agents.vehicle.VehicleNode`) drops the held plans
-of those names and treats the sender as faulty (its tube applies) until a recovery hold of
-clean fast plans has passed (:meth:`agents.fault_detector.FaultDetector.distrust`).
-
-Limits, stated: without authentication nobody can tell which of the two is the real plan, nor
-see a forgery whose real twin has not arrived yet: a forged plan is used until the real plan of
-that step shows it up (normally within the step, on the fast channel). A forger can therefore
-always make a vehicle look faulty to its neighbours (safe: the tube is conservative), and can
-steer them for as long as it keeps the real plans from arriving. Transport security (``fleet
-live --secure``: each vehicle may publish only on its own keys) is the defence against both.
+:class:`EquivocationLog` keeps a fingerprint per plan name for the last
+:data:`EQUIVOCATION_WINDOW` names of each sender; a name heard with two fingerprints poisons
+both. Why, what the receiver does then and the limits: ``docs/protocol.md``, "Equivocation".
 """
 
 from __future__ import annotations

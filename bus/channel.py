@@ -1,16 +1,10 @@
 """A vehicle's endpoint for its two plan channels (fast and slow) on top of any Transport.
 
-The transport delivers at once (or as fast as the network does); the channel characteristics
-are modelled here, at the receiver: each incoming plan goes through that channel's
-:class:`~bus.delay_line.DelayLine` (latency, jitter, loss, duplication, reordering) and becomes
-visible to the controller through :meth:`DualChannel.poll` once its release time (on the
-injected ``clock``) has passed.
-The slow channel's large latency is therefore just data; nothing sleeps.
-
-A failed channel behaves like broken hardware: nothing is sent on it, anything arriving on it is
-dropped, and whatever was still in flight in its delay line (not yet released) is lost when it
-fails; what had arrived before the failure stays readable. Every drop is counted in
-:meth:`DualChannel.stats`.
+The channel characteristics are modelled at the receiver: each incoming plan waits in its
+channel's :class:`~bus.delay_line.DelayLine` and :meth:`DualChannel.poll` releases it once its
+release time (s, on the injected ``clock``) has passed; nothing sleeps. A failed channel sends
+nothing, drops what arrives and loses what was in flight; every drop is counted. See
+``docs/transport.md``, "The two channels".
 """
 
 from __future__ import annotations

@@ -1,30 +1,10 @@
 """Credentials and the access-control list of a secure fleet; no Zenoh object here
 (:mod:`bus.zenoh_config` turns them into session configs).
 
-Zenoh user/password authentication (``transport/auth/usrpwd``): the router holds a dictionary
-(``user:password`` lines) and refuses, during the transport handshake, every session without
-one of its pairs, so a stranger cannot even connect. Its access-control list (default deny,
-:func:`fleet_access_control`) then limits each authenticated participant to what it needs:
-
-* a vehicle publishes only its own plan and telemetry keys and announces only its own
-  liveliness token; it receives only its neighbours' plans and the control keys;
-* the orchestrator alone publishes the control keys (``ctl/**``) and receives telemetry.
-
-Every key pattern comes from :class:`bus.keys.KeyBuilder`, the one key builder.
-
-A **credentials folder** holds one fleet's secrets (folder 0700, every file 0600)::
-
-    fleet.json           the namespace, and each vehicle with the neighbours it may hear
-    credentials.txt      the router's dictionary: one user:password line per participant
-    orchestrator.json    the orchestrator's credentials ({"user", "password"})
-    vehicle-<id>.json    vehicle <id>'s credentials
-    access_control.json  the ACL the router enforces, for reading (rebuilt from fleet.json)
-
-:func:`write_fleet_secrets` writes a fresh one (``fleet live`` writes one per run, in
-``<out>/secrets``); :func:`open_fleet_secrets` creates one or reuses an existing one
-(``fleet router --credentials DIR``: the files copied to other machines stay valid across
-router restarts); :func:`read_fleet_secrets` reads one. Files or a folder that others may read
-are refused, like ssh does.
+A credentials folder (0700, files 0600) holds ``fleet.json``, the router's ``credentials.txt``,
+``orchestrator.json``, one ``vehicle-<id>.json`` per vehicle and ``access_control.json``;
+:func:`fleet_access_control` is the default-deny ACL built from :class:`bus.keys.KeyBuilder`.
+What each participant may do and the folder's rules: ``docs/transport.md``, "Security".
 """
 
 from __future__ import annotations

@@ -7,13 +7,10 @@ Every key lives under ``fleet/<namespace>/``::
     fleet/<ns>/telemetry/<id>       telemetry of vehicle <id>
     fleet/<ns>/ctl/<name>           orchestrator control: start, stop
     fleet/<ns>/ctl/fault/<id>       fault commands for vehicle <id>
+    fleet/<ns>/alive/v/<id>         liveliness token of vehicle <id>'s process
+    fleet/<ns>/alive/orchestrator   liveliness token of the orchestrator
 
-Vehicle ids are written in canonical decimal (``0``, ``7``, ``12``; never ``07`` or ``+7``), so a
-parser can accept exactly what the builder produces and nothing else.
-
-Key expressions follow Zenoh: chunks are separated by ``/`` and must be non-empty; ``*`` matches
-exactly one chunk and ``**`` matches zero or more chunks. Sub-chunk wildcards (``$*``) are not
-supported here.
+Ids in canonical decimal; Zenoh key expressions (``*``, ``**``): ``docs/transport.md``.
 """
 
 from __future__ import annotations

@@ -1,25 +1,10 @@
 """Flood protection of a receiver: how much one sender's channel may hold in flight.
 
-Every payload a :class:`bus.channel.DualChannel` receives waits in that channel's delay line
-until its release time (the slow channel holds each one for its latency, 0.45 s in the paper
-scenario), and is only decoded (and rejected, if hostile) when the controller polls. A flood on
-one key would therefore grow the receiver's memory with the flood's rate times the latency, and
-the decoding work of one step with it. :class:`RxBudget` bounds both:
-
-* a payload longer than ``max_payload`` (the codec's size cap) is kept as its first
-  ``max_payload + 1`` bytes: still more than the cap, so the codec rejects it as OVERSIZE as
-  before (counts stay exact), but a 100 MiB payload no longer sits in the queue whole;
-* per (sender, channel) at most ``max_count`` payloads and ``max_bytes[channel]`` bytes (4 MiB
-  fast, 8 MiB slow) are in flight;
-  beyond that a new arrival is dropped on arrival and counted (``overflow``). A flood on one
-  key can so only crowd out that key's own traffic, never another neighbour's or the other
-  channel's.
-
-The defaults are far above legitimate traffic (a plan is ~1 KiB for H = 20, ~10 KiB for the
-largest horizon; a channel holds latency / dt + a few of them per sender) and bound a receiver
-to ``neighbours x 12 MiB`` of queued payloads.
-
-Not thread-safe by itself: :class:`DualChannel` calls it under its own lock.
+:class:`RxBudget` clips a payload over ``max_payload`` to ``max_payload + 1`` bytes (the codec
+still rejects it as OVERSIZE) and admits per (sender, channel) at most ``max_count`` payloads
+and ``max_bytes[channel]`` bytes (4 MiB fast, 8 MiB slow), counting the rest (``overflow``).
+Why and the bound: ``docs/transport.md``, "Flood protection". Not thread-safe by itself:
+:class:`bus.channel.DualChannel` calls it under its own lock.
 """
 
 from __future__ import annotations

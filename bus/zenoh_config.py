@@ -1,43 +1,10 @@
 """The one place that builds Zenoh configurations for the fleet.
 
-Topology: one **router** (in the orchestrator process) listens on an explicit endpoint; every
-vehicle process opens a **client** session connected to it. Clients are the robust choice for
-~32 processes on one machine:
-
-* a client opens exactly one TCP connection (to the router) and listens on nothing, so the
-  number of sockets grows linearly with the fleet (a peer mesh would open ``n (n - 1) / 2``
-  connections and need a listen endpoint, i.e. a port, per vehicle);
-* discovery needs no scouting at all: the router's address is given explicitly, so multicast
-  scouting (Zenoh's UDP multicast group) and gossip are disabled in every config built here;
-* the price is one extra hop (client -> router -> client); on loopback that costs tens of
-  microseconds, far below the plan period.
-
-Configs are layered like zenoh-python's examples: start from ``zenoh.Config()`` (Zenoh's
-defaults) and ``insert_json5`` each setting of :func:`config_dict` on top. :func:`config_dict` is
-pure, so tests can assert on exactly what was inserted; :func:`effective_settings` reads the
-security-relevant settings back from a built config.
-
-Endpoints are validated: by default only ``tcp/127.0.0.1:<port>`` and ``tcp/localhost:<port>``
-(normalised to ``127.0.0.1``, so nothing ever binds to ``::1`` or a wildcard address), and the
-same with ``tls/``, are accepted. ``allow_remote=True`` permits other hosts (``tcp``/``tls``/
-``quic``, including a wildcard listen address) for a multi-machine fleet; multicast addresses
-are always rejected and multicast scouting stays off regardless. Shared memory is disabled
-(separate processes exchange small plans; SHM adds a pool per process and a ``/dev/shm``
-footprint for no gain here).
-
-Security (the default of ``fleet live``; :mod:`bus.credentials` holds the credentials and the
-access-control list): Zenoh user/password authentication (``transport/auth/usrpwd``) and an
-access-control list (``access_control``), both part of the installed zenoh 1.x build. The
-router gets a dictionary file (``user:password`` lines) and the ACL; every client gets its own
-credentials. A session without credentials, or with a wrong password, is refused during the
-transport handshake (``zenoh.open`` times out), so it cannot even connect.
-
-TLS (:class:`TlsFiles`, ``tls/<host>:<port>`` endpoints; the installed build has Zenoh's TLS
-link): a router listening on ``tls/`` presents a certificate (``listen_certificate``,
-``listen_private_key``); a client connecting to ``tls/`` verifies it against the given CA
-(``root_ca_certificate``) and the endpoint's host name or address
-(``verify_name_on_connect``), never against the system's roots. Clients are authenticated by
-user/password inside the encrypted link; mutual TLS is not configured.
+One router listening on an explicit endpoint, every vehicle a client; multicast scouting,
+gossip and shared memory off in every config; loopback-only endpoints unless
+``allow_remote``; user/password authentication, the access-control list and TLS when asked.
+:func:`config_dict` is pure (what is inserted into ``zenoh.Config()``). The topology, the
+endpoint rules and the security settings, and why: ``docs/transport.md``.
 """
 
 from __future__ import annotations

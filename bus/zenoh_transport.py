@@ -2,42 +2,9 @@
 
 Configs come from :mod:`bus.zenoh_config` (the only other module importing zenoh): the
 orchestrator opens :meth:`ZenohTransport.router`, every vehicle :meth:`ZenohTransport.client`.
-
-Publishing
-    One Zenoh publisher per key, declared on first use and cached (declaring per message costs
-    a round of declarations). Publishers are *express* (sent at once, not batched: lowest
-    latency) and reliable. Congestion control is DROP by default: if a TX queue (towards the
-    router, or the router's towards a stalled receiver) stays full for longer than the
-    ``wait_before_drop`` set in :mod:`bus.zenoh_config` (50 ms), the sample is dropped rather
-    than blocking the publisher or, at the router, every other vehicle. That is right for plans:
-    the next plan supersedes a lost one, and a frozen vehicle must not stall the fleet. Such
-    drops are silent (Zenoh reports none), so they only happen under real congestion, never
-    from scheduling hiccups. Keys matching one of ``blocking_keys`` (e.g. the orchestrator's
-    control keys, ``KeyBuilder.ctl_all()``) use BLOCK instead and are never dropped; their
-    publisher waits for the queue. Zenoh also delivers to subscriptions of the publishing
-    session, like :mod:`bus.memory`.
-
-Subscribing
-    The Zenoh callback converts the sample to ``(str(key), bytes(payload))`` and calls the
-    handler on the subscriber's callback thread (zenoh-python runs Python callbacks on a
-    dedicated thread per subscriber, so samples of one subscription arrive in order). Handlers
-    must not block and must not call into the transport. An exception raised by a handler is
-    caught, counted (:meth:`ZenohTransport.stats`) and logged once per subscription; it never
-    reaches Zenoh's thread. After :meth:`ZenohSubscription.close` returns, its handler is not
-    running and is not called again (unless close is called from inside the handler itself).
-
-Delivery is asynchronous: a subscription becomes effective once its declaration has reached the
-router and the publishing session, which takes a moment. :meth:`ZenohTransport.wait_for_subscribers`
-waits (with a deadline) until a publisher on a key has a matching subscriber.
-
-Liveliness
-    :meth:`ZenohTransport.declare_liveliness` announces a key while the token (or the session)
-    lives; :meth:`ZenohTransport.subscribe_liveliness` reports ``(key, alive)`` changes,
-    including tokens that already exist when it subscribes. A token disappears at once when it
-    is undeclared or its session closes, also when the process is killed (the OS closes its
-    socket and the router withdraws the token: measured 4 ms after ``kill -9`` on loopback);
-    only a session that stops answering with its socket still open (a frozen host, a cut link)
-    is dropped after the lease (10 s by default).
+Publishers are express, congestion control DROP unless ``blocking_keys``; handlers run on
+Zenoh's callback threads, their errors counted. The semantics and why:
+``docs/transport.md``, "The Zenoh transport".
 """
 
 from __future__ import annotations

@@ -1,24 +1,9 @@
 """The actuator of one vehicle and its watchdog: what reaches the motors at each step boundary.
 
-The control loop *posts* commands (the input sequence of the plan it made at step ``m``); the
-actuator applies, over ``[t_k, t_k+1)``:
-
-- ``command``: the input ``inputs[0]`` of a command made at step ``k`` (the normal case);
-- ``hold``: ``inputs[k - m]`` of the last command, while it is younger than ``brake_after``
-  steps (a late control loop costs nothing: the plan its neighbours hold is followed);
-- ``brake``: :func:`agents.dynamics.braking_input` once no fresh command has arrived for
-  ``brake_after`` (2) steps, or when there never was one.
-
-So a control loop that hangs after its command of step ``h - 1`` gets ``hold`` at step ``h`` and
-``brake`` from step ``h + 1`` on: it brakes within two steps. Braking ends with the first fresh
-command. Pure (no clock, no thread): the live runtime calls it from its actuator thread, the
-simulated runner once per step, with the same result.
-
-:func:`watchdog_row` is the telemetry row of a step the actuator ran without a command (the
-control loop was late, hung or stalled): ground truth (state, applied input), ``problem``
-``"watchdog"``, ``qp_status`` ``"watchdog:hold"`` / ``"watchdog:brake"``, mode FAILSAFE while
-braking, no information age (no neighbour plan was used), and the counters
-``watchdog_steps`` (cumulative) and ``watchdog_brake_from`` (first step of the latest braking).
+Over ``[t_k, t_k+1)`` it applies the command made at step ``k``, else the last command's input
+for that step (``hold``) while it is younger than ``brake_after`` (2) steps, else
+:func:`agents.dynamics.braking_input`. Pure (no clock, no thread). :func:`watchdog_row` is the
+telemetry row of a step run without a command. See ``docs/vehicle_process.md``.
 """
 
 from __future__ import annotations

@@ -1,25 +1,8 @@
 """What ends a vehicle process from outside: SIGTERM, SIGINT and the death of its parent.
 
-One daemon thread watches all three; the signal handlers do nothing. A Python handler runs on
-the main thread between two of its bytecodes, wherever it is: one that set a
-:class:`threading.Event` would deadlock when the main thread is inside that event's own
-``wait`` or ``set`` (the event's lock is not reentrant). Here the C-level handler writes the
-signal's number to a pipe (:func:`signal.set_wakeup_fd`, no lock, no Python), the Python-level
-one is a no-op, and the watcher reads the pipe; between two signals it polls the parent's pid
-every :data:`POLL_S`. (Blocking the signals and taking them with ``sigtimedwait`` instead
-would need the mask set before numpy's and Zenoh's threads exist, i.e. before any import: a
-thread that does not block SIGTERM gets it with the default action, death.)
-
-An orphan has nobody to escalate its shutdown (the orchestrator's SIGTERM then SIGKILL died
-with it), so it escalates itself: on the parent's death the watcher first arms
-:func:`faulthandler.dump_traceback_later` for :data:`ORPHAN_GRACE_S`, then asks for the stop.
-If the process has not ended by then (a wedged library call, a deadlock, a hang in the
-interpreter's teardown), faulthandler's own C thread, which needs neither the GIL nor any lock,
-writes every thread's traceback to stderr (the vehicle's log) and ends the process with exit
-code 1.
-
-The parent-death signal (``PR_SET_PDEATHSIG``: SIGTERM the moment the parent dies, instead of
-within one poll) is Linux's; the pid poll works on every POSIX system.
+One daemon thread watches all three (signals through :func:`signal.set_wakeup_fd`, the parent
+by ``PR_SET_PDEATHSIG`` and a pid poll every :data:`POLL_S`); an orphan arms faulthandler to end
+it after :data:`ORPHAN_GRACE_S`. Why it is built so: ``docs/vehicle_process.md``.
 """
 
 from __future__ import annotations

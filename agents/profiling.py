@@ -1,18 +1,9 @@
 """Optional CPU profile of one live vehicle process (off by default; a developer's tool).
 
-Set ``FLEET_PROFILE_DIR=DIR`` in the environment of ``fleet live`` (the vehicles inherit it)
-and every Python thread of each vehicle process (the control loop, the actuator and the
-zenoh-python callback threads) runs under its own :class:`cProfile.Profile` timed by
-:func:`time.thread_time`, so that the times are CPU seconds of that thread (waiting costs
-nothing). At exit the process writes, for vehicle ``V``:
-
-* ``DIR/vehicle-V-<n>-<thread name>.prof``: one ``pstats`` file per Python thread
-  (``python -m pstats FILE``, or ``pstats.Stats(*files)`` to merge them);
-* ``DIR/vehicle-V-threads.json``: CPU seconds of every thread of the process (Zenoh's Rust
-  threads too) read from ``/proc/self/task``, with the Python thread names where known.
-
-Profiling slows the profiled code down (by about 2x): use it to see where the time goes, and
-compare unprofiled runs (``bench/live_scale.py``) for the figures.
+With ``FLEET_PROFILE_DIR=DIR`` every Python thread runs under its own :class:`cProfile.Profile`
+timed by :func:`time.thread_time` (CPU s); at exit ``DIR/vehicle-V-<n>-<thread>.prof`` per
+thread and ``DIR/vehicle-V-threads.json`` (every thread's CPU s). See
+``docs/vehicle_process.md``, "Profiling".
 """
 
 from __future__ import annotations

@@ -1,37 +1,10 @@
 """The live vehicle process: one vehicle, its own Zenoh session, a real-time loop.
 
-Only this module and ``agents/__main__.py`` touch processes, clocks and the network; the
-decisions are :class:`agents.vehicle.VehicleNode`'s, exactly as in the simulated runner.
-
-Time: the shared axis is ``t = (time.time() - epoch) * speed`` seconds, ``epoch`` broadcast by
-the orchestrator; step ``k`` starts at ``t_k = k dt``.
-
-Two threads share the vehicle:
-
-* the **actuator** (a thread of its own, the plant's side): at every step boundary ``t_k+1`` of
-  the epoch grid it integrates the plant over step ``k`` with the input
-  :class:`agents.actuator.Actuator` chooses (the command made at step ``k``; without one the
-  held plan for one step, then braking: its watchdog), then hands the measurement ``x_k+1`` to
-  the control loop. It also takes the orchestrator's control commands (stop, channel faults,
-  hang). A step run without a fresh command is a deadline miss and gets a telemetry row of its
-  own (``problem`` "watchdog"). When the host stalls (SIGSTOP, a frozen
-  machine), the steps it missed are integrated on resume with the same watchdog rule (what a
-  separate actuator would have done meanwhile: brake), each with its row, so the vehicle never
-  drifts off the fleet's grid and the orchestrator's ground truth has no hole.
-* the **control loop** (the main thread): waits for a measurement, feeds the received plans to
-  the node, solves, *posts* the command to the actuator and, if the actuator took it (its step
-  had not ended yet), publishes the plan on both channels and its telemetry. A command that
-  comes after its step ended is refused: its plan assumed an input that was never applied, so
-  it is neither published nor reported.
-
-Exactly one telemetry row per step, from one of the two, in step order.
-
-The process exits cleanly on a stop command, SIGINT or SIGTERM, and by itself when the
-orchestrator dies (the orchestrator's liveliness token disappearing, or
-:class:`agents.lifeline.Lifeline`: the parent-death signal or a changed parent pid, with a
-watchdog that ends an orphan wedged in its shutdown). ``--ignore-sigterm`` (tests of the
-shutdown escalation only) makes it ignore SIGTERM and the stop command, so that only SIGKILL
-ends it before the scenario does.
+Time: ``t = (time.time() - epoch) * speed`` s on the shared axis, step ``k`` at ``k dt``. Two
+threads: the actuator integrates the plant at every tick (its watchdog holds, then brakes) and
+the control loop solves and posts the command, published only if its step has not ended. Why,
+and how the process ends: ``docs/vehicle_process.md``. One module of ~500 lines: the loop and
+its two threads share one state under one condition variable and are read together.
 """
 
 from __future__ import annotations

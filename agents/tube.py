@@ -1,39 +1,10 @@
 """Reachable tube of a neighbour known only through a stale plan (paper Problem 2, eqs. 14-17).
 
-A neighbour's plan made at step ``m`` is what we hold at our step ``k = m + a`` (``a`` the
-information age in steps). Every later plan of that neighbour changes its input at a given
-absolute step by at most ``mu`` per replan (the input-rate bound 19f), so at absolute step ``s``
-its applied input differs from the stale plan's by at most
-
-    bound_s = min((s - m) * mu, full)                      (the chain of 19f, eq. 17)
-
-and by ``full`` (the whole input range, ``2 u_max``) where the stale plan has no input, or for a
-lost neighbour whose rate limit cannot be assumed (``lost=True``: unbounded in time, only used
-when the detector's ``lost_after`` is unknown; see below for the bounded tube). By (15)-(16) the position deviation at step
-``n`` lies in the zonotope ``sum_{s=m}^{n-1} Phi^{n-1-s} B box(bound_s)``; this module returns the
-half-widths of its bounding box per axis, ``h_n = sum_s |[Phi^{n-1-s} B]_pos| bound_s``.
-The paper's constant ``d mu`` is this bound at the executed step. Collision avoidance keeps
-``d_min`` from the nearest point of the box: the support ``|n_x| h_x + |n_y| h_y``.
-
-The tube is claimed for the neighbour's *true* position at the absolute steps ``m..m+H`` and
-beyond, provided the neighbour really obeyed (19f) on every replan after ``m``; see
-``tests/agents/test_tube.py`` for the property test of that claim, and of the nesting the
-controller's hardened rows rest on: after one replan under (19f), the newer plan grown by its
-(one step younger) tube lies inside the older plan grown by its tube (while ``(s - m) mu``
-stays below its cap ``full``). A plan made *without* (19f) -- a faulty neighbour's plan from
-before its own detection, flagged by its ``r`` field -- bounds nothing of its sender's later
-inputs: :func:`free_reach` is the box for it.
-
-**A lost neighbour** (silent on both channels) obeys no known rate bound, and a full-range tube
-around its stale plan grows without bound. It is bounded instead by the failsafe contract that
-every vehicle runs (:func:`latch_offset`, :func:`lost_reach`): it is known to have latched the
-failsafe, and to brake, at the latest a fixed number of steps after its last plan; until then
-it may apply any input in its box. Its reachable positions are therefore a box that stops
-growing once the braking is over, see :func:`lost_reach` for the derivation and
-``tests/reliability/test_failsafe_tube.py`` for the property test. *Assumptions, stated:* the
-lost vehicle still runs this controller (a frozen or stopped process does not move, which the
-bound covers; a plant coasting without its controller is not covered), a failed channel drops
-both directions (the bus model), and the last plan it sent before failing reached us.
+:class:`Tube` gives the half-widths (m) of the 19f tube of a plan of age ``a`` over our horizon
+(``h_n = sum_s |[Phi^{n-1-s} B]_pos| bound_s``, ``bound_s = min((s - m) mu, 2 u_max)``, eq. 17);
+:func:`paper_half_widths` the paper's constant ``d mu``; :func:`lost_reach` the bounded box of a
+lost neighbour (full range until its failsafe latch, braking after); :func:`free_reach` the box
+of a plan made without 19f. Derivations, assumptions and property tests: ``docs/tube.md``.
 """
 
 from __future__ import annotations
@@ -144,19 +115,9 @@ def paper_half_widths(model: DiscreteModel, age: int, horizon: int, mu: FloatArr
 def latch_offset(lost_after: float, dt: float, extra_delay: float = 0.0) -> int:
     """Steps after the stamp ``m`` of the last plan we hold from a lost neighbour by which that
     neighbour has latched the failsafe: its input at absolute step ``m + latch_offset(...)`` and
-    every later one is a braking input (:func:`agents.dynamics.braking_input`).
-
-    Derivation (every vehicle runs the same controller; times on the shared axis, ``t_k = k dt``).
-    Assumptions: (A1) a failed channel drops what its vehicle sends *and* receives (the bus
-    model, ``bus/channel.py``), so a vehicle that went silent to us went deaf at the same
-    moment ``t_f``; (A2) no trailing loss: plan ``m + 1`` was not sent before ``t_f`` (else it
-    would have reached us), so ``t_f <= t_{m+1}``. Then the silent vehicle last heard any
-    neighbour at ``<= t_{m+1}``; its detector declares a neighbour lost at its first step ``k``
-    with ``t_k - t_{m+1} > lost_after``, i.e. at ``k <= m + 1 + floor(lost_after / dt) + 1``;
-    having lost every neighbour it latches the failsafe at that very step and brakes from then
-    on. ``extra_delay`` (s) widens the bound for a neighbour that heard us only through a
-    delayed channel (not used by the controller: a vehicle that lost *every* neighbour brakes
-    and does not rely on the tubes it computes).
+    every later one is a braking input (:func:`agents.dynamics.braking_input`). ``lost_after``,
+    ``dt`` and ``extra_delay`` (a delayed channel's, unused by the controller) in s. Derivation
+    and assumptions: ``docs/tube.md``, "When it has latched".
     """
     if dt <= 0 or lost_after < 0 or extra_delay < 0:
         raise ValueError("latch_offset needs dt > 0, lost_after >= 0, extra_delay >= 0")
@@ -169,24 +130,10 @@ def lost_reach(
     """Per-axis bounds ``(lo, hi)`` (m), each ``(steps + 1, 2)``, on the position of a neighbour
     at absolute steps ``m .. m + steps``, given its state ``x_m`` (4,) at ``m`` (the measured
     state its last plan starts from), when it may apply any input in its box ``|u| <= u_max``
-    (keeping ``|v| <= v_max``, which its controller enforces; ``max(v_max, |v_m|)`` per axis if
-    it starts faster) up to step ``m + latch - 1`` and
-    brakes with :func:`agents.dynamics.braking_input` from step ``m + latch`` on (or from any
-    earlier step: an earlier latch stays inside).
-
-    Derivation, per axis (the axes are decoupled). With ``v+ = a v + b_v u`` and
-    ``p+ = p + a_pv v + b_p u``, eliminating ``u`` gives ``p+ - p = alpha v + beta v+`` with
-    ``alpha = dt (1/x - 1/(e^x - 1)) > 0`` and ``beta = dt (1/(1 - e^-x) - 1/x) > 0``
-    (``x = c dt``; both ``dt/2`` for ``c = 0``), so a position is increasing in every velocity
-    of its past. The upper trajectory ``U`` takes the largest input the box and ``v_max``
-    allow until the latch (``U+ = min(a U + b_v u_max, v_max)``), then the braking step
-    ``f(v) = a v + b_v brake(v)``. Both steps are non-decreasing in ``v``, and every input the
-    neighbour may apply gives ``v+`` no larger than the upper step of the same ``v``: by
-    induction its velocity stays ``<= U`` at every step (before its own latch any input is
-    allowed, after it ``f`` is applied to a smaller velocity), hence its position stays
-    ``<= P``, the position of ``U``. The lower bound is the mirror image. The bound is tight:
-    the neighbour that accelerates fully until the latch and then brakes reaches it. Once the
-    braking has brought ``U`` and ``L`` to rest the box is constant: the tube stops growing.
+    (keeping ``|v| <= max(v_max, |v_m|)`` per axis) up to step ``m + latch - 1`` and brakes with
+    :func:`agents.dynamics.braking_input` from step ``m + latch`` on (or from any earlier step:
+    an earlier latch stays inside). Tight; constant once braking has come to rest. Derivation:
+    ``docs/tube.md``, "Where it can be".
     """
     if latch < 0 or steps < 0:
         raise ValueError("latch and steps must be >= 0")
@@ -216,9 +163,6 @@ def free_reach(model: DiscreteModel, x_m: FloatArray, steps: int) -> tuple[Float
     """Per-axis bounds ``(lo, hi)`` (m), each ``(steps + 1, 2)``, on the position of a
     neighbour at absolute steps ``m .. m + steps`` from its measured state ``x_m`` (4,) at
     ``m`` when nothing is known of its inputs but its box (``|u| <= u_max``, ``|v| <= v_max``):
-    :func:`lost_reach` with a latch that never comes. The bound for a plan made without the
-    rate limit (19f): a faulty neighbour's plans from before its own detection, whose replans
-    since may have changed every later input (the detection window of at most ``T_c`` + one
-    step between a failure and its detection, after which its replans obey 19f -- but
-    relative to its own latest plan, which we do not hold yet)."""
+    :func:`lost_reach` with a latch that never comes. The box of a plan made without the rate
+    limit (19f); see ``docs/tube.md``, "A plan made without 19f"."""
     return lost_reach(model, x_m, steps, steps)

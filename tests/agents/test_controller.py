@@ -10,15 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.controller import (
-    HEALTHY_ROW_CAP,
-    SILENT_ROW_CAP,
-    Controller,
-    HeldPlan,
-    Problem,
-)
+from agents.controller import Controller, HeldPlan, Problem
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
+from agents.row_rules import HEALTHY_ROW_CAP, SILENT_ROW_CAP, rated_neighbours, row_caps
 from orchestrator.scenario import load_scenario
 from tests.controller_support import hover_plan, situation
 
@@ -198,7 +193,7 @@ def test_the_qp_refuses_non_finite_data(mission: Mission) -> None:
 
 
 def test_normals_of_stacked_neighbours_equal_each_neighbour_alone() -> None:
-    from agents.controller import _normals
+    from agents.neighbour_terms import _normals
 
     rng = np.random.default_rng(3)
     H = 12
@@ -264,7 +259,7 @@ def test_a_healthy_rate_limited_neighbour_gets_the_19f_tube_of_its_age(mission: 
             3: HeldPlan(9, hover_plan(mission, (5, 8.66), 9).states, rate_limited=flag),
         }
         s = situation(mission, 10, plans, faulty=faulty)
-        rated = ctl._rated(s, faulty, rate_limited=True)
+        rated = rated_neighbours(ctl.config, s, faulty, rate_limited=True)
         terms = ctl._terms(x, s, faulty, (0,), rated)
         if flag is False:
             assert rated == frozenset() and not terms[1].margins.any()
@@ -273,7 +268,7 @@ def test_a_healthy_rate_limited_neighbour_gets_the_19f_tube_of_its_age(mission: 
             want = support(ctl._tube.over_horizon(1), terms[1].normals)
             np.testing.assert_allclose(terms[1].margins, want)
             assert terms[1].tail_age == 0  # a tube, no tail: its plan is fresh
-    assert ctl._rated(s, frozenset(), rate_limited=False) == frozenset()
+    assert rated_neighbours(ctl.config, s, frozenset(), rate_limited=False) == frozenset()
 
 
 def test_a_faulty_plan_made_without_19f_gets_the_reach_box_not_the_tube(mission: Mission) -> None:
@@ -322,8 +317,8 @@ def test_normals_from_the_nearest_point_of_a_box_give_its_exact_distance(
     """Our rows linearize at the nearest point of a neighbour's box: the row's value at our
     previous plan is then the exact distance from that plan to the box, the largest value any
     direction gives -- so a newer box nested in the old one cannot make a row our previous
-    plan kept fail (the induction of ``Controller._harden``)."""
-    from agents.controller import _from_box, _normals
+    plan kept fail (the induction of ``agents.row_rules.harden_rows``)."""
+    from agents.neighbour_terms import _from_box, _normals
     from agents.tube import support
 
     rng = np.random.default_rng(seed)
@@ -392,7 +387,7 @@ def test_row_caps_follow_the_neighbours_state(age2: int, age3: int, faulty: set[
     ages = {2: age2, 3: age3}
     plans: dict[int, HeldPlan | None] = {j: hover_plan(m, (0, 0), k - a) for j, a in ages.items()}
     s = situation(m, k, plans, faulty=frozenset(faulty))
-    out = ctl._row_caps(s, frozenset(faulty))
+    out = row_caps(ctl.config, s, frozenset(faulty))
     max_age = m.scenario.reconfiguration.max_age
     for i, j in enumerate(m.neighbours):
         if j not in faulty:

@@ -116,9 +116,9 @@ def test_tube_is_cached_and_read_only() -> None:
 def test_a_newer_plan_and_its_tube_lie_inside_the_older_plans_tube(
     seed: int, damping: float, H: int, age: int, mu: float
 ) -> None:
-    """The nesting the controller's hardened rows rest on (``Controller._harden``): when the
-    neighbour replans once under (19f), the newer plan's prediction grown by its tube (one
-    step younger) stays inside the older plan's prediction grown by its tube, at every
+    """The nesting the controller's hardened rows rest on (``agents.row_rules.harden_rows``):
+    when the neighbour replans once under (19f), the newer plan's prediction grown by its tube
+    (one step younger) stays inside the older plan's prediction grown by its tube, at every
     absolute step both plans cover. A row our plan keeps against the older box it therefore
     keeps against the newer one. (While ``(s - m) mu`` stays below its cap, the full range
     ``2 u_max``: the capped bound is still valid but no longer nested; with the scenarios'

@@ -1,10 +1,12 @@
 """A :class:`bus.transport.Transport` over Eclipse Zenoh (one ``zenoh.Session`` per transport).
 
-Configs come from :mod:`bus.zenoh_config` (the only other module importing zenoh): the
-orchestrator opens :meth:`ZenohTransport.router`, every vehicle :meth:`ZenohTransport.client`.
-Publishers are express, congestion control DROP unless ``blocking_keys``; handlers run on
-Zenoh's callback threads, their errors counted. The semantics and why:
-``docs/transport.md``, "The Zenoh transport".
+Configs come from :mod:`bus.zenoh_config`, the handles it gives out from
+:mod:`bus.zenoh_handles` (the only other modules importing zenoh): the orchestrator opens
+:meth:`ZenohTransport.router`, every vehicle :meth:`ZenohTransport.client`. Publishers are
+express, congestion control DROP unless ``blocking_keys``; handlers run on Zenoh's callback
+threads, their errors counted. The semantics and why: ``docs/transport.md``, "The Zenoh
+transport". One class of ~290 lines: a session's publishers, subscriptions and tokens share one
+lock and one closing rule.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ import json
 import logging
 import threading
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import zenoh
@@ -29,6 +30,7 @@ from bus.zenoh_config import (
     loopback_endpoint,
     router_config,
 )
+from bus.zenoh_handles import ZenohLivelinessToken, ZenohStats, ZenohSubscription, undeclare
 
 __all__ = [
     "LivelinessHandler",
@@ -48,130 +50,6 @@ _PUT = zenoh.SampleKind.PUT
 
 LivelinessHandler = Callable[[str, bool], None]
 """Called with (key, alive) when a matching liveliness token appears (True) or goes (False)."""
-
-
-@dataclass(frozen=True, slots=True)
-class ZenohStats:
-    """Counters of one :class:`ZenohTransport` (cumulative since it was opened).
-
-    ``published``: samples handed to Zenoh by :meth:`ZenohTransport.publish`; ``delivered``:
-    handler calls (data and liveliness subscriptions; including calls that raised);
-    ``handler_errors``: handler calls that raised; ``publishers``: publishers declared (one per
-    distinct key published to).
-    """
-
-    published: int = 0
-    delivered: int = 0
-    handler_errors: int = 0
-    publishers: int = 0
-
-
-class ZenohSubscription:
-    """A data or liveliness subscription of a :class:`ZenohTransport`."""
-
-    __slots__ = (
-        "_convert",
-        "_deliver",
-        "_error_logged",
-        "_lock",
-        "_open",
-        "_subscriber",
-        "_transport",
-        "key_expr",
-    )
-
-    def __init__(
-        self,
-        transport: ZenohTransport,
-        key_expr: str,
-        deliver: Callable[[zenoh.Sample], None],
-    ) -> None:
-        self._transport = transport
-        self.key_expr = key_expr
-        self._deliver = deliver
-        self._lock = threading.RLock()
-        self._open = True
-        self._error_logged = False
-        self._subscriber: Any = None  # zenoh.Subscriber, set once declared
-
-    @property
-    def is_open(self) -> bool:
-        return self._open
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on zenoh-python's callback thread: never raises, never calls into Zenoh.
-        try:
-            with self._lock:
-                if not self._open:
-                    return
-                try:
-                    self._deliver(sample)
-                except Exception:
-                    self._transport._count(delivered=1, errors=1)
-                    if not self._error_logged:
-                        self._error_logged = True
-                        _log.exception(
-                            "handler of subscription %r raised (further errors only counted)",
-                            self.key_expr,
-                        )
-                else:
-                    self._transport._count(delivered=1)
-        except BaseException:  # pragma: no cover - last resort, keep Zenoh's thread alive
-            _log.exception("unexpected error in Zenoh callback of %r", self.key_expr)
-
-    def close(self) -> None:
-        """Stop delivery (idempotent). When it returns, the handler is not running and is not
-        called again (unless close is called from inside the handler)."""
-        with self._lock:
-            if not self._open:
-                return
-            self._open = False
-        self._transport._forget(self)
-        _undeclare(self._subscriber)
-
-    def __repr__(self) -> str:
-        state = "open" if self._open else "closed"
-        return f"<ZenohSubscription {self.key_expr!r} {state}>"
-
-
-class ZenohLivelinessToken:
-    """A liveliness token: the key is announced as alive until :meth:`undeclare` (alias
-    :meth:`close`) or until the transport closes."""
-
-    __slots__ = ("_lock", "_token", "_transport", "key")
-
-    def __init__(self, transport: ZenohTransport, key: str, token: Any) -> None:
-        self._transport = transport
-        self.key = key
-        self._token: Any = token
-        self._lock = threading.Lock()
-
-    @property
-    def is_alive(self) -> bool:
-        return self._token is not None
-
-    def undeclare(self) -> None:
-        """Withdraw the token (idempotent)."""
-        with self._lock:
-            token, self._token = self._token, None
-        if token is not None:
-            self._transport._forget(self)
-            _undeclare(token)
-
-    close = undeclare
-
-    def __repr__(self) -> str:
-        state = "alive" if self.is_alive else "undeclared"
-        return f"<ZenohLivelinessToken {self.key!r} {state}>"
-
-
-def _undeclare(entity: Any) -> None:
-    if entity is None:
-        return
-    try:
-        entity.undeclare()
-    except zenoh.ZError:  # already gone with its session
-        _log.debug("undeclare of %r failed", entity, exc_info=True)
 
 
 def _is_matching(publisher: Any) -> bool:
@@ -393,7 +271,7 @@ class ZenohTransport:
         for token in tokens:
             token.undeclare()
         for publisher in publishers:
-            _undeclare(publisher)
+            undeclare(publisher)
         self._session.close()  # type: ignore[no-untyped-call]
 
     def __enter__(self) -> ZenohTransport:
@@ -444,7 +322,7 @@ class ZenohTransport:
         try:
             return _is_matching(publisher) or matched.wait(timeout)
         finally:
-            _undeclare(listener)
+            undeclare(listener)
 
     def stats(self) -> ZenohStats:
         """A snapshot of the counters."""

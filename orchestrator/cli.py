@@ -1,26 +1,9 @@
-"""The ``fleet`` command line.
-
-::
-
-    fleet sim SCENARIO [--algorithm naive|reconfigurable] [--no-faults] [--seed N] [--out DIR]
-    fleet compare SCENARIO [--out DIR]
-    fleet check SCENARIO...
-    fleet campaign SCENARIO [--runs N] [--seed S] [--jobs J] [--out DIR] [--index I]
-                   [--all-algorithms-first K]
+"""The ``fleet`` command line: ``sim``, ``compare``, ``check``, ``campaign``, ``live``, ``router``.
 
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
-it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entry there.
-
-    fleet live SCENARIO [--insecure] [--credentials DIR] [--connect EP | --listen EP]
-               [--external-vehicles IDS] [--tls-ca FILE] ...
-    fleet router --listen EP (--credentials DIR [--vehicles IDS] | --insecure)
-
-Exit codes: 0 when the run completed, whatever its safety verdict; 2 for an invalid scenario
-(one line on stderr, ``error: <file>: <dotted.path>: <reason>``), for usage errors (a bad or
-missing credentials folder included) and for a ``live`` output folder in use by another run; 1
-when a result file cannot be written or the live run cannot start (a router that refuses the
-orchestrator's credentials, say); 128 + the signal's number (130 for SIGINT) for a live run
-interrupted before it flew (no verdict).
+it) registered in :data:`COMMANDS`. Exit codes: 0 when the run completed, whatever its verdict;
+2 for an invalid scenario or usage; 1 when a result cannot be written or a live run cannot
+start; 128 + the signal for a live run interrupted before it flew. See ``docs/orchestrator.md``.
 """
 
 from __future__ import annotations

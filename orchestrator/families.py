@@ -1,18 +1,9 @@
 """Draws of a campaign over scenario families: ``(campaign file, seed, index) -> Scenario``.
 
-Pure: no I/O, no clock. Draw ``index`` of the campaign with ``seed`` comes from
-``numpy.random.default_rng(SeedSequence([seed, index]))``: the family label (by the weights of
-``[campaign.families]``), the run's scenario seed and the channels (slow-channel delay in steps,
-loss rates) from that generator; the fleet, the formation commands and the fault script each from
-one of its spawned child generators, so a variable-length draw (chords, commands, flaps) never
-shifts another part. Every quantity of a part is drawn in a fixed order whatever the family.
-
-The fleet: ``n`` vehicles (ids ``1..n``) on a ring plus chords, the complete graph or a
-``2 x (n/2)`` grid; a regular polygon (ring, complete) or the grid as the initial formation,
-turned by a random heading, cruising at a common velocity from their slots. Each command
-transforms the formation in force (swap two slots, scale, rotate about the centroid) and is then
-stretched, when needed, so that the closest *linked* pair is exactly ``d_min + margin`` apart
-(the draw's ``margin``, m); the initial formation obeys the same floor. Units: m, s, degrees.
+Pure: no I/O, no clock. Draw ``index`` comes from ``default_rng(SeedSequence([seed, index]))``,
+the fleet, the commands and the fault script each from a child generator of it, every quantity
+in a fixed order whatever the family. Units: m, s, degrees. What is drawn and how:
+``scenarios/README.md``, "[campaign.families]".
 """
 
 from __future__ import annotations

@@ -1,35 +1,8 @@
 """What the live dashboard shows: the fleet as seen from the orchestrator's telemetry.
 
-Plain data, updated by small methods on one :class:`FleetState`: :meth:`FleetState.on_telemetry`
-for every telemetry message received, :meth:`FleetState.set_channel` when the orchestrator
-injects a channel fault, :meth:`FleetState.set_process` when a vehicle process changes state,
-:meth:`FleetState.log` for anything else worth an event line. Nothing here reads a clock, sleeps
-or does I/O: every time is passed in (seconds on the fleet's shared time axis), so the same calls
-give the same state.
-
-Rules:
-
-- **Boots.** The boot id of a vehicle's telemetry is compared in order of arrival: the first boot
-  seen is current; a boot never seen before replaces the current one (the vehicle restarted),
-  which is retired; later messages of a retired boot are dropped and counted
-  (:attr:`VehicleView.old_boot_dropped`). Within the current boot a message whose step is not
-  newer than the last accepted one is dropped and counted (:attr:`VehicleView.stale_dropped`).
-  Telemetry from a vehicle the scenario does not define is counted in
-  :attr:`FleetState.unknown_dropped`.
-- **Events.** Each accepted message is diffed with the previous one of the same boot (a new boot
-  is diffed with a fresh, normal vehicle): own fast channel failed / recovered (``fast_ok``), each
-  neighbour entering / leaving ``V_F``, each neighbour lost / heard again, failsafe, back to
-  normal; any other mode change is logged as such. ``V_F`` is diffed with the set last reported
-  (:attr:`VehicleView.reported_faulty`), and not while the vehicle blames its own channel (which
-  puts every neighbour in ``V_F``): a neighbour that failed meanwhile is reported on the row of
-  the recovery, one still faulty from before is not reported again.
-- **Distances.** A pair's current distance is computed from the latest true states of both
-  vehicles when their steps differ by at most one (otherwise ``None``: one of them is silent).
-  The minima (per pair and fleet-wide) only count states of the *same* step, so a half-updated
-  step never reports a false approach.
-- **Process.** :meth:`FleetState.set_process` records what the orchestrator did. A vehicle that
-  is ``starting`` or ``restarting`` becomes ``running`` on its first telemetry of a boot other
-  than the one current when the (re)start was requested.
+Plain data, updated by small methods on one :class:`FleetState`; every time is passed in (s on
+the fleet's shared time axis), nothing reads a clock or does I/O. The rules for boots, events,
+distances (m) and process states: ``docs/orchestrator.md``, "The dashboard's state".
 """
 
 from __future__ import annotations

@@ -1,23 +1,9 @@
 """Bounded hand-over from Zenoh callbacks to the orchestrator's main loop.
 
-Anyone on the router can publish on the fleet's keys, as fast and as large as Zenoh lets them
-(128 KiB per message). A callback must never block (vehicles publish telemetry with congestion
-control BLOCK: a blocked subscriber would stall them) and must never grow memory without bound,
-so every hand-over is a :class:`BudgetQueue`: a FIFO whose items each belong to an owner (a
-vehicle id of the scenario), with at most ``max_count`` items and ``max_bytes`` bytes in it per
-owner. An item beyond either is dropped on arrival and counted. A flood on one vehicle's key
-thus crowds out only that key's own traffic, never another vehicle's.
-
-:class:`TelemetryInbox` is the telemetry subscription's handler: it parses the key with
-:class:`bus.keys.KeyBuilder` and counts (and drops) a key that is not a telemetry key of the
-namespace (``foreign_key``) or names a vehicle the scenario does not define (``foreign_id``)
-before anything is queued; a payload longer than the codec's size cap is queued as its first
-``max_payload + 1`` bytes (still rejected as oversize by the decoder, but never held whole).
-
-Memory bound of an inbox: ``len(owners) * (max_bytes + max_count * ~100 B of bookkeeping)``;
-with the defaults and three vehicles, 12 MiB of payloads at most.
-
-:class:`Tally` counts by name; any thread may add, the main loop reads snapshots.
+:class:`BudgetQueue` holds per owner (a vehicle id) at most ``max_count`` items and
+``max_bytes`` bytes, dropping and counting the rest; :class:`TelemetryInbox` is the telemetry
+handler (foreign keys and ids counted, oversized payloads clipped); :class:`Tally` counts by
+name. Why and the memory bound: ``docs/orchestrator.md``, "What the orchestrator receives".
 """
 
 from __future__ import annotations

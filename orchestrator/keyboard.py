@@ -1,20 +1,9 @@
 """Keyboard control of the live run: a pure key mapper and a thin terminal reader.
 
-:class:`KeyMapper` turns characters into :class:`Action` values (no I/O, no clock):
-
-- a digit ``1``-``9`` (``0`` = vehicle 10) toggles that vehicle's fast channel;
-- ``s`` then a digit toggles that vehicle's slow channel;
-- ``k`` then a digit kills that vehicle's process, or restarts it when it is not running;
-- ``q`` quits (also with a prefix pending);
-- Esc cancels a pending ``s`` / ``k`` prefix;
-- anything else, and digits naming a vehicle the scenario does not define, is ignored (a
-  non-digit after a prefix cancels the prefix, unless it is itself a prefix or ``q``).
-
-Letters are case-insensitive. Whether ``kill_restart`` kills or restarts is the caller's
-decision (it knows the process state).
-
-:class:`KeyReader` puts a real terminal in cbreak mode and reads characters in a daemon thread;
-it is a no-op when stdin is not a tty, and always restores the terminal settings on exit.
+:class:`KeyMapper` turns characters into :class:`Action` values (a digit: fast channel; ``s``
+digit: slow channel; ``k`` digit: kill or restart; ``q``: quit; Esc: cancel), no I/O, no clock;
+:class:`KeyReader` reads a terminal in cbreak mode and always restores it. The key table:
+``docs/orchestrator.md``, "Keys".
 """
 
 from __future__ import annotations

@@ -1,27 +1,8 @@
 """The terminal side of ``fleet live``: the rich dashboard, the keys, the headless line.
 
 Thin: the picture is :func:`orchestrator.dashboard.render` (pure), the key meaning is
-:class:`orchestrator.keyboard.KeyMapper` (pure); this module only wires them to a terminal.
-Without the dashboard, process and injection events are printed as they happen
-(``event: t=... s ...``) besides the progress line of every second.
-
-The summary gets the live-only sections: ``process_exits`` (every vehicle exit during the run
-that was not a normal end: time, pid, return code, signal, last step), ``process_ends`` (how
-each process ended: ``finished`` after its last step, or ``exited`` / ``terminated`` /
-``killed`` by the shutdown escalation), ``events`` (the orchestrator's injections and process
-events, with their times), ``vehicles`` (per vehicle: boots seen, last step and the counters of
-its last telemetry), ``stop_reason``, ``complete`` (flown to the end of the scenario),
-``verdict`` ("safe" / "violated" over the steps flown; null when nothing was flown),
-``secure`` (authentication and access control on the bus; false only with ``--insecure``),
-``tls``, ``external_vehicles`` (started by hand, not spawned),
-``telemetry_rows`` (the rows of ``telemetry.jsonl`` the summary is computed from), ``intake``
-(what the orchestrator received, kept, refused and ignored: :attr:`LiveRun.intake`) and
-``telemetry_rejected`` (refused rows, ignored foreign telemetry keys and tokens).
-
-A run stopped by a signal before step 0 has ``stop_reason`` "interrupted" (the signal in
-``interrupted_by``) and no verdict. While the run flies, ``summary.json`` is a placeholder
-with ``complete`` false, so a run that dies without writing its summary never leaves an old
-one behind.
+:class:`orchestrator.keyboard.KeyMapper` (pure); this module wires them to a terminal and adds
+the live-only sections of the summary (listed in ``docs/orchestrator.md``, "Result files").
 """
 
 from __future__ import annotations

@@ -1,32 +1,10 @@
 """What a live run receives, on disk as it arrives: ``telemetry.jsonl`` and ``events.jsonl``.
 
-:class:`TelemetryRecorder` takes the telemetry payloads the main loop drains from
-:class:`orchestrator.inbox.TelemetryInbox` (each with the vehicle id of its key) and keeps a
-row only when
-
-* it decodes as a :class:`bus.messages.TelemetryMsg` (else ``undecodable``);
-* its sender is the vehicle of its key (else ``sender_mismatch``: with ``--secure`` the ACL
-  lets vehicle ``i`` publish on ``telemetry/<i>`` only, so the key is the authenticated name);
-* its step is one of the scenario's, ``0 <= step < steps`` (else ``out_of_range``);
-* its step does not lie ahead of the fleet's clock by more than ``future_slack`` s (else
-  ``future``: a vehicle reports step ``k`` after ``t_k``; a forger cannot claim future steps
-  before the vehicle flies them);
-* it is the first row received for its (vehicle, step) (else ``duplicate``: a later row never
-  overwrites the first).
-
-Every kept row is appended to :attr:`TelemetryRecorder.rows` (the rows the summary is computed
-from) and queued as one JSON line (:func:`orchestrator.results.telemetry_row`);
-:meth:`~TelemetryRecorder.flush` (the main loop calls it after every batch) hands the lines to
-the OS in one ``write``. A crash or ``kill -9`` of the orchestrator therefore leaves every row
-taken before its last flush on disk, line-complete (the page cache outlives the process; only a
-power cut needs the ``fsync`` done at :meth:`~TelemetryRecorder.close`).
-
-Memory: at most one row per (vehicle, step) of the scenario, ``N * steps`` rows (each decoded
-from a payload of at most 64 KiB, the codec's cap), and one batch of lines, whatever the rate
-of the telemetry received.
-
-:class:`JsonlWriter` is the file side, also used for the events: at most ``max_lines`` lines,
-further ones counted in :attr:`JsonlWriter.dropped`.
+:class:`TelemetryRecorder` keeps a row only when it decodes, its sender is its key's vehicle,
+its step is in the scenario and not ahead of the clock by more than ``future_slack`` s, and it
+is the first for its (vehicle, step); kept rows reach the OS after every batch.
+:class:`JsonlWriter` is the file side. The rules and the bounds: ``docs/orchestrator.md``,
+"What the orchestrator receives".
 """
 
 from __future__ import annotations

@@ -1,16 +1,9 @@
 """Result files of one run: ``summary.json``, ``timing.json`` and ``telemetry.jsonl``.
 
-Every figure of the summary is measured on the true states (the recorded positions and the
-ground-truth telemetry), never on what a vehicle believed. Distances are metres, times seconds,
-solve times milliseconds; floats are rounded to :data:`DECIMALS` decimals.
-
-Determinism rule: in sim mode the same scenario and seed give a byte-identical ``summary.json``.
-Solve times (and the deadline misses they cause) are wall-clock, so in sim mode they are left
-out of the summary (``solve_ms`` holds nulls and a note, ``deadline_misses`` is 0) and written to
-``timing.json`` instead, together with the run's wall time and throughput. In live mode the real
-figures go into the summary as well. ``telemetry.jsonl`` keeps the measured per-step solve times
-and is therefore not byte-stable. In sim mode its rows are in (step, vehicle) order; a live run
-streams them as they arrive (:mod:`orchestrator.recorder`), in arrival order.
+Figures on the true states; distances in m, times in s, solve times in ms, floats rounded to
+:data:`DECIMALS` decimals. In sim mode ``summary.json`` is byte-identical for the same scenario
+and seed (wall-clock figures go to ``timing.json``). See ``docs/orchestrator.md``, "Result
+files".
 """
 
 from __future__ import annotations

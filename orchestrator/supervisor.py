@@ -1,25 +1,9 @@
 """A small process manager for the live fleet: one OS process per vehicle.
 
-In the style of honcho, thin over :mod:`subprocess`, with an injected clock and sleep so the
-shutdown escalation can be tested deterministically.
-
-* **Exec semantics.** Children are started with :class:`subprocess.Popen` and *no*
-  ``preexec_fn``: the orchestrator runs Zenoh threads, so no Python code may run between
-  ``fork`` and ``exec``. ``start_new_session=True`` makes every child the leader of its own
-  session and process group, so a Ctrl-C in the terminal reaches only the orchestrator, which
-  then stops its children in order (:meth:`Supervisor.stop_all`).
-* **No pipes.** stdin is ``/dev/null``; stdout and stderr go to one log file per key in
-  ``log_dir`` (appended to on a respawn), so a chatty child can never block on a full pipe.
-* **Signals** go to the child's process group (its PGID is its PID), i.e. the child and anything
-  it started, and only while the child is not yet reaped, so a recycled PID is never signalled.
-* **Exits** are reaped without blocking by :meth:`Supervisor.poll`; every exit is reported
-  exactly once, either as an :class:`ExitEvent` by :meth:`~Supervisor.poll` or as an entry of the
-  :class:`StopReport` of :meth:`~Supervisor.stop_all`.
-* **Shutdown** escalates like ros2 ``launch_testing``: the caller's ``before_term`` hook (the
-  orchestrator publishes its stop message there) and a grace period, then SIGTERM and a second
-  grace period, then SIGKILL. Every child is reaped in the end, whatever happens (no zombies).
-
-A supervisor is driven from one thread (the orchestrator's main loop); it is not thread-safe.
+Thin over :mod:`subprocess` (exec without ``preexec_fn``, a session per child, logs to files,
+signals to process groups, every exit reported once, shutdown escalated: hook and grace,
+SIGTERM, SIGKILL), with an injected clock and sleep. Driven from one thread; not thread-safe.
+Why each rule: ``docs/orchestrator.md``, "Processes".
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ INF = np.inf
 MAX_ITERATIONS = 100  # PIQP iterations per solve (a failsafe QP of the certificate test needs 65)
 _OFF = 1e3  # m: how far below its row value an unused collision row's bound sits. Finite
 # because PIQP warns about rows infinite on both sides; moderate because a huge slack hurts its
-# interior-point scaling (1e9 made it hit max_iter).
+# interior-point scaling (at 1e9 it hits max_iter).
 
 
 @dataclass(frozen=True, slots=True)

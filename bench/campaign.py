@@ -1,4 +1,4 @@
-"""Throughput of the Monte Carlo safety campaign (``fleet campaign``, issue item 5).
+"""Throughput of the Monte Carlo safety campaign (``fleet campaign``).
 
 A campaign of ``runs`` draws of ``scenarios/campaign_triangle.toml`` is flown twice in the same
 benchmark run: on ``jobs`` spawn-started worker processes (the command's default, one per CPU)

@@ -21,7 +21,7 @@ import time
 def main() -> int:
     period, duration, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
     given = sys.argv[4].split(",") if len(sys.argv) > 4 else []
-    phases = sorted({0.0, *(float(f) for f in given)})  # phase 0 always: the old figure
+    phases = sorted({0.0, *(float(f) for f in given)})  # phase 0 always: ``misses``
     epoch = time.time()
     steps = int(duration / period)
     misses = dict.fromkeys(phases, 0)

@@ -44,7 +44,7 @@ class DelayLine(Generic[T]):
     has passed, in release-time order (push order on ties).
 
     Per pushed item, in this order (each random draw is made only when its probability resp.
-    width is > 0, so a line without duplication/reordering draws exactly what it always did):
+    width is > 0, so a line without duplication or reordering draws only loss and jitter):
 
     1. *loss*: dropped with probability ``loss`` (no copy of it is ever released);
     2. *FIFO slot*: ``slot = max(now + latency + U(0, jitter), slot of the previous item)`` (s),

@@ -54,10 +54,10 @@ class DecodeError(Exception):
 
 @dataclass(frozen=True, slots=True)
 class DecodeLimits:
-    """Bounds applied by :func:`decode`: ``max_bytes`` per payload, ``max_horizon`` steps per
-    plan, ``max_abs`` on every float (m, m/s, m/s^2, s, ms), ``max_epoch`` on a start epoch
-    (s since the Unix epoch), ``max_str_len`` UTF-8 bytes per string, ``max_items`` per list or
-    map. The unpacker's own limits derive from them (see ``docs/protocol.md``)."""
+    """Bounds applied by :func:`bus.codec.decode`: ``max_bytes`` per payload, ``max_horizon``
+    steps per plan, ``max_abs`` on every float (m, m/s, m/s^2, s, ms), ``max_epoch`` on a start
+    epoch (s since the Unix epoch), ``max_str_len`` UTF-8 bytes per string, ``max_items`` per
+    list or map. The unpacker's own limits derive from them (see ``docs/protocol.md``)."""
 
     max_bytes: int = 64 * 1024
     max_horizon: int = 200

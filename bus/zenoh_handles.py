@@ -26,7 +26,7 @@ _log = logging.getLogger("bus.zenoh_transport")  # the transport's logger: one n
 
 @dataclass(frozen=True, slots=True)
 class ZenohStats:
-    """Counters of one :class:`ZenohTransport` (cumulative since it was opened).
+    """Counters of one :class:`bus.zenoh_transport.ZenohTransport` (cumulative since opened).
 
     ``published``: samples handed to Zenoh by :meth:`ZenohTransport.publish`; ``delivered``:
     handler calls (data and liveliness subscriptions; including calls that raised);
@@ -41,7 +41,7 @@ class ZenohStats:
 
 
 class ZenohSubscription:
-    """A data or liveliness subscription of a :class:`ZenohTransport`."""
+    """A data or liveliness subscription of a :class:`bus.zenoh_transport.ZenohTransport`."""
 
     __slots__ = (
         "_convert",

@@ -9,9 +9,9 @@ from pathlib import Path
 
 from agents.algorithm import Algorithm
 from agents.runtime import MAX_STAGGER, VehicleOptions, run_vehicle
+from agents.scenario import ScenarioError
 from bus.credentials import Credentials
 from bus.zenoh_config import validate_endpoint
-from orchestrator.scenario import ScenarioError
 
 
 def parse_args(argv: list[str] | None = None) -> VehicleOptions:

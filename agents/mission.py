@@ -18,8 +18,8 @@ from agents.controller import ControllerConfig
 from agents.dynamics import NX, DiscreteModel, discretize, terminal_weight
 from agents.fault_detector import DetectorParams
 from agents.qp_data import QpWeights
+from agents.scenario import Formation, Scenario
 from bus.channel import ChannelParams
-from orchestrator.scenario import Formation, Scenario
 
 FloatArray = npt.NDArray[np.float64]
 

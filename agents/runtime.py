@@ -55,6 +55,7 @@ from agents.dynamics import DiscreteModel
 from agents.lifeline import EXIT_OK, EXIT_ORPHANED, Lifeline
 from agents.mission import Mission, channel_params, mission_for
 from agents.profiling import from_env
+from agents.scenario import Scenario, load_scenario
 from agents.vehicle import VehicleNode
 from bus.channel import DualChannel
 from bus.codec import DecodeError, decode, encode
@@ -63,7 +64,6 @@ from bus.keys import KeyBuilder
 from bus.messages import FaultCmd, HangCmd, StartMsg, StopMsg, TelemetryMsg
 from bus.zenoh_config import TlsFiles
 from bus.zenoh_transport import ZenohError, ZenohLivelinessToken, ZenohTransport
-from orchestrator.scenario import Scenario, load_scenario
 
 FloatArray = npt.NDArray[np.float64]
 

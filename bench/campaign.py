@@ -15,9 +15,9 @@ from pathlib import Path
 
 from rich.table import Table
 
+from agents.scenario import Scenario, load_scenario
 from bench.stats import median
 from orchestrator.campaign import CampaignResult, default_jobs, run_campaign
-from orchestrator.scenario import Scenario, load_scenario
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "campaign_triangle.toml"
 

@@ -45,12 +45,12 @@ from rich.table import Table
 
 from agents.dynamics import NX
 from agents.mission import mission_for
+from agents.scenario import Scenario, load_scenario, parse_scenario
 from agents.vehicle import StepOutput, VehicleNode
 from bench.qp_reference import relative_gap, solve_reference
 from bench.stats import median, ms, p99
 from bus.codec import encode
 from bus.messages import Channel, PlanMsg
-from orchestrator.scenario import Scenario, load_scenario, parse_scenario
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -32,9 +32,7 @@ from typing import Any
 from rich.table import Table
 
 from agents.runtime import control_phase
-from bus.messages import Channel, FaultAction
-from bus.zenoh_config import free_port
-from orchestrator.scenario import (
+from agents.scenario import (
     FaultEvent,
     Formation,
     Link,
@@ -42,6 +40,8 @@ from orchestrator.scenario import (
     VehicleInit,
     load_scenario,
 )
+from bus.messages import Channel, FaultAction
+from bus.zenoh_config import free_port
 from orchestrator.scenario_toml import write_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -34,8 +34,8 @@ from agents.controller import Controller, Decision, Situation
 from agents.qp import DrhcQp
 from agents.qp_data import FaultKind, QpResult, QpStructure
 from agents.qp_problem import QpProblem
+from agents.scenario import Algorithm, Scenario, load_scenario
 from agents.vehicle import StepOutput, VehicleNode
-from orchestrator.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.sim import run_sim
 
 FloatArray = npt.NDArray[np.float64]

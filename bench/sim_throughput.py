@@ -19,8 +19,8 @@ import numpy as np
 from rich.table import Table
 
 from agents.mission import mission_for
+from agents.scenario import Algorithm, Scenario, load_scenario
 from bench.stats import median
-from orchestrator.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.sim import run_sim
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_triangle.toml"

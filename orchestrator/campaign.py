@@ -38,6 +38,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from agents.scenario import Scenario, parse_scenario
 from orchestrator.campaign_draws import DRAW_DECIMALS, Draw, campaign_of, draw_run, draw_scenario
 from orchestrator.campaign_metrics import count_false_alarms, false_alarms, run_metrics
 from orchestrator.campaign_report import (
@@ -52,7 +53,6 @@ from orchestrator.campaign_report import (
 )
 from orchestrator.families import FamilyDraw, draw_family, family_scenario
 from orchestrator.family_report import FAMILY_CASES, family_labels
-from orchestrator.scenario import Scenario, parse_scenario
 from orchestrator.sim import RunRecord, run_sim
 
 __all__ = [

@@ -13,6 +13,7 @@ from typing import Any
 
 from rich.console import Console
 
+from agents.scenario import Scenario, load_scenario
 from orchestrator.campaign import (
     all_algorithms_first,
     default_jobs,
@@ -36,7 +37,6 @@ from orchestrator.family_report import (
     write_draws_csv,
 )
 from orchestrator.results import write_json
-from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 
 __all__ = ["campaign_command"]

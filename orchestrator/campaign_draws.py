@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.scenario import (
+from agents.scenario import (
     Campaign,
     Channel,
     FaultAction,

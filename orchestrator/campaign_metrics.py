@@ -11,10 +11,10 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
+from agents.scenario import TIME_EPS, Channel, FaultAction, Scenario
 from bus.messages import TelemetryMsg
 from orchestrator.metrics import DetectorSeries, detector_series
 from orchestrator.results import summarize
-from orchestrator.scenario import TIME_EPS, Channel, FaultAction, Scenario
 from orchestrator.sim import RunRecord
 
 __all__ = ["count_false_alarms", "false_alarms", "num", "run_metrics"]

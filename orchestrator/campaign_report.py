@@ -16,10 +16,10 @@ import numpy as np
 from rich.table import Table
 from rich.text import Text
 
+from agents.scenario import Algorithm, Scenario
 from orchestrator.campaign_draws import campaign_of
 from orchestrator.campaign_metrics import num as _num
 from orchestrator.results import write_json
-from orchestrator.scenario import Algorithm, Scenario
 
 __all__ = [
     "ALGORITHMS",

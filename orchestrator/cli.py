@@ -35,8 +35,8 @@ from typing import TYPE_CHECKING, Any
 from rich.console import Console
 from rich.text import Text
 
+from agents.scenario import Algorithm, Scenario, ScenarioError, load_scenario
 from orchestrator import cli_types
-from orchestrator.scenario import Algorithm, Scenario, ScenarioError, load_scenario
 
 if TYPE_CHECKING:
     from bus.credentials import FleetSecrets

@@ -16,8 +16,8 @@ import ipaddress
 import re
 from pathlib import Path
 
+from agents.scenario.readers import MAX_SEED, MAX_VEHICLES
 from bus.keys import MAX_VEHICLE_ID, KeyBuilder
-from orchestrator.scenario_checks import MAX_SEED, MAX_VEHICLES
 
 __all__ = [
     "MAX_JOBS",

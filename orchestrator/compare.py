@@ -19,9 +19,9 @@ from typing import Any
 from rich.table import Table
 from rich.text import Text
 
+from agents.scenario import Algorithm, Scenario
 from orchestrator.plot import plot_distances
 from orchestrator.results import write_json, write_run
-from orchestrator.scenario import Algorithm, Scenario
 from orchestrator.sim import RunRecord, run_sim
 
 __all__ = [

@@ -17,10 +17,10 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from agents.scenario import Scenario
 from bus.messages import VehicleMode
 from orchestrator.fleet_state import Event, FleetState, PairView, ProcessState, VehicleView
 from orchestrator.keyboard import KeyMapper
-from orchestrator.scenario import Scenario
 
 __all__ = [
     "EVENTS_SHOWN",

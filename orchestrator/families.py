@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.scenario import Campaign, Scenario, ScenarioError, parse_scenario
+from agents.scenario.family_spec import FamilySpec, grid_fits
 from orchestrator.family_geometry import (
     Edge,
     Slots,
@@ -36,8 +38,6 @@ from orchestrator.family_geometry import (
     ring_edges,
     transform,
 )
-from orchestrator.family_spec import FamilySpec, grid_fits
-from orchestrator.scenario import Campaign, Scenario, ScenarioError, parse_scenario
 
 __all__ = [
     "Command",

@@ -18,11 +18,11 @@ from typing import Any
 from rich.console import JustifyMethod
 from rich.table import Table
 
+from agents.scenario import Algorithm, Scenario
+from agents.scenario.family_spec import FAMILIES
 from orchestrator.campaign_draws import campaign_of
 from orchestrator.campaign_metrics import num
 from orchestrator.campaign_report import fmt_m, mean, rate_cell
-from orchestrator.family_spec import FAMILIES
-from orchestrator.scenario import Algorithm, Scenario
 
 __all__ = [
     "ALWAYS_FLOWN",

@@ -41,9 +41,9 @@ from enum import StrEnum
 
 import numpy as np
 
+from agents.scenario import Scenario
 from bus.messages import Channel, TelemetryMsg, VehicleMode
 from orchestrator.metrics import pair_key
-from orchestrator.scenario import Scenario
 
 __all__ = [
     "EVENT_LOG_SIZE",

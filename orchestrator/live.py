@@ -54,6 +54,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 
+from agents.scenario import FaultEvent, ProcessAction, ProcessFault, Scenario
 from bus.codec import encode
 from bus.credentials import FleetSecrets, vehicle_file, write_fleet_secrets
 from bus.keys import KeyBuilder
@@ -73,7 +74,6 @@ from orchestrator.inbox import BudgetQueue, Tally, TelemetryInbox
 from orchestrator.live_record import live_record
 from orchestrator.recorder import EVENTS_FILE, MAX_EVENTS, REJECTS, JsonlWriter, TelemetryRecorder
 from orchestrator.results import TELEMETRY_FILE
-from orchestrator.scenario import FaultEvent, ProcessAction, ProcessFault, Scenario
 from orchestrator.sim import RunRecord
 from orchestrator.supervisor import ProcessSpec, Supervisor
 

@@ -16,8 +16,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from agents.dynamics import discretize
+from agents.scenario import FaultEvent, Scenario
 from bus.messages import Channel, FaultAction, TelemetryMsg
-from orchestrator.scenario import FaultEvent, Scenario
 from orchestrator.sim import RunRecord
 
 __all__ = ["ground_truth", "key_faults", "live_record"]

@@ -35,13 +35,13 @@ from typing import Any
 from rich.console import Console
 from rich.live import Live
 
+from agents.scenario import Scenario
 from bus.messages import Channel
 from orchestrator.dashboard import render, render_progress_line
 from orchestrator.fleet_state import Event
 from orchestrator.keyboard import KeyMapper, KeyReader
 from orchestrator.live import LiveOptions, LiveRun, install_signal_handlers
 from orchestrator.results import SUMMARY_FILE, TIMING_FILE, write_json, write_run
-from orchestrator.scenario import Scenario
 from orchestrator.sim import RunRecord
 
 REFRESH_HZ = 4.0

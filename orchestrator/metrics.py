@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from agents.scenario import Scenario
 from bus.messages import TelemetryMsg
-from orchestrator.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -15,8 +15,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from agents.scenario import Scenario
 from orchestrator.metrics import pair_distances
-from orchestrator.scenario import Scenario
 from orchestrator.sim import RunRecord
 
 __all__ = ["MAX_PANELS", "pair_order", "plot_distances", "plot_run"]

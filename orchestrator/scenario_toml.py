@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from orchestrator.scenario import Scenario
+from agents.scenario import Scenario
 
 
 def _value(v: Any) -> str:

@@ -28,13 +28,13 @@ import numpy.typing as npt
 
 from agents.actuator import Actuator, watchdog_row
 from agents.mission import channel_params, mission_for
+from agents.scenario import ProcessAction, Scenario
 from agents.vehicle import StepOutput, VehicleNode
 from bus.channel import DualChannel
 from bus.codec import encode
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus
 from bus.messages import Channel, TelemetryMsg
-from orchestrator.scenario import ProcessAction, Scenario
 
 FloatArray = npt.NDArray[np.float64]
 

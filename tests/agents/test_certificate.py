@@ -19,7 +19,7 @@ from agents.dynamics import DiscreteModel
 from agents.mission import Mission, mission_for
 from agents.plans import shifted
 from agents.qp import DrhcQp
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 from tests.controller_support import situation
 
 FloatArray = npt.NDArray[np.float64]

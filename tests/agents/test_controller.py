@@ -19,7 +19,7 @@ from agents.controller import (
 )
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 from tests.controller_support import hover_plan, situation
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"

@@ -10,7 +10,7 @@ import pytest
 
 from agents.__main__ import parse_args
 from agents.runtime import MAX_STAGGER, control_phase
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = load_scenario(REPO / "scenarios" / "hexagon_recovery.toml")

@@ -13,10 +13,10 @@ import pytest
 
 from agents.controller import Decision, Situation
 from agents.mission import mission_for
+from agents.scenario import Scenario, load_scenario
 from agents.vehicle import _DECODED_MAX, VehicleNode
 from bus.codec import decode, encode
 from bus.messages import Channel, PlanMsg, StopMsg, VehicleMode
-from orchestrator.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = load_scenario(REPO / "scenarios" / "paper_triangle.toml")

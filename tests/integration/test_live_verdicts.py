@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 from tests.integration.procs import REPO, RUN_TIMEOUT, SCENARIO, ProcessTracker, fleet_pids
 
 pytestmark = pytest.mark.integration

@@ -22,10 +22,10 @@ from typing import Any
 
 import pytest
 
+from agents.scenario import load_scenario
 from bus.credentials import Credentials
 from bus.zenoh_config import free_port
 from orchestrator.results import summarize
-from orchestrator.scenario import load_scenario
 from orchestrator.sim import run_sim
 from orchestrator.supervisor import pid_alive
 from tests.helpers import make_tls_files

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import pytest
 
+from agents.scenario import load_scenario
 from bus.credentials import Credentials
 from orchestrator.results import summarize
-from orchestrator.scenario import load_scenario
 from orchestrator.sim import run_sim
 from tests.integration import netns
 from tests.integration.procs import REPO, RUN_TIMEOUT, SCENARIO, ProcessTracker, fleet_pids

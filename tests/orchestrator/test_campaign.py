@@ -13,18 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchestrator.campaign import (
-    CAMPAIGN_FILE,
-    count_false_alarms,
-    draw_run,
-    draw_scenario,
-    run_family_draw,
-    run_index,
-)
-from orchestrator.cli import COMMANDS, main
-from orchestrator.families import draw_family
-from orchestrator.family_spec import FAMILIES
-from orchestrator.scenario import (
+from agents.scenario import (
     SPACING_TOL,
     Algorithm,
     Campaign,
@@ -35,6 +24,17 @@ from orchestrator.scenario import (
     load_scenario,
     parse_scenario,
 )
+from agents.scenario.family_spec import FAMILIES
+from orchestrator.campaign import (
+    CAMPAIGN_FILE,
+    count_false_alarms,
+    draw_run,
+    draw_scenario,
+    run_family_draw,
+    run_index,
+)
+from orchestrator.cli import COMMANDS, main
+from orchestrator.families import draw_family
 from tests.orchestrator.short_families import short_families_raw
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
+from agents.scenario import load_scenario, parse_scenario
 from orchestrator.campaign import run_campaign
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
 from orchestrator.family_report import DRAWS_FILE
-from orchestrator.scenario import load_scenario, parse_scenario
 from tests.orchestrator.short_families import FAMILIES_TOML, short_families_toml
 
 

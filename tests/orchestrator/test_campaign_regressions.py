@@ -22,9 +22,9 @@ from pathlib import Path
 
 import pytest
 
+from agents.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.campaign import draw_run, draw_scenario
 from orchestrator.metrics import distance_stats
-from orchestrator.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.sim import run_sim
 
 CAMPAIGN_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "campaign_triangle.toml"

@@ -14,6 +14,7 @@ import pytest
 from rich.console import Console
 from rich.text import Text
 
+from agents.scenario import Algorithm, load_scenario
 from orchestrator.compare import (
     CASES,
     case_scenarios,
@@ -25,7 +26,6 @@ from orchestrator.compare import (
 )
 from orchestrator.plot import pair_order, plot_run
 from orchestrator.results import formation_error_series
-from orchestrator.scenario import Algorithm, load_scenario
 from orchestrator.sim import RunRecord
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from rich.console import Console, RenderableType
 
+from agents.scenario import Scenario, load_scenario
 from bus.messages import Channel, TelemetryMsg, VehicleMode
 from orchestrator.dashboard import ascii_map, render, render_progress_line
 from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.keyboard import KeyMapper
-from orchestrator.scenario import Scenario, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

@@ -12,9 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from orchestrator.families import FamilyDraw, draw_family, family_scenario
-from orchestrator.family_spec import FAMILIES, FamilySpec
-from orchestrator.scenario import (
+from agents.scenario import (
     Channel,
     FaultAction,
     ProcessAction,
@@ -23,6 +21,8 @@ from orchestrator.scenario import (
     load_scenario,
     parse_scenario,
 )
+from agents.scenario.family_spec import FAMILIES, FamilySpec
+from orchestrator.families import FamilyDraw, draw_family, family_scenario
 from tests.orchestrator.short_families import FAMILIES_TOML, families_raw
 
 SEEDS = st.integers(0, 2**32)

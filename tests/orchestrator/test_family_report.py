@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 from rich.console import Console
 
+from agents.scenario import load_scenario
 from orchestrator.family_report import (
     CSV_COLUMNS,
     FAMILY_CASES,
@@ -19,7 +20,6 @@ from orchestrator.family_report import (
     family_report,
     render_family_table,
 )
-from orchestrator.scenario import load_scenario
 from tests.orchestrator.short_families import FAMILIES_TOML
 
 

@@ -1,4 +1,4 @@
-"""Tests for the ``[campaign.families]`` table (orchestrator/family_spec.py) and its place in the
+"""Tests for the ``[campaign.families]`` table (agents/scenario/family_spec.py) and its place in the
 ``[campaign]`` table of the scenario loader."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from orchestrator.family_spec import FAMILIES, TOPOLOGIES, FamilySpec
-from orchestrator.scenario import ScenarioError, load_scenario, parse_scenario
+from agents.scenario import ScenarioError, load_scenario, parse_scenario
+from agents.scenario.family_spec import FAMILIES, TOPOLOGIES, FamilySpec
 from tests.orchestrator.short_families import FAMILIES_TOML, families_raw
 
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents.scenario import Scenario, load_scenario
 from bus.messages import Channel, TelemetryMsg, VehicleMode
 from orchestrator.fleet_state import EVENT_LOG_SIZE, SOLVE_WINDOW, FleetState, ProcessState
-from orchestrator.scenario import Scenario, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

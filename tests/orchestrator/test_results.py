@@ -13,9 +13,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from agents.scenario import Scenario, load_scenario
 from orchestrator.metrics import distance_stats, linked_distance_stats, pair_key
 from orchestrator.results import summarize, write_run
-from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"

@@ -1,4 +1,4 @@
-"""Tests for the scenario schema and loader (orchestrator/scenario.py)."""
+"""Tests for the scenario schema and loader (agents/scenario/)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from bus.messages import Channel, FaultAction, FaultCmd
-from orchestrator.scenario import (
+from agents.scenario import (
     SPACING_TOL,
     Algorithm,
     FaultEvent,
@@ -26,6 +25,7 @@ from orchestrator.scenario import (
     load_scenario,
     parse_scenario,
 )
+from bus.messages import Channel, FaultAction, FaultCmd
 
 # Four vehicles; links 1-2, 1-3, 2-3, 1-4, 2-4 (degrees 3, 3, 2, 2).
 FULL_TOML = """

@@ -23,7 +23,7 @@ import numpy as np
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from orchestrator.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from agents.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 from orchestrator.sim import run_sim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"

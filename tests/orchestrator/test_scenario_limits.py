@@ -1,4 +1,4 @@
-"""The scenario loader's bounds (orchestrator/scenario_checks.py): every case a tester found that
+"""The scenario loader's bounds (agents/scenario/readers.py): every case a tester found that
 passed `fleet check` and then crashed or misbehaved in `fleet sim` is rejected, naming its key;
 values at the bounds load and fly."""
 
@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from orchestrator import scenario_checks as lim
+from agents.scenario import ScenarioError, load_scenario, parse_scenario
+from agents.scenario import readers as lim
 from orchestrator.cli import main
-from orchestrator.scenario import ScenarioError, load_scenario, parse_scenario
 from orchestrator.sim import run_sim
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 from orchestrator.scenario_toml import dumps, write_scenario
 
 SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml"))

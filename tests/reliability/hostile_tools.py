@@ -29,13 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from agents.scenario import Scenario, load_scenario
 from bus.codec import DecodeError, decode
 from bus.credentials import Credentials
 from bus.keys import KeyBuilder
 from bus.messages import Channel
 from bus.zenoh_config import free_port, loopback_endpoint
 from bus.zenoh_transport import ZenohTransport
-from orchestrator.scenario import Scenario, load_scenario
 from tests.integration.procs import REPO, RUN_TIMEOUT, Proc, ProcessTracker, fleet_pids, wait_for
 
 SCENARIO_PATH = REPO / "scenarios" / "paper_triangle.toml"

@@ -18,11 +18,11 @@ from unittest import mock
 import numpy as np
 
 import orchestrator.sim as sim
+from agents.scenario import FaultEvent, Scenario, parse_scenario
 from agents.vehicle import StepOutput, VehicleNode
 from bus.channel import DualChannel
 from bus.messages import Channel, FaultAction, VehicleMode
 from orchestrator.metrics import distance_stats
-from orchestrator.scenario import FaultEvent, Scenario, parse_scenario
 from orchestrator.sim import RunRecord
 
 EPS = 1e-9  # s, the detector's tolerance of time comparisons

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from agents.dynamics import discretize
+from agents.scenario import FaultEvent, Scenario, load_scenario, parse_scenario
 from agents.tube import latch_offset, lost_reach
 from bus.messages import Channel, FaultAction, TelemetryMsg, VehicleMode
 from orchestrator.metrics import distance_stats
-from orchestrator.scenario import FaultEvent, Scenario, load_scenario, parse_scenario
 from orchestrator.sim import RunRecord, run_sim
 from tests import figures
 

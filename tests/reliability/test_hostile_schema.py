@@ -22,10 +22,10 @@ import agents.qp as qp_mod
 from agents.mission import mission_for
 from agents.qp import _require_finite
 from agents.qp_data import QpData
+from agents.scenario import load_scenario
 from agents.vehicle import VehicleNode
 from bus.codec import RejectReason, encode
 from bus.messages import Channel, PlanMsg, TelemetryMsg, VehicleMode
-from orchestrator.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = load_scenario(REPO / "scenarios" / "paper_triangle.toml")

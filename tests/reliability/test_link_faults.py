@@ -23,12 +23,7 @@ from hypothesis import strategies as st
 
 from agents.fault_detector import SEQ_WINDOW, DetectorParams, FaultDetector
 from agents.mission import mission_for
-from agents.vehicle import StepOutput, VehicleNode
-from bus.codec import RejectReason
-from bus.messages import Channel, FaultAction, PlanMsg, VehicleMode
-from orchestrator.cli import main as fleet_main
-from orchestrator.results import summarize
-from orchestrator.scenario import (
+from agents.scenario import (
     Algorithm,
     FaultEvent,
     Scenario,
@@ -36,6 +31,11 @@ from orchestrator.scenario import (
     load_scenario,
     parse_scenario,
 )
+from agents.vehicle import StepOutput, VehicleNode
+from bus.codec import RejectReason
+from bus.messages import Channel, FaultAction, PlanMsg, VehicleMode
+from orchestrator.cli import main as fleet_main
+from orchestrator.results import summarize
 from orchestrator.sim import run_sim
 from tests.reliability.link_fault_tools import (
     AlarmCounts,

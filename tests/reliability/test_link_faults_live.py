@@ -20,8 +20,8 @@ from typing import Any
 
 import pytest
 
+from agents.scenario import Scenario, load_scenario
 from bus.messages import Channel
-from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.scenario_toml import dumps
 from tests.integration.procs import ProcessTracker
 from tests.reliability.link_fault_tools import (

@@ -22,13 +22,13 @@ import pytest
 
 from agents.dynamics import braking_input, discretize
 from agents.runtime import initial_state_at
+from agents.scenario import load_scenario
 from bus.codec import DecodeError, decode
 from bus.credentials import Credentials
 from bus.keys import KeyBuilder
 from bus.messages import Channel, PlanMsg, TelemetryMsg
 from bus.zenoh_config import free_port
 from bus.zenoh_transport import ZenohTransport
-from orchestrator.scenario import load_scenario
 from tests.integration.procs import ProcessTracker, wait_for
 from tests.reliability.process_fault_tools import (
     RUN_TIMEOUT,

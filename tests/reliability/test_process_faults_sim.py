@@ -14,12 +14,7 @@ from agents.actuator import Actuator
 from agents.dynamics import braking_input, discretize
 from agents.mission import mission_for
 from agents.runtime import initial_state_at
-from agents.vehicle import VehicleNode
-from bus.codec import decode, encode
-from bus.messages import Channel, HangCmd, PlanMsg, VehicleMode
-from orchestrator.live_record import ground_truth
-from orchestrator.results import summarize
-from orchestrator.scenario import (
+from agents.scenario import (
     ProcessAction,
     ProcessFault,
     Scenario,
@@ -27,6 +22,11 @@ from orchestrator.scenario import (
     load_scenario,
     parse_scenario,
 )
+from agents.vehicle import VehicleNode
+from bus.codec import decode, encode
+from bus.messages import Channel, HangCmd, PlanMsg, VehicleMode
+from orchestrator.live_record import ground_truth
+from orchestrator.results import summarize
 from orchestrator.sim import RunRecord, run_sim
 from tests.reliability.process_fault_tools import SCENARIOS
 

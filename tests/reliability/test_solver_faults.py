@@ -27,13 +27,13 @@ from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
 from agents.qp import DrhcQp
 from agents.qp_data import FaultKind, Neighbours, QpData, QpStructure, SolverFault
+from agents.scenario import Scenario, load_scenario
 from agents.vehicle import StepOutput
 from bus.codec import decode, encode
 from bus.messages import PlanMsg, VehicleMode
 from orchestrator.dashboard import render
 from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.metrics import distance_stats
-from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 from tests import figures
 from tests.controller_support import hover_plan, situation

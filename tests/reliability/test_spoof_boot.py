@@ -25,13 +25,13 @@ import pytest
 
 from agents.boots import boot_conflict
 from agents.mission import channel_params, mission_for
+from agents.scenario import Scenario, load_scenario
 from agents.vehicle import VehicleNode
 from bus.channel import DualChannel
 from bus.codec import RejectReason, encode
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus
 from bus.messages import Channel, PlanMsg
-from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import run_sim
 
 REPO = Path(__file__).resolve().parents[2]

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.metrics import linked_distance_stats
-from orchestrator.scenario import Algorithm, Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from agents.dynamics import discretize
+from agents.scenario import Scenario, load_scenario
 from agents.tube import latch_offset, lost_reach
 from bus.messages import VehicleMode
 from orchestrator.metrics import detections, detector_series, distance_stats
-from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from agents.controller import Controller, Decision, Situation
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 from orchestrator.sim import run_sim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"

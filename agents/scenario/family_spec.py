@@ -7,7 +7,7 @@ parsed table (:class:`FamilySpec`) and its parser; :mod:`orchestrator.families` 
 ``scenarios/README.md`` documents every key. Units: m, s, m/s, degrees.
 
 The parser raises :class:`FamilySpecError` (a dotted key path and a reason); the scenario loader
-turns it into its :class:`~orchestrator.scenario.ScenarioError`. This module imports nothing of
+turns it into its :class:`~agents.scenario.ScenarioError`. This module imports nothing of
 the scenario loader, so the loader can import it.
 """
 

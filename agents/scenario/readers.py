@@ -2,7 +2,7 @@
 value parsed from TOML (or JSON) and its dotted key path, and returns the checked value or raises
 :class:`Invalid` naming the path.
 
-:mod:`orchestrator.scenario` builds the schema from these; it turns :class:`Invalid` into its
+:mod:`agents.scenario` builds the schema from these; it turns :class:`Invalid` into its
 public ``ScenarioError``. The limits below (``scenarios/README.md``, "Limits") keep every number
 within a physical bound and the memory of a run bounded: a file that loads can be flown.
 Units: s, m, m/s, m/s^2.

@@ -25,9 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.algorithm import Algorithm
-from bus.messages import Channel, FaultAction, FaultCmd
-from orchestrator.family_spec import FamilySpec, FamilySpecError, parse_family_spec
-from orchestrator.scenario_checks import (
+from agents.scenario.family_spec import FamilySpec, FamilySpecError, parse_family_spec
+from agents.scenario.readers import (
     MAX_ACCEL,
     MAX_COLLISION_ROWS,
     MAX_COORD,
@@ -68,6 +67,7 @@ from orchestrator.scenario_checks import (
     shown,
     slot_key,
 )
+from bus.messages import Channel, FaultAction, FaultCmd
 
 __all__ = [
     "SPACING_TOL",
@@ -308,7 +308,7 @@ class Campaign:
     ``formations[0]`` scaled and rotated about its slots' centroid (later formations of the
     file are not flown).
 
-    With ``families`` (the ``[campaign.families]`` table, :mod:`orchestrator.family_spec`) every
+    With ``families`` (the ``[campaign.families]`` table, :mod:`agents.scenario.family_spec`) every
     run builds a new fleet, formations and fault script instead (:mod:`orchestrator.families`);
     only ``fault_time``, ``delay_steps``, ``fast_loss`` and ``slow_loss`` are then read.
     """

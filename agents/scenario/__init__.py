@@ -1,18 +1,19 @@
 """The scenario: the one description of a run that the vehicles, the simulator, the live
 orchestrator and the result files all read (``scenarios/README.md`` documents every key).
 
-Everything a user needs is imported from here: the schema (:mod:`agents.scenario.schema`) and
-its loader, :func:`load_scenario` / :func:`parse_scenario`, which raise :class:`ScenarioError`.
+Everything a user needs is imported from here: the schema (:mod:`agents.scenario.schema`, its
+tables in :mod:`agents.scenario.tables`) and its loader (:mod:`agents.scenario.loader`),
+:func:`load_scenario` / :func:`parse_scenario`, which raise :class:`ScenarioError`. The words the
+schema shares with the bus (:class:`Channel`, :class:`FaultAction`) and the vehicles
+(:class:`Algorithm`) are re-exported from where they live.
 """
 
-from agents.scenario.schema import (
-    SPACING_TOL,
-    TIME_EPS,
-    Algorithm,
+from agents.algorithm import Algorithm
+from agents.scenario.loader import SPACING_TOL, ScenarioError, load_scenario, parse_scenario
+from agents.scenario.schema import TIME_EPS, Scenario
+from agents.scenario.tables import (
     Campaign,
-    Channel,
     Channels,
-    FaultAction,
     FaultEvent,
     Formation,
     Link,
@@ -20,17 +21,14 @@ from agents.scenario.schema import (
     ProcessFault,
     Reconfiguration,
     Safety,
-    Scenario,
-    ScenarioError,
     Target,
     Timing,
     Vec2,
     VehicleInit,
     VehicleParams,
     Weights,
-    load_scenario,
-    parse_scenario,
 )
+from bus.messages import Channel, FaultAction
 
 __all__ = [
     "SPACING_TOL",

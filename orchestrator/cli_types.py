@@ -16,7 +16,7 @@ import ipaddress
 import re
 from pathlib import Path
 
-from agents.scenario.readers import MAX_SEED, MAX_VEHICLES
+from agents.scenario.limits import MAX_SEED, MAX_VEHICLES
 from bus.keys import MAX_VEHICLE_ID, KeyBuilder
 
 __all__ = [

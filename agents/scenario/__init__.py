@@ -9,7 +9,8 @@ schema shares with the bus (:class:`Channel`, :class:`FaultAction`) and the vehi
 """
 
 from agents.algorithm import Algorithm
-from agents.scenario.loader import SPACING_TOL, ScenarioError, load_scenario, parse_scenario
+from agents.scenario.limits import SPACING_TOL
+from agents.scenario.loader import ScenarioError, load_scenario, parse_scenario
 from agents.scenario.schema import TIME_EPS, Scenario
 from agents.scenario.tables import (
     Campaign,

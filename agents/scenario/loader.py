@@ -17,7 +17,7 @@ from typing import Any
 
 from agents.algorithm import Algorithm
 from agents.scenario.family_spec import FamilySpecError, parse_family_spec
-from agents.scenario.readers import (
+from agents.scenario.limits import (
     MAX_ACCEL,
     MAX_COLLISION_ROWS,
     MAX_COORD,
@@ -40,6 +40,9 @@ from agents.scenario.readers import (
     MIN_DT,
     MIN_INPUT_WEIGHT,
     MIN_VELOCITY,
+    SPACING_TOL,
+)
+from agents.scenario.readers import (
     Invalid,
     Table,
     as_table,
@@ -78,15 +81,10 @@ from agents.scenario.tables import (
 )
 from bus.messages import Channel, FaultAction
 
-__all__ = ["SPACING_TOL", "ScenarioError", "load_scenario", "parse_scenario"]
+__all__ = ["ScenarioError", "load_scenario", "parse_scenario"]
 
 MIN_NEIGHBOURS = 2
 """Every vehicle needs at least this many neighbours so a fault can be isolated (paper III.A)."""
-
-SPACING_TOL = 1e-6
-"""m: tolerance of the checks that commanded slots keep ``safety.d_min`` (exactly ``d_min`` is
-accepted; only rounding below it is forgiven: 1 um, the controller's row margin over ``d_min``,
-so a campaign's most shrunk formation and every run it draws pass the same check)."""
 
 
 class ScenarioError(Exception):

@@ -1,4 +1,4 @@
-"""The scenario loader's bounds (agents/scenario/readers.py): every case a tester found that
+"""The scenario loader's bounds (agents/scenario/limits.py): every case a tester found that
 passed `fleet check` and then crashed or misbehaved in `fleet sim` is rejected, naming its key;
 values at the bounds load and fly."""
 
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from agents.scenario import ScenarioError, load_scenario, parse_scenario
-from agents.scenario import readers as lim
+from agents.scenario import limits as lim
 from orchestrator.cli import main
 from orchestrator.sim import run_sim
 

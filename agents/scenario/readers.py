@@ -2,8 +2,9 @@
 JSON) and its dotted key path, and returns the checked value or raises :class:`Invalid` naming
 the path.
 
-:mod:`agents.scenario.loader` builds the schema from these and turns :class:`Invalid` into its
-public ``ScenarioError``. The bounds it passes them are in :mod:`agents.scenario.limits`.
+The section parsers (``agents/scenario/parse_*.py``) build the schema from these;
+:mod:`agents.scenario.loader` turns :class:`Invalid` into its public ``ScenarioError``. The
+bounds they pass the readers are in :mod:`agents.scenario.limits`.
 """
 
 from __future__ import annotations

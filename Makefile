@@ -26,6 +26,7 @@ lint: $(BIN)/fleet
 	$(BIN)/ruff check agents bus orchestrator tests bench
 	$(BIN)/ruff format --check agents bus orchestrator tests bench
 	$(BIN)/mypy
+	$(BIN)/python -m tests.layers
 
 bench: $(BIN)/fleet
 	$(BIN)/python -m bench

@@ -14,7 +14,7 @@ from agents.controller import Controller, HeldPlan, Problem
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for
 from agents.row_rules import HEALTHY_ROW_CAP, SILENT_ROW_CAP, rated_neighbours, row_caps
-from orchestrator.scenario import load_scenario
+from agents.scenario import load_scenario
 from tests.controller_support import hover_plan, situation
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"

@@ -12,16 +12,21 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import zenoh
-
-if TYPE_CHECKING:
-    from bus.zenoh_transport import ZenohTransport
 
 __all__ = ["ZenohLivelinessToken", "ZenohStats", "ZenohSubscription", "undeclare"]
 
 _log = logging.getLogger("bus.zenoh_transport")  # the transport's logger: one name for both
+
+
+class HandleOwner(Protocol):
+    """What a handle needs of the transport that gave it out (a ``ZenohTransport``)."""
+
+    def _count(self, *, delivered: int = 0, errors: int = 0) -> None: ...
+
+    def _forget(self, entity: ZenohSubscription | ZenohLivelinessToken) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +61,7 @@ class ZenohSubscription:
 
     def __init__(
         self,
-        transport: ZenohTransport,
+        transport: HandleOwner,
         key_expr: str,
         deliver: Callable[[zenoh.Sample], None],
     ) -> None:
@@ -114,7 +119,7 @@ class ZenohLivelinessToken:
 
     __slots__ = ("_lock", "_token", "_transport", "key")
 
-    def __init__(self, transport: ZenohTransport, key: str, token: Any) -> None:
+    def __init__(self, transport: HandleOwner, key: str, token: Any) -> None:
         self._transport = transport
         self.key = key
         self._token: Any = token

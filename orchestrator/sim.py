@@ -1,6 +1,7 @@
 """The simulated-time runner: all vehicles in one process, in lockstep, deterministic.
 
-Each step ``k`` at ``t_k = k dt``: scripted faults due by ``t_k`` are applied to the channels;
+Each step ``k`` at ``t_k = k dt``: the fault script's actions due at ``k``
+(:class:`orchestrator.fault_player.FaultPlayer`) are applied to the channels and processes;
 every vehicle takes the payloads its channels release by ``t_k``; then every vehicle solves
 (none sees another's step-``k`` plan: the one-step delay of the paper's Remark 1); then all
 plans are published and every plant integrates its applied input over ``[t_k, t_k+1)``.
@@ -34,6 +35,7 @@ from bus.codec import encode
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus
 from bus.messages import Channel, TelemetryMsg
+from orchestrator.fault_player import ChannelChange, FaultPlayer, channel_command
 from orchestrator.scenario import ProcessAction, Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,37 +98,32 @@ def run_sim(
     positions = np.empty((steps + 1, len(ids), 2))
     times = np.arange(steps + 1, dtype=np.float64) * dt
     record = RunRecord(scenario, "sim", ids, times, positions)
-    pending = list(scenario.faults)
+    script = FaultPlayer.of(scenario)
     # process faults: what each vehicle's process is, its actuator, its last telemetry row
     process = dict.fromkeys(ids, "alive")  # alive | dead | hung | stopped
     actuators = {vid: Actuator(nodes[vid].mission.model) for vid in ids}
     last_rows: dict[int, TelemetryMsg] = {}
     retired: list[tuple[DualChannel, VehicleNode]] = []  # incarnations ended by a restart
     before_stop: dict[int, str] = {}
-    pending_process = list(scenario.process_faults)
     for k in range(steps):
         now = k * dt
-        while pending and scenario.first_step_at(pending[0].at) <= k:
-            ev = pending.pop(0)
-            channels[ev.vehicle].apply(ev.to_command())
-            record.events.append(
-                {"t": now, "kind": f"{ev.action.value}_{ev.channel.value}", "vehicle": ev.vehicle}
-            )
-        while pending_process and scenario.first_step_at(pending_process[0].at) <= k:
-            pev = pending_process.pop(0)
-            vid = pev.vehicle
-            if pev.action == ProcessAction.KILL:
+        for action in script.at_step(k):
+            vid = action.vehicle
+            record.events.append({"t": now, "kind": action.kind, "vehicle": vid})
+            if isinstance(action, ChannelChange):
+                channels[vid].apply(channel_command(action))
+            elif action.action == ProcessAction.KILL:
                 process[vid] = "dead"
                 channels[vid].close()
                 _report_presence(nodes, vid, present=False, now=now)  # its token is withdrawn
-            elif pev.action == ProcessAction.STOP:
+            elif action.action == ProcessAction.STOP:
                 before_stop[vid] = process[vid]
                 process[vid] = "stopped"
-            elif pev.action == ProcessAction.CONT:
+            elif action.action == ProcessAction.CONT:
                 process[vid] = before_stop.pop(vid, "alive")
-            elif pev.action == ProcessAction.HANG:
+            elif action.action == ProcessAction.HANG:
                 process[vid] = "hung"
-            elif pev.action == ProcessAction.RESTART:
+            elif action.action == ProcessAction.RESTART:
                 retired.append((channels[vid], nodes[vid]))
                 mission = nodes[vid].mission
                 channels[vid] = DualChannel(
@@ -144,7 +141,6 @@ def run_sim(
                 last_rows.pop(vid, None)
                 process[vid] = "alive"
                 _report_presence(nodes, vid, present=True, now=now)  # its new token appears
-            record.events.append({"t": now, "kind": pev.action.value, "vehicle": vid})
         running = [vid for vid in ids if process[vid] == "alive"]
         for n, vid in enumerate(ids):
             positions[k, n] = states[vid][:2]

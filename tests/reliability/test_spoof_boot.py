@@ -31,6 +31,7 @@ from bus.codec import RejectReason, encode
 from bus.keys import KeyBuilder
 from bus.memory import InMemoryBus
 from bus.messages import Channel, PlanMsg
+from orchestrator.fault_player import ChannelChange, FaultPlayer, channel_command
 from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import run_sim
 
@@ -201,12 +202,13 @@ def fly_with_forger(
         states[vid] = mission.initial_state()
     evil = bus.transport()
     positions = np.empty((scenario.steps + 1, len(ids), 2))
-    pending = list(scenario.faults)
+    script = FaultPlayer.of(scenario)
     forged = 0
     for k in range(scenario.steps):
         now[0] = k * dt
-        while pending and scenario.first_step_at(pending[0].at) <= k:
-            channels[pending[0].vehicle].apply(pending.pop(0).to_command())
+        for action in script.at_step(k):
+            if isinstance(action, ChannelChange):
+                channels[action.vehicle].apply(channel_command(action))
         for n, vid in enumerate(ids):
             positions[k, n] = states[vid][:2]
             for rx in channels[vid].poll():

@@ -50,30 +50,30 @@ import tempfile
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
 from bus.codec import encode
 from bus.credentials import FleetSecrets, vehicle_file, write_fleet_secrets
 from bus.keys import KeyBuilder
-from bus.messages import (
-    Channel,
-    FaultAction,
-    FaultCmd,
-    HangCmd,
-    StartMsg,
-    StopMsg,
-    TelemetryMsg,
-)
+from bus.messages import Channel, FaultAction, StartMsg, StopMsg, TelemetryMsg
 from bus.zenoh_config import TlsFiles, tcp_answers
 from bus.zenoh_transport import ZenohError, ZenohTransport
+from orchestrator.fault_player import (
+    ChannelChange,
+    FaultPlayer,
+    FaultStep,
+    ProcessChange,
+    channel_command,
+    hang_command,
+)
 from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.inbox import BudgetQueue, Tally, TelemetryInbox
 from orchestrator.live_record import live_record
 from orchestrator.recorder import EVENTS_FILE, MAX_EVENTS, REJECTS, JsonlWriter, TelemetryRecorder
 from orchestrator.results import TELEMETRY_FILE
-from orchestrator.scenario import FaultEvent, ProcessAction, ProcessFault, Scenario
+from orchestrator.scenario import ProcessAction, ProcessFault, Scenario
 from orchestrator.sim import RunRecord
 from orchestrator.supervisor import ProcessSpec, Supervisor
 
@@ -125,7 +125,7 @@ class LiveRun:
     ) -> None:
         self.scenario = scenario
         self.opts = opts
-        self.faults: list[FaultEvent] = list(scenario.faults) if fault_script else []
+        self.script = FaultPlayer.of(scenario if fault_script else scenario.without_faults())
         self.process_faults: list[ProcessFault] = (
             list(scenario.process_faults) if fault_script else []
         )
@@ -237,11 +237,10 @@ class LiveRun:
     def set_channel(self, vid: int, channel: Channel, failed: bool, source: str) -> None:
         assert self._transport is not None
         action = FaultAction.FAIL if failed else FaultAction.RESTORE
-        self._transport.publish(
-            self.keys.fault(vid), encode(FaultCmd(vid, channel, action, run_id=self.run_id))
-        )
-        self._channel_down[(vid, channel)] = failed
         t = self.now()
+        change = ChannelChange(t, vid, channel, action)
+        self._transport.publish(self.keys.fault(vid), encode(channel_command(change, self.run_id)))
+        self._channel_down[(vid, channel)] = failed
         self.state.set_channel(vid, channel, failed, t)  # logs the injection
         self._event(
             {
@@ -300,7 +299,7 @@ class LiveRun:
             self._supervisor.signal(vid, signal.SIGCONT)
             self._stopped.discard(vid)
         else:
-            self._transport.publish(self.keys.fault(vid), encode(HangCmd(vid, self.run_id)))
+            self._transport.publish(self.keys.fault(vid), encode(hang_command(vid, self.run_id)))
         if done:
             self.state.log(t, "inject", f"{source}: vehicle {vid} {what}")
         else:
@@ -507,8 +506,6 @@ class LiveRun:
     def _main_loop(self) -> None:
         assert self._transport is not None
         sc = self.scenario
-        pending = sorted(self.faults, key=lambda ev: ev.at)
-        pending_process = sorted(self.process_faults, key=lambda ev: ev.at)
         last_step = sc.steps - 1
         done_at: float | None = None
         while not self.stop_requested:
@@ -518,31 +515,8 @@ class LiveRun:
             if time.monotonic() - self._last_start_pub > 0.5:
                 self._transport.publish(self.keys.ctl("start"), self._start_msg)
                 self._last_start_pub = time.monotonic()
-            while pending and pending[0].at <= t + 1e-9:
-                ev = pending.pop(0)
-                if ev.action == FaultAction.DEGRADE:
-                    self._transport.publish(
-                        self.keys.fault(ev.vehicle),
-                        encode(replace(ev.to_command(), run_id=self.run_id)),
-                    )
-                    self.state.log(
-                        t, "inject", f"script: vehicle {ev.vehicle} {ev.channel.value} degraded"
-                    )
-                    self._event(
-                        {
-                            "t": round(t, 6),
-                            "kind": f"degrade_{ev.channel.value}",
-                            "vehicle": ev.vehicle,
-                            "source": "script",
-                        }
-                    )
-                else:
-                    self.set_channel(
-                        ev.vehicle, ev.channel, ev.action == FaultAction.FAIL, "script"
-                    )
-            while pending_process and pending_process[0].at <= t + 1e-9:
-                pev = pending_process.pop(0)
-                self.process_fault(pev.vehicle, pev.action, "script")
+            for action in self.script.at_time(t):
+                self._play(action, t)
             for ex in self._supervisor.poll():
                 self._on_exit(ex.key, ex.returncode, self.now(), ex.pid)
             if self.on_tick is not None:
@@ -557,6 +531,28 @@ class LiveRun:
             if t > sc.timing.duration + 5.0 * max(1.0, 1.0 / self.opts.speed):
                 break  # never hang on a vehicle that stopped reporting
             time.sleep(0.02)
+
+    def _play(self, action: FaultStep, t: float) -> None:
+        """Carry out an action of the fault script due at ``t`` (s)."""
+        assert self._transport is not None
+        if isinstance(action, ProcessChange):
+            self.process_fault(action.vehicle, action.action, "script")
+        elif action.action != FaultAction.DEGRADE:
+            failed = action.action == FaultAction.FAIL
+            self.set_channel(action.vehicle, action.channel, failed, "script")
+        else:
+            command = channel_command(action, self.run_id)
+            self._transport.publish(self.keys.fault(action.vehicle), encode(command))
+            what = f"vehicle {action.vehicle} {action.channel.value} degraded"
+            self.state.log(t, "inject", f"script: {what}")
+            self._event(
+                {
+                    "t": round(t, 6),
+                    "kind": action.kind,
+                    "vehicle": action.vehicle,
+                    "source": "script",
+                }
+            )
 
     def _last_step(self, vid: int) -> int:
         step = self.state.vehicles[vid].last_step

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.algorithm import Algorithm
-from bus.messages import Channel, FaultAction, FaultCmd
+from bus.messages import Channel, FaultAction
 from orchestrator.family_spec import FamilySpec, FamilySpecError, parse_family_spec
 from orchestrator.scenario_checks import (
     MAX_ACCEL,
@@ -258,18 +258,6 @@ class FaultEvent:
     loss: float | None = None  # probability in [0, 1), only for DEGRADE
     duplicate: float | None = None  # probability in [0, 1], only for DEGRADE
     reorder: float | None = None  # probability in [0, 1], only for DEGRADE
-
-    def to_command(self) -> FaultCmd:
-        """The bus message that carries this event to its vehicle."""
-        return FaultCmd(
-            vehicle=self.vehicle,
-            channel=self.channel,
-            action=self.action,
-            latency=self.latency,
-            loss=self.loss,
-            duplicate=self.duplicate,
-            reorder=self.reorder,
-        )
 
 
 class ProcessAction(StrEnum):

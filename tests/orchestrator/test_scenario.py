@@ -15,11 +15,10 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from bus.messages import Channel, FaultAction, FaultCmd
+from bus.messages import Channel, FaultAction
 from orchestrator.scenario import (
     SPACING_TOL,
     Algorithm,
-    FaultEvent,
     Link,
     Scenario,
     ScenarioError,
@@ -1043,14 +1042,6 @@ def test_to_dict_has_every_key_of_the_file() -> None:
         return set()
 
     assert keys(parse_scenario(full()).to_dict()) == keys(full())
-
-
-def test_fault_event_to_command(scenario: Scenario) -> None:
-    cmd = scenario.faults[2].to_command()
-    assert cmd == FaultCmd(
-        vehicle=3, channel=Channel.SLOW, action=FaultAction.DEGRADE, latency=0.3, loss=0.1
-    )
-    assert FaultEvent(1.0, 2, Channel.FAST, FaultAction.FAIL).to_command().latency is None
 
 
 # ---- random interaction graphs ----------------------------------------------------------------

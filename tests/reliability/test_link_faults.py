@@ -27,6 +27,7 @@ from agents.vehicle import StepOutput, VehicleNode
 from bus.codec import RejectReason
 from bus.messages import Channel, FaultAction, PlanMsg, VehicleMode
 from orchestrator.cli import main as fleet_main
+from orchestrator.fault_player import ChannelChange, FaultPlayer, channel_command
 from orchestrator.results import summarize
 from orchestrator.scenario import (
     Algorithm,
@@ -93,7 +94,10 @@ def test_degrade_takes_duplicate_and_reorder(paper: Scenario) -> None:
     dup, ro = sc.faults[1], sc.faults[2]
     assert (dup.duplicate, dup.reorder, dup.latency, dup.loss) == (0.1, None, None, None)
     assert (ro.duplicate, ro.reorder) == (None, 1.0)
-    assert ro.to_command().reorder == 1.0 and dup.to_command().duplicate == 0.1
+    commands = [
+        channel_command(a) for a in FaultPlayer.of(sc).at_time(2.0) if isinstance(a, ChannelChange)
+    ]
+    assert commands[2].reorder == 1.0 and commands[1].duplicate == 0.1
     assert parse_scenario(sc.to_dict()) == sc
 
 

@@ -7,7 +7,7 @@ A vehicle obeys a command only when the ids are equal; any other command is coun
 fleet on the same router) cannot stop, fault, hang or start it.
 
 A start must also be *plausible* (:func:`start_plausible`): its epoch no more than one step in
-the past (the orchestrator sends it :data:`orchestrator.live.START_LEAD_S` ahead) and no more
+the past (the orchestrator sends it :data:`orchestrator.live_loop.START_LEAD_S` ahead) and no more
 than :data:`MAX_START_AHEAD_S` ahead. Another start is counted (``ctl_implausible_start``) and
 refused; the vehicle keeps waiting for a plausible one. So a start an hour ahead cannot park
 the fleet, deaf to the real start and stop.

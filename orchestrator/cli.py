@@ -372,7 +372,7 @@ def _live_credentials(args: argparse.Namespace, scenario: Scenario) -> FleetSecr
 
 def _run_live(args: argparse.Namespace, console: Console) -> int:
     from agents.runtime import MAX_STAGGER
-    from orchestrator.live import DEFAULT_STAGGER, LiveError, LiveOptions
+    from orchestrator.live_context import DEFAULT_STAGGER, LiveError, LiveOptions
     from orchestrator.live_ui import run_live
 
     if args.seed is not None:

@@ -2,7 +2,7 @@
 ``Scenario.process_faults``) become typed actions, each handed out once, when it is due at the
 step or time the caller passes in (nothing here reads a clock). ``fleet sim`` plays it step by
 step (:func:`orchestrator.sim.run_sim`), ``fleet live`` by the shared time axis
-(:class:`orchestrator.live.LiveRun`); both turn a channel action into its bus command here.
+(:mod:`orchestrator.live_faults`); both turn a channel action into its bus command here.
 
 Due: at step ``k`` an action scripted at ``at`` (s) is due when ``k`` is its first step
 (``Scenario.first_step_at(at) <= k``); at time ``t`` (s) when ``at <= t`` within

@@ -39,7 +39,8 @@ from bus.messages import Channel
 from orchestrator.dashboard import render, render_progress_line
 from orchestrator.fleet_state import Event
 from orchestrator.keyboard import KeyMapper, KeyReader
-from orchestrator.live import LiveOptions, LiveRun, install_signal_handlers
+from orchestrator.live import LiveRun, install_signal_handlers
+from orchestrator.live_context import LiveOptions
 from orchestrator.results import SUMMARY_FILE, TIMING_FILE, write_json, write_run
 from orchestrator.scenario import Scenario
 from orchestrator.sim import RunRecord

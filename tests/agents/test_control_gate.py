@@ -8,7 +8,7 @@ from agents.__main__ import parse_args
 from agents.control_gate import MAX_START_AHEAD_S, ControlGate, start_plausible
 from bus.codec import decode, encode
 from bus.messages import Channel, FaultAction, FaultCmd, HangCmd, StartMsg, StopMsg
-from orchestrator.live import START_LEAD_S
+from orchestrator.live_loop import START_LEAD_S
 
 PERIOD = 0.1  # wall s per step
 NOW = 1.7e9  # wall s

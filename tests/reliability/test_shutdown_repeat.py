@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.live import STUBBORN_ENV
+from orchestrator.live_spawn import STUBBORN_ENV
 from orchestrator.supervisor import pid_alive
 from tests.integration.procs import REPO, ProcessTracker, fleet_pids
 from tests.reliability.process_fault_tools import (

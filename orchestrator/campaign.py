@@ -13,9 +13,15 @@ Two kinds of campaign, by the scenario's ``[campaign]`` table (``scenarios/READM
 A draw depends only on ``(campaign table, seed, index)``, so a campaign is reproducible run by
 run and the runs can be spread over ``spawn``-started worker processes in any order; each worker
 gets the scenario as a plain dict (:meth:`Scenario.to_dict`, validated again). Results are
-sorted by index, so ``campaign.json`` is byte-identical whatever ``--jobs`` is. A run that
-raises is recorded with ``error`` (not collision-free). Wall-clock figures go to
-``campaign_timing.json``. Per-run figures: :func:`orchestrator.campaign_metrics.run_metrics`.
+sorted by index, so ``campaign.json`` is byte-identical whatever ``--jobs`` is. Wall-clock
+figures go to ``campaign_timing.json``.
+
+The parts: the draws (:mod:`orchestrator.campaign_draws`, :mod:`orchestrator.families`), one
+draw flown (:mod:`orchestrator.campaign_runs`), its figures
+(:mod:`orchestrator.campaign_metrics`), the report and its table
+(:mod:`orchestrator.campaign_report`, :mod:`orchestrator.family_report`) and the command
+(:mod:`orchestrator.campaign_cli`); this module spreads the draws over the worker processes
+(:func:`run_campaign`) and names the campaign's public functions.
 """
 
 from __future__ import annotations
@@ -27,16 +33,6 @@ import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
-
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from orchestrator.campaign_draws import DRAW_DECIMALS, Draw, campaign_of, draw_run, draw_scenario
 from orchestrator.campaign_metrics import count_false_alarms, false_alarms, run_metrics
@@ -50,10 +46,15 @@ from orchestrator.campaign_report import (
     render_campaign_table,
     write_campaign,
 )
-from orchestrator.families import FamilyDraw, draw_family, family_scenario
-from orchestrator.family_report import FAMILY_CASES, family_labels
+from orchestrator.campaign_runs import (
+    all_algorithms_first,
+    family_case_scenarios,
+    run_draw,
+    run_draw_records,
+    run_family_draw,
+    run_index,
+)
 from orchestrator.scenario import Scenario, parse_scenario
-from orchestrator.sim import RunRecord, run_sim
 
 __all__ = [
     "ALGORITHMS",
@@ -79,7 +80,6 @@ __all__ = [
     "run_family_draw",
     "run_index",
     "run_metrics",
-    "run_with_progress",
     "write_campaign",
 ]
 
@@ -87,79 +87,6 @@ __all__ = [
 def default_jobs() -> int:
     """Worker processes by default: one per CPU."""
     return os.cpu_count() or 1
-
-
-def all_algorithms_first(scenario: Scenario, override: int | None = None) -> int:
-    """How many first draws of a family campaign fly Algorithm 1 and the paper variant too:
-    ``override`` (``--all-algorithms-first``) or the campaign file's key."""
-    if override is not None:
-        return override
-    families = campaign_of(scenario).families
-    return families.all_algorithms_first if families is not None else 0
-
-
-# ---- one run ----------------------------------------------------------------------------------
-
-
-def run_draw_records(scenario: Scenario, draw: Draw) -> dict[str, RunRecord]:
-    """Fly a triangle-style ``draw`` with both algorithms (labels of :data:`ALGORITHMS`)."""
-    variant = draw_scenario(scenario, draw)
-    return {label: run_sim(variant.with_algorithm(alg)) for label, alg in ALGORITHMS.items()}
-
-
-def _figures(case: Scenario) -> dict[str, Any]:
-    try:
-        return run_metrics(run_sim(case))
-    except Exception as exc:  # a crash is a finding, not a reason to lose the campaign
-        return {"collision_free": False, "error": f"{type(exc).__name__}: {exc}"}
-
-
-def run_draw(scenario: Scenario, draw: Draw) -> dict[str, Any]:
-    """One triangle-style run: the draw and both algorithms' figures."""
-    out: dict[str, Any] = {"index": draw.index, "draw": draw.to_dict()}
-    variant = draw_scenario(scenario, draw)
-    for label, alg in ALGORITHMS.items():
-        out[label] = _figures(variant.with_algorithm(alg))
-    return out
-
-
-def family_case_scenarios(variant: Scenario, labels: tuple[str, ...]) -> dict[str, Scenario]:
-    """The scenario of each label (:data:`FAMILY_CASES`) for a drawn family scenario."""
-    out = {}
-    for label in labels:
-        algorithm, faults = FAMILY_CASES[label]
-        out[label] = (variant if faults else variant.without_faults()).with_algorithm(algorithm)
-    return out
-
-
-def run_family_draw(scenario: Scenario, draw: FamilyDraw, first: int) -> dict[str, Any]:
-    """One family run: the draw, the labels flown (:func:`family_labels`) and each label's
-    figures. A draw without faults flies Algorithm 2 once: its fault-free run is the same."""
-    labels = family_labels(draw.index, first)
-    out: dict[str, Any] = {
-        "index": draw.index,
-        "family": draw.family,
-        "draw": draw.to_dict(),
-        "algorithms": list(labels),
-    }
-    try:
-        cases = family_case_scenarios(family_scenario(scenario, draw), labels)
-    except Exception as exc:  # a draw the loader rejects is a finding of the generator
-        for label in labels:
-            out[label] = {"collision_free": False, "error": f"{type(exc).__name__}: {exc}"}
-        return out
-    for label, case in cases.items():
-        same = label == "algorithm 2" and case == cases["fault-free"]
-        out[label] = dict(out["fault-free"]) if same else _figures(case)
-    return out
-
-
-def run_index(scenario: Scenario, seed: int, index: int, first: int) -> dict[str, Any]:
-    """Run ``index`` of the campaign with ``seed`` (a family campaign when the ``[campaign]``
-    table has ``families``; ``first`` is its ``all_algorithms_first``)."""
-    if campaign_of(scenario).families is not None:
-        return run_family_draw(scenario, draw_family(scenario, seed, index), first)
-    return run_draw(scenario, draw_run(scenario, seed, index))
 
 
 # ---- running ----------------------------------------------------------------------------------
@@ -253,41 +180,3 @@ def run_campaign(
         run_wall_s=[walls[i] for i in order],
         jobs=jobs,
     )
-
-
-def run_with_progress(
-    scenario: Scenario,
-    runs: int,
-    seed: int,
-    jobs: int | None,
-    console: Console,
-    first: int | None = None,
-) -> CampaignResult:
-    """:func:`run_campaign` with a rich progress bar (counting the runs where each algorithm
-    was not collision-free so far)."""
-    families = campaign_of(scenario).families is not None
-    labels = list(FAMILY_CASES) if families else list(ALGORITHMS)
-    unsafe = dict.fromkeys(labels, 0)
-
-    def status() -> str:
-        shown = (f"{label.replace('algorithm ', 'Alg. ')} {n}" for label, n in unsafe.items())
-        return "not collision-free: " + ", ".join(shown)
-
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[status]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-    ) as progress:
-        task = progress.add_task(scenario.name, total=runs, status=status())
-
-        def on_result(result: dict[str, Any]) -> None:
-            for label in labels:
-                if label in result and not result[label]["collision_free"]:
-                    unsafe[label] += 1
-            progress.update(task, advance=1, status=status())
-
-        return run_campaign(scenario, runs, seed, jobs, on_result, first)

@@ -1,4 +1,5 @@
-"""``fleet campaign``: run a campaign and print its table, or replay one draw (``--index I``).
+"""``fleet campaign``: run a campaign with a progress bar and print its table, or replay one
+draw (``--index I``).
 
 A full campaign writes ``campaign.json`` and ``campaign_timing.json`` (and, for a family
 campaign, ``draws.csv``) into ``--out``; ``--index I`` flies draw ``I`` again with the same
@@ -12,24 +13,34 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-
-from orchestrator.campaign import (
-    all_algorithms_first,
-    default_jobs,
-    family_case_scenarios,
-    run_draw_records,
-    run_with_progress,
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
 )
+
+from orchestrator.campaign import default_jobs, run_campaign
 from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
 from orchestrator.campaign_report import (
+    ALGORITHMS,
     CAMPAIGN_FILE,
+    CampaignResult,
     campaign_report,
     render_campaign_table,
     write_campaign,
 )
+from orchestrator.campaign_runs import (
+    all_algorithms_first,
+    family_case_scenarios,
+    run_draw_records,
+)
 from orchestrator.families import draw_family, family_scenario
 from orchestrator.family_report import (
     DRAWS_FILE,
+    FAMILY_CASES,
     family_labels,
     family_report,
     render_family_table,
@@ -40,6 +51,44 @@ from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim import RunRecord, run_sim
 
 __all__ = ["campaign_command"]
+
+
+def run_with_progress(
+    scenario: Scenario,
+    runs: int,
+    seed: int,
+    jobs: int | None,
+    console: Console,
+    first: int | None = None,
+) -> CampaignResult:
+    """:func:`run_campaign` with a rich progress bar (counting the runs where each algorithm
+    was not collision-free so far)."""
+    families = campaign_of(scenario).families is not None
+    labels = list(FAMILY_CASES) if families else list(ALGORITHMS)
+    unsafe = dict.fromkeys(labels, 0)
+
+    def status() -> str:
+        shown = (f"{label.replace('algorithm ', 'Alg. ')} {n}" for label, n in unsafe.items())
+        return "not collision-free: " + ", ".join(shown)
+
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+    ) as progress:
+        task = progress.add_task(scenario.name, total=runs, status=status())
+
+        def on_result(result: dict[str, Any]) -> None:
+            for label in labels:
+                if label in result and not result[label]["collision_free"]:
+                    unsafe[label] += 1
+            progress.update(task, advance=1, status=status())
+
+        return run_campaign(scenario, runs, seed, jobs, on_result, first)
 
 
 def _replay(

@@ -1,9 +1,10 @@
 """The family campaign's report: per family and algorithm aggregates, ``campaign.json``,
 ``draws.csv`` (one row per draw and algorithm) and the terminal table.
 
-Each run (:func:`orchestrator.campaign.run_family_draw`) holds ``index``, ``family``, ``draw``,
-``algorithms`` (the labels flown, in :data:`FAMILY_CASES` order) and one figures dict per label
-(:func:`orchestrator.campaign_metrics.run_metrics`, or ``{collision_free: False, error}``).
+Each run (:func:`orchestrator.campaign_runs.run_family_draw`) holds ``index``, ``family``,
+``draw``, ``algorithms`` (the labels flown, in :data:`FAMILY_CASES` order) and one figures dict
+per label (:func:`orchestrator.campaign_metrics.run_metrics`, or ``{collision_free: False,
+error}``).
 Distances and formation errors in m. Deterministic (no wall-clock figure).
 """
 

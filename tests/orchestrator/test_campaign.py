@@ -509,7 +509,7 @@ def test_a_run_that_raises_is_an_error_not_collision_free(
             raise RuntimeError("solver exploded")
         return run_sim(sc)
 
-    monkeypatch.setattr("orchestrator.campaign.run_sim", fragile)
+    monkeypatch.setattr("orchestrator.campaign_runs.run_sim", fragile)
     base = parse_scenario(short_families_raw(weights={"two-faulty": 1}, vehicles=[3, 3]))
     result = run_family_draw(base, draw_family(base, 0, 0), 1)
     assert result["paper"] == {"collision_free": False, "error": "RuntimeError: solver exploded"}

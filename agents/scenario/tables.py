@@ -16,7 +16,7 @@ from enum import StrEnum
 from typing import Any
 
 from agents.scenario.family_spec import FamilySpec
-from bus.messages import Channel, FaultAction, FaultCmd
+from bus.messages import Channel, FaultAction
 
 __all__ = [
     "Campaign",
@@ -164,18 +164,6 @@ class FaultEvent:
     loss: float | None = None  # probability in [0, 1), only for DEGRADE
     duplicate: float | None = None  # probability in [0, 1], only for DEGRADE
     reorder: float | None = None  # probability in [0, 1], only for DEGRADE
-
-    def to_command(self) -> FaultCmd:
-        """The bus message that carries this event to its vehicle."""
-        return FaultCmd(
-            vehicle=self.vehicle,
-            channel=self.channel,
-            action=self.action,
-            latency=self.latency,
-            loss=self.loss,
-            duplicate=self.duplicate,
-            reorder=self.reorder,
-        )
 
 
 class ProcessAction(StrEnum):

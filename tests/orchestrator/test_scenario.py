@@ -18,14 +18,13 @@ from hypothesis import strategies as st
 from agents.scenario import (
     SPACING_TOL,
     Algorithm,
-    FaultEvent,
     Link,
     Scenario,
     ScenarioError,
     load_scenario,
     parse_scenario,
 )
-from bus.messages import Channel, FaultAction, FaultCmd
+from bus.messages import Channel, FaultAction
 
 # Four vehicles; links 1-2, 1-3, 2-3, 1-4, 2-4 (degrees 3, 3, 2, 2).
 FULL_TOML = """
@@ -1043,14 +1042,6 @@ def test_to_dict_has_every_key_of_the_file() -> None:
         return set()
 
     assert keys(parse_scenario(full()).to_dict()) == keys(full())
-
-
-def test_fault_event_to_command(scenario: Scenario) -> None:
-    cmd = scenario.faults[2].to_command()
-    assert cmd == FaultCmd(
-        vehicle=3, channel=Channel.SLOW, action=FaultAction.DEGRADE, latency=0.3, loss=0.1
-    )
-    assert FaultEvent(1.0, 2, Channel.FAST, FaultAction.FAIL).to_command().latency is None
 
 
 # ---- random interaction graphs ----------------------------------------------------------------

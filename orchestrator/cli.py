@@ -14,6 +14,8 @@ it) registered in :data:`COMMANDS`; a new subcommand (``live``) is one more entr
     fleet live SCENARIO [--insecure] [--credentials DIR] [--connect EP | --listen EP]
                [--external-vehicles IDS] [--tls-ca FILE] ...
     fleet router --listen EP (--credentials DIR [--vehicles IDS] | --insecure)
+    fleet plot RUN_DIR
+    fleet animate RUN_DIR [--out FILE.gif] [--fps N]
 
 Exit codes: 0 when the run completed, whatever its safety verdict; 2 for an invalid scenario
 (one line on stderr, ``error: <file>: <dotted.path>: <reason>``), for usage errors (a bad or
@@ -129,7 +131,7 @@ def _print_summary(console: Console, summary: dict[str, Any], out: Path) -> None
 
 
 def _run_sim(args: argparse.Namespace, console: Console) -> int:
-    from orchestrator.plot import plot_run
+    from orchestrator.pictures import save_run_pictures
     from orchestrator.results import write_run
     from orchestrator.sim import run_sim
 
@@ -137,7 +139,7 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
     out = args.out if args.out is not None else Path("runs") / "sim" / scenario.name
     record = run_sim(scenario)
     summary = write_run(record, out)
-    plot_run(record, out / "distances.png")
+    save_run_pictures(record, out, summary=summary)
     _print_summary(console, summary, out)
     return EXIT_OK
 
@@ -433,7 +435,7 @@ def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Con
     """Write the live run's summary and plot, print them; the exit code."""
     import signal
 
-    from orchestrator.plot import plot_run
+    from orchestrator.pictures import save_run_pictures
     from orchestrator.results import write_json
 
     write_json(out / "summary.json", summary)
@@ -442,7 +444,7 @@ def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Con
         console.print(f"interrupted ({by}) before the fleet flew: no safety verdict")
         console.print(f"results: {out}")
         return 128 + signal.Signals[by].value
-    plot_run(run.record, out / "distances.png")
+    save_run_pictures(run.record, out, scenario=run.scenario, summary=summary)
     _print_summary(console, summary, out)
     if not summary["complete"]:
         console.print(f"incomplete run: {summary['stop_reason']}")
@@ -579,6 +581,69 @@ def _run_campaign(args: argparse.Namespace, console: Console) -> int:
     return campaign_command(args, console)
 
 
+# ---- plot, animate -----------------------------------------------------------------------------
+
+
+def _configure_plot(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "run_dir",
+        type=Path,
+        metavar="RUN_DIR",
+        help="a run folder of fleet sim / live, or a fleet compare folder (each case redrawn)",
+    )
+
+
+def _run_plot(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.pictures import redraw
+    from orchestrator.run_folder import SCENARIO_FILE, RunFolderError
+
+    folder: Path = args.run_dir
+    cases = [folder] if (folder / SCENARIO_FILE).is_file() else []
+    cases = cases or sorted(d for d in folder.glob("*") if (d / SCENARIO_FILE).is_file())
+    if not cases:
+        _error(f"{folder}: no run folder here (no {SCENARIO_FILE})")
+        return EXIT_INVALID
+    for case in cases:
+        try:
+            written = redraw(case)
+        except RunFolderError as exc:
+            _error(str(exc))
+            return EXIT_INVALID
+        if not written:
+            return EXIT_IO
+        console.print(f"pictures: {', '.join(str(path) for path in written)}")
+    return EXIT_OK
+
+
+def _configure_animate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run folder of fleet sim / live")
+    p.add_argument(
+        "--out", type=Path, metavar="FILE", help="GIF file (default RUN_DIR/formation.gif)"
+    )
+    p.add_argument("--fps", type=int, default=10, help="frames per second (default 10)")
+
+
+def _run_animate(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.run_folder import RunFolderError, load_run
+
+    try:
+        from orchestrator.animate import write_gif
+    except ImportError:
+        _error("fleet animate needs matplotlib: pip install -e '.[plot]'")
+        return EXIT_IO
+    if not 1 <= args.fps <= 50:
+        _error(f"--fps must be in [1, 50] (got {args.fps})")
+        return EXIT_INVALID
+    try:
+        result = load_run(args.run_dir)
+    except RunFolderError as exc:
+        _error(str(exc))
+        return EXIT_INVALID
+    out = args.out if args.out is not None else args.run_dir / "formation.gif"
+    console.print(f"animation: {write_gif(result, out, fps=args.fps)}")
+    return EXIT_OK
+
+
 # ---- registry ---------------------------------------------------------------------------------
 
 COMMANDS: dict[str, Command] = {
@@ -605,6 +670,13 @@ COMMANDS: dict[str, Command] = {
             _configure_campaign,
             _run_campaign,
         ),
+        Command(
+            "plot",
+            "draw paths.png and distances.png of a run folder again from its files",
+            _configure_plot,
+            _run_plot,
+        ),
+        Command("animate", "a GIF of a run's formation", _configure_animate, _run_animate),
     )
 }
 

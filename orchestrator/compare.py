@@ -6,8 +6,9 @@
 - ``algorithm 2``: with the faults, the reconfigurable DRHC with tubes.
 
 Same seed, fleet, weights and formations for all three; only the algorithm and the fault script
-differ. Each case's run files go into ``out_dir/<case slug>/``; ``compare.json`` and the
-Figure-4-style ``distances.png`` into ``out_dir``.
+differ. Each case's run files and pictures go into ``out_dir/<case slug>/``
+(:mod:`orchestrator.pictures`); ``compare.json`` and the Figure-4-style ``distances.png`` of all
+three into ``out_dir``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 from rich.table import Table
 from rich.text import Text
 
+from orchestrator.pictures import save_run_pictures
 from orchestrator.plot import plot_distances
 from orchestrator.results import write_json, write_run
 from orchestrator.scenario import Algorithm, Scenario
@@ -85,6 +87,7 @@ def compare_records(records: Mapping[str, RunRecord], out_dir: Path) -> dict[str
     verdicts: dict[str, bool] = {}
     for label, record in records.items():
         summary = write_run(record, out_dir / slug(label))
+        save_run_pictures(record, out_dir / slug(label), summary=summary)
         entry = {key: summary[key] for key in COMPARED_KEYS}
         entry["algorithm"] = summary["algorithm"]
         entry["faults"] = summary["faults"]

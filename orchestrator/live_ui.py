@@ -113,7 +113,7 @@ def run_live(
 
 def _placeholder(run: LiveRun, out: Path) -> None:
     """An incomplete summary for the time of the run; no stale timing or plot."""
-    for name in (TIMING_FILE, "distances.png"):
+    for name in (TIMING_FILE, "distances.png", "paths.png"):
         (out / name).unlink(missing_ok=True)
     write_json(
         out / SUMMARY_FILE,

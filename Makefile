@@ -23,8 +23,8 @@ test-long: $(BIN)/fleet
 	$(BIN)/python -m pytest -m long $(ARGS)
 
 lint: $(BIN)/fleet
-	$(BIN)/ruff check agents bus orchestrator tests bench
-	$(BIN)/ruff format --check agents bus orchestrator tests bench
+	$(BIN)/ruff check agents bus orchestrator tests bench examples
+	$(BIN)/ruff format --check agents bus orchestrator tests bench examples
 	$(BIN)/mypy
 
 bench: $(BIN)/fleet

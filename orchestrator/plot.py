@@ -3,8 +3,9 @@
 One panel per vehicle pair (pairs linked in the interaction graph first, then the others), the
 true distance (m) against time (s) for each case in its own colour and line style, the desired
 spacing of the pair in the final formation (dashed grey), ``d_min`` (red), the scripted fault
-times (dotted) and the formation commands (dash-dotted). matplotlib (Agg backend) is imported
-lazily: without it the plot functions print a one-line hint and return False.
+times (dotted) and the formation commands (dash-dotted); constrained layout keeps the labels of
+a 15-panel grid apart. matplotlib (Agg backend) is imported lazily: without it the plot
+functions print a one-line hint and return False.
 """
 
 from __future__ import annotations
@@ -93,7 +94,9 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
     command_times = [f.at for f in scenario.formations[1:]]
 
     rows, cols = _grid(len(panels))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 8), dpi=100, sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(12, 8), dpi=100, sharex=True, squeeze=False, layout="constrained"
+    )
     flat = list(axes.flat)
     series = {
         label: ({v: k for k, v in enumerate(r.ids)}, pair_distances(r.positions))
@@ -145,11 +148,10 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
     fig.legend(
         list(unique.values()),
         list(unique.keys()),
-        loc="upper center",
+        loc="outside lower center",
         ncol=min(len(unique), 7),
         frameon=False,
         fontsize=10,
-        bbox_to_anchor=(0.5, 0.96),
     )
     shown = "" if len(panels) == total_pairs else f" ({len(panels)} of {total_pairs} pairs)"
     fig.suptitle(
@@ -157,7 +159,6 @@ def plot_distances(cases: Mapping[str, RunRecord], path: Path) -> bool:
         fontsize=13,
         fontweight="bold",
     )
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.93))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)

@@ -144,7 +144,7 @@ def paths_figure(result: RunResult) -> Figure:
             markersize=9,
             linestyle="none",
             zorder=5,
-            label=f"fault {span_label(span)} at {span.start:g} s",
+            label=f"fault {span_label(span)} at {span.start:.2f} s",
             gid="fault-start",
         )
     ax.set_aspect("equal", adjustable="datalim")

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from orchestrator.run_folder import load_run
+from orchestrator.run_marks import fault_spans
 from orchestrator.supervisor import pid_alive
 from tests.integration.procs import REPO, SCENARIO, ProcessTracker, fleet_pids
 
@@ -194,6 +196,9 @@ def test_dashboard_key_fails_fast_channel_and_q_quits(
         (d["vehicle"], d["suspect"]) for d in summary["detections"] if d["latency_s"] is not None
     }
     assert {(2, 2), (1, 2), (3, 2)} <= found
+    # the pictures shade the key-injected fault: its span, read back from the folder
+    spans = fault_spans(load_run(out).events, end=float("inf"))
+    assert [(s.vehicle, s.what, s.source) for s in spans] == [(2, "fail fast", "key")]
     print(
         f"\n[interactive] key '2' at dashboard t~{t_key}, min_distance"
         f" {summary['min_distance']}, detections {summary['detections']},"

@@ -3,6 +3,7 @@ as the simulated runner, and every involved vehicle detects the fault within T_c
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +15,8 @@ from orchestrator.scenario import load_scenario
 from tests.integration.procs import REPO, RUN_TIMEOUT, SCENARIO, ProcessTracker, fleet_pids
 
 pytestmark = pytest.mark.integration
+
+HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
 CASES: dict[str, tuple[str, ...]] = {
     "no_faults": ("--no-faults",),
@@ -75,7 +78,8 @@ def _summary(r: LiveResult) -> dict[str, Any]:
 def test_run_completes_with_live_results(runs: dict[str, LiveResult], name: str) -> None:
     r = runs[name]
     s = _summary(r)
-    for f in ("summary.json", "telemetry.jsonl", "processes.json"):
+    pictures = ("paths.png", "distances.png") if HAVE_MATPLOTLIB else ()
+    for f in ("summary.json", "telemetry.jsonl", "processes.json", "scenario.toml", *pictures):
         assert (r.out / f).is_file(), f
     assert sorted(p.name for p in (r.out / "logs").iterdir()) == [
         "1-vehicle-1.log",

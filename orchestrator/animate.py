@@ -48,6 +48,8 @@ def formation_animation(
     """The animation of ``result``'s formation (see the module docstring)."""
     pos = result.positions
     finite = pos[np.isfinite(pos).all(axis=-1)]
+    if finite.size == 0:  # no vehicle ever reported
+        finite = np.zeros((1, 2))
     lo, hi = finite.min(axis=0) - 2.0, finite.max(axis=0) + 2.0
     height = min(max(6.0 * float(hi[1] - lo[1]) / float(hi[0] - lo[0]) + 1.2, 3.5), 9.0)
     fig = Figure(figsize=(7, height), dpi=80)  # a fixed layout: one frame is drawn per step

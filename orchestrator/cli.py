@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 from rich.console import Console
 from rich.text import Text
 
-from orchestrator import cli_types
+from orchestrator import cli_pictures, cli_types
 from orchestrator.scenario import Algorithm, Scenario, ScenarioError, load_scenario
 
 if TYPE_CHECKING:
@@ -581,69 +581,6 @@ def _run_campaign(args: argparse.Namespace, console: Console) -> int:
     return campaign_command(args, console)
 
 
-# ---- plot, animate -----------------------------------------------------------------------------
-
-
-def _configure_plot(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "run_dir",
-        type=Path,
-        metavar="RUN_DIR",
-        help="a run folder of fleet sim / live, or a fleet compare folder (each case redrawn)",
-    )
-
-
-def _run_plot(args: argparse.Namespace, console: Console) -> int:
-    from orchestrator.pictures import redraw
-    from orchestrator.run_folder import SCENARIO_FILE, RunFolderError
-
-    folder: Path = args.run_dir
-    cases = [folder] if (folder / SCENARIO_FILE).is_file() else []
-    cases = cases or sorted(d for d in folder.glob("*") if (d / SCENARIO_FILE).is_file())
-    if not cases:
-        _error(f"{folder}: no run folder here (no {SCENARIO_FILE})")
-        return EXIT_INVALID
-    for case in cases:
-        try:
-            written = redraw(case)
-        except RunFolderError as exc:
-            _error(str(exc))
-            return EXIT_INVALID
-        if not written:
-            return EXIT_IO
-        console.print(f"pictures: {', '.join(str(path) for path in written)}")
-    return EXIT_OK
-
-
-def _configure_animate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run folder of fleet sim / live")
-    p.add_argument(
-        "--out", type=Path, metavar="FILE", help="GIF file (default RUN_DIR/formation.gif)"
-    )
-    p.add_argument("--fps", type=int, default=10, help="frames per second (default 10)")
-
-
-def _run_animate(args: argparse.Namespace, console: Console) -> int:
-    from orchestrator.run_folder import RunFolderError, load_run
-
-    try:
-        from orchestrator.animate import write_gif
-    except ImportError:
-        _error("fleet animate needs matplotlib: pip install -e '.[plot]'")
-        return EXIT_IO
-    if not 1 <= args.fps <= 50:
-        _error(f"--fps must be in [1, 50] (got {args.fps})")
-        return EXIT_INVALID
-    try:
-        result = load_run(args.run_dir)
-    except RunFolderError as exc:
-        _error(str(exc))
-        return EXIT_INVALID
-    out = args.out if args.out is not None else args.run_dir / "formation.gif"
-    console.print(f"animation: {write_gif(result, out, fps=args.fps)}")
-    return EXIT_OK
-
-
 # ---- registry ---------------------------------------------------------------------------------
 
 COMMANDS: dict[str, Command] = {
@@ -673,10 +610,15 @@ COMMANDS: dict[str, Command] = {
         Command(
             "plot",
             "draw paths.png and distances.png of a run folder again from its files",
-            _configure_plot,
-            _run_plot,
+            cli_pictures.configure_plot,
+            cli_pictures.run_plot,
         ),
-        Command("animate", "a GIF of a run's formation", _configure_animate, _run_animate),
+        Command(
+            "animate",
+            "a GIF of a run's formation",
+            cli_pictures.configure_animate,
+            cli_pictures.run_animate,
+        ),
     )
 }
 

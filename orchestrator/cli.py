@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.text import Text
 
 from agents.scenario import Algorithm, Scenario, ScenarioError, load_scenario
-from orchestrator import cli_types
+from orchestrator import cli_pictures, cli_types
 
 if TYPE_CHECKING:
     from bus.credentials import FleetSecrets
@@ -112,7 +112,7 @@ def _print_summary(console: Console, summary: dict[str, Any], out: Path) -> None
 
 
 def _run_sim(args: argparse.Namespace, console: Console) -> int:
-    from orchestrator.plot import plot_run
+    from orchestrator.pictures import save_run_pictures
     from orchestrator.results import write_run
     from orchestrator.sim import run_sim
 
@@ -120,7 +120,7 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
     out = args.out if args.out is not None else Path("runs") / "sim" / scenario.name
     record = run_sim(scenario)
     summary = write_run(record, out)
-    plot_run(record, out / "distances.png")
+    save_run_pictures(record, out, summary=summary)
     _print_summary(console, summary, out)
     return EXIT_OK
 
@@ -416,7 +416,7 @@ def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Con
     """Write the live run's summary and plot, print them; the exit code."""
     import signal
 
-    from orchestrator.plot import plot_run
+    from orchestrator.pictures import save_run_pictures
     from orchestrator.results import write_json
 
     write_json(out / "summary.json", summary)
@@ -425,7 +425,7 @@ def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Con
         console.print(f"interrupted ({by}) before the fleet flew: no safety verdict")
         console.print(f"results: {out}")
         return 128 + signal.Signals[by].value
-    plot_run(run.record, out / "distances.png")
+    save_run_pictures(run.record, out, scenario=run.scenario, summary=summary)
     _print_summary(console, summary, out)
     if not summary["complete"]:
         console.print(f"incomplete run: {summary['stop_reason']}")
@@ -587,6 +587,18 @@ COMMANDS: dict[str, Command] = {
             "Monte Carlo safety campaign: random faults, delays, losses and manoeuvres, Alg. 1 vs 2",
             _configure_campaign,
             _run_campaign,
+        ),
+        Command(
+            "plot",
+            "draw paths.png and distances.png of a run folder again from its files",
+            cli_pictures.configure_plot,
+            cli_pictures.run_plot,
+        ),
+        Command(
+            "animate",
+            "a GIF of a run's formation",
+            cli_pictures.configure_animate,
+            cli_pictures.run_animate,
         ),
     )
 }

@@ -1,4 +1,4 @@
-"""The one QP builder: equal to a reference solver, fixed sparsity, hard executed step."""
+"""The one QP builder: the optimum of the documented problem, fixed sparsity, hard executed step."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from agents.dynamics import discretize, terminal_weight
 from agents.qp import DrhcQp
 from agents.qp_data import Neighbours, NeighbourTerm, QpData, QpStructure, QpWeights
-from bench.qp_reference import solve_reference
+from tests.agents.documented_qp import DAQP_INFEASIBLE, DAQP_OPTIMAL, DocumentedQp
 
 MODEL = discretize(0.5, 0.1, 3.0, 6.0)
 Q = np.diag([0.5, 0.5, 1.0, 1.0])
@@ -57,23 +57,59 @@ STRUCTURES = [
 ]
 
 
+# Tolerances against the documented problem solved by DAQP (an active-set solution, exact on
+# its active set to rounding). PIQP stops at scaled residuals and duality gap of 1e-8/1e-9:
+FEASIBLE_M = 1e-6  # m (or m/s, m/s^2): PIQP's worst bound or row violation (seen: 5e-9)
+SAME_OPTIMUM = 1e-6  # relative cost gap counted as the same optimum (seen: 6e-9)
+SAME_STATES = 1e-6  # m, m/s: PIQP's states against the rollout of its inputs (seen: 4e-10)
+
+
+def _free_variables(qp: DrhcQp, doc: DocumentedQp, inputs: np.ndarray) -> np.ndarray:
+    """PIQP's solution as the documented problem's free variables: our inputs, the slack of
+    each soft row and each used tail's inputs, read at their places in ``z`` (docs/qp.md)."""
+    z, layout = qp.solver.result.x, qp.layout
+    slack = {(j, tau): float(z[layout.slack_index(j, tau)]) for j, tau in doc.slack}
+    tails = {}
+    for j, a in doc.ages.items():
+        v0 = layout.v_index(qp.structure.tails.index(j), 0)
+        tails[j] = z[v0 : v0 + 2 * a].reshape(a, 2)
+    return doc.free_variables(inputs, slack, tails)
+
+
 @given(seed=st.integers(0, 2**32 - 1), which=st.integers(0, len(STRUCTURES) - 1), mu=st.booleans())
 @settings(max_examples=60, deadline=None)
 def test_solution_equals_the_reference_solver(seed: int, which: int, mu: bool) -> None:
+    """PIQP's answer to the assembled QP is the optimum of the documented problem formed apart
+    from the assembly (``tests/agents/documented_qp.py``: dense, the states eliminated through
+    the dynamics) and solved by DAQP: feasible there, of the same cost, and within the distance
+    strong convexity allows, ``|w - w*|_H^2 <= 2 (J(w) - J*)``; infeasible exactly when DAQP
+    finds the documented problem infeasible. Neighbours switch on and off, rows turn hard."""
     rng = np.random.default_rng(seed)
     structure = STRUCTURES[which]
     qp = DrhcQp(MODEL, WEIGHTS, structure)
     for _ in range(3):  # the same problem object, updated: the update path must be exact too
         data = random_data(rng, structure, mu)
+        nbs = data.neighbours
+        for j in range(len(nbs)):
+            nbs.active[j] = bool(rng.random() > 0.25)
+            if rng.random() > 0.5:
+                nbs.hard[j] = rng.random(structure.horizon) > 0.5
         qp.update(data)
         result = qp.solve(data.x0)
-        ref = solve_reference(qp.problem())
-        if not ref.solved:
+        doc = DocumentedQp(MODEL, WEIGHTS, structure, data)
+        ref = doc.solve()
+        assert ref.exitflag in (DAQP_OPTIMAL, DAQP_INFEASIBLE), f"DAQP exit {ref.exitflag}"
+        if ref.exitflag == DAQP_INFEASIBLE:
             assert not result.ok or result.status != "solved"
             continue
         assert result.status == "solved"
-        gap = abs(result.objective - ref.objective) / max(1.0, abs(ref.objective))
-        assert gap < 1e-6
+        w = _free_variables(qp, doc, result.inputs)
+        assert doc.violation(w) < FEASIBLE_M
+        excess = doc.cost(w) - ref.cost
+        assert abs(excess) / max(1.0, abs(ref.cost)) < SAME_OPTIMUM
+        d = w - ref.w
+        assert d @ doc.Hd @ d <= 2.0 * abs(excess) + 1e-12 * max(1.0, abs(ref.cost))
+        np.testing.assert_allclose(result.states, doc.states(w), atol=SAME_STATES)
 
 
 def test_sparsity_pattern_is_fixed_across_updates() -> None:

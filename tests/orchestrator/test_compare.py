@@ -19,14 +19,16 @@ from orchestrator.compare import (
     case_scenarios,
     compare,
     compare_records,
+    detection_latency_max,
     render_compare_table,
     run_cases,
     slug,
 )
+from orchestrator.metrics import distance_stats
 from orchestrator.plot import pair_order, plot_run
 from orchestrator.results import formation_error_series
 from orchestrator.scenario import Algorithm, load_scenario
-from orchestrator.sim import RunRecord
+from orchestrator.sim import RunRecord, run_sim
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
@@ -35,6 +37,17 @@ HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 @pytest.fixture(scope="module")
 def records() -> dict[str, RunRecord]:
     return run_cases(load_scenario(PAPER))
+
+
+@pytest.fixture(scope="module")
+def ablated() -> RunRecord:
+    """Algorithm 2 on the same faults with its tube ablated (no margins; the rate limit,
+    hardened rows and plans ending at rest kept)."""
+    scenario = load_scenario(PAPER)
+    no_tube = dataclasses.replace(
+        scenario, reconfiguration=dataclasses.replace(scenario.reconfiguration, tube=False)
+    )
+    return run_sim(case_scenarios(no_tube)["algorithm 2"])
 
 
 @pytest.fixture(scope="module")
@@ -79,15 +92,22 @@ def test_algorithm_1_violates_d_min(result: dict[str, Any]) -> None:
 
 
 def test_algorithm_2_is_safe_loose_and_bounded(
-    result: dict[str, Any], records: dict[str, RunRecord]
+    result: dict[str, Any], records: dict[str, RunRecord], ablated: RunRecord
 ) -> None:
     case = result["cases"]["algorithm 2"]
     free = result["cases"]["fault-free"]
     assert case["min_distance"] >= 4.0
     assert case["steps_below_d_min"] == 0
     assert result["verdicts"]["algorithm 2"] is True
-    # Loose: a larger formation error than fault-free...
+    # Loose: a larger formation error than fault-free, and by the tube: the faulty neighbour's
+    # 19f tube does not fit the 5 m triangle, so the formation stays open (more than 1 m off
+    # at the end) and the fleet keeps a berth more than 1 m wider than without the tube
+    # (which closes the triangle: 4.84 m, final error 0.002 m)
     assert case["formation_error_rms"] > free["formation_error_rms"]
+    assert case["formation_error_final"] > 1.0
+    without_tube = distance_stats(ablated.ids, ablated.positions, 4.0).min_distance
+    assert without_tube >= 4.0
+    assert case["min_distance"] > without_tube + 1.0
     # ... but bounded: over the second half, tighter than the commanded change itself (the
     # fault-free error just after the command); the whole 19f tube of a faulty neighbour whose
     # plans stream in is committed, so under a persistent fault it stays loose, not converging
@@ -177,3 +197,45 @@ def test_plot_without_matplotlib(
 def test_plot_run(records: dict[str, RunRecord], tmp_path: Path) -> None:
     assert plot_run(records["algorithm 1"], tmp_path / "run.png") is True
     assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
+
+
+README = PAPER.parents[1] / "README.md"
+README_CASES = {
+    "fault-free": "fault-free",
+    "fault, Algorithm 1 (naive DRHC)": "algorithm 1",
+    "fault, Algorithm 2 (reconfigurable, tubes)": "algorithm 2",
+}
+
+
+def _readme_comparison() -> dict[str, list[str]]:
+    """The README's table under "Reproducing the paper's Figure 4": case -> its cells (bold
+    marks dropped), keyed by the case labels of :data:`CASES`."""
+    text = README.read_text(encoding="utf-8")
+    section = text.split("## Reproducing the paper's Figure 4", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ")]
+    assert rows[0].split("|")[1].strip() == "case"
+    table = {}
+    for line in rows[1:]:
+        cells = [c.strip().replace("**", "") for c in line.strip("|").split("|")]
+        table[README_CASES[cells[0]]] = cells[1:]
+    return table
+
+
+def test_readme_comparison_table_is_what_compare_computes(result: dict[str, Any]) -> None:
+    """Every figure of the README's comparison table, as ``fleet compare`` computes it:
+    min distance, steps below d_min, formation error RMS and final (m, 3 decimals), the largest
+    detection latency (s, 2 decimals, "–" without a detection)."""
+    table = _readme_comparison()
+    assert list(table) == list(CASES)
+    for label, cells in table.items():
+        case = result["cases"][label]
+        latency, missed = detection_latency_max(case["detections"])
+        assert missed == 0
+        want = [
+            f"{case['min_distance']:.3f} m",
+            str(case["steps_below_d_min"]),
+            f"{case['formation_error_rms']:.3f} m",
+            f"{case['formation_error_final']:.3f} m",
+            "–" if latency is None else f"{latency:.2f} s",
+        ]
+        assert cells == want, label

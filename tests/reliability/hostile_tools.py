@@ -11,6 +11,8 @@
 * :func:`garbage` / :func:`mutations`: hostile payloads whose reject reason is known before
   they are sent (computed with the very :func:`bus.codec.decode` the vehicles run; a mutation
   that would still decode is re-drawn, so every mutation is guaranteed invalid);
+* the checks of a run's verdicts, exact on a run whose host did not stall (a stalled one raises
+  :class:`~tests.reliability.clean_runs.HostStalled`: fly it again with ``until_clean``);
 * ``/proc`` readers (VmRSS), the result files.
 """
 
@@ -37,6 +39,7 @@ from bus.zenoh_config import free_port, loopback_endpoint
 from bus.zenoh_transport import ZenohTransport
 from orchestrator.scenario import Scenario, load_scenario
 from tests.integration.procs import REPO, RUN_TIMEOUT, Proc, ProcessTracker, fleet_pids, wait_for
+from tests.reliability.clean_runs import HostStalled, require_unstalled, until_clean
 
 SCENARIO_PATH = REPO / "scenarios" / "paper_triangle.toml"
 SCENARIO = load_scenario(SCENARIO_PATH)
@@ -332,62 +335,63 @@ def check_completed(
     fleet: Fleet, summary: dict[str, Any], *, detections: bool = False
 ) -> list[dict[str, Any]]:
     """No vehicle process ended early, every vehicle reported every step, and (unless
-    ``detections``) no detection fired in this fault-free run. Returns the telemetry rows."""
+    ``detections``) no detection fired in this fault-free run: on a run whose host stalled a
+    neighbour may fairly be silent for more than ``t_c``, so that raises
+    :class:`~tests.reliability.clean_runs.HostStalled` (fly it again). Returns the rows."""
     steps = fleet.scenario.steps
     assert summary["process_exits"] == [], summary["process_exits"]
     rows = fleet.telemetry()
     assert steps_per_vehicle(rows) == {v: steps for v in fleet.scenario.vehicle_ids}
-    if not detections and not stalled(fleet, summary, rows):
+    if not detections:
+        require_unstalled(fleet.scenario.timing.dt, summary, rows)
         assert false_detections(rows) == []
         assert summary["detections"] == []
     return rows
 
 
-def stalled(fleet: Fleet, summary: dict[str, Any], rows: Sequence[dict[str, Any]]) -> bool:
-    """Whether some vehicle's host stalled during the run: a deadline miss, or a step that
-    started a whole period late. On this shared 2-core machine (other test suites run on it
-    too) that happens without any attack, and then a neighbour may fairly be silent for more
-    than ``t_c``: a detection is then no false alarm of the detector. Only a run without a
-    stall must be free of detections."""
-    period_ms = fleet.scenario.timing.dt * 1e3
-    late = max((float(r["step_late_ms"]) for r in rows), default=0.0)
-    return int(summary["deadline_misses"]) > 0 or late >= period_ms
+def _require_no_misses(summary: dict[str, Any], what: str) -> None:
+    if int(summary["deadline_misses"]) > 0:
+        raise HostStalled(f"{summary['deadline_misses']} deadline misses ({what})")
 
 
 def check_own_messages(summary: dict[str, Any], base: dict[str, Any], per_plan: int = 4) -> None:
     """The fleet's own plans still arrive: every plan a vehicle sent reached its neighbours,
-    except those of steps it skipped (a deadline miss sends no plan: ``per_plan`` = 2 channels
-    x 2 neighbours fewer deliveries each in paper_triangle). One plan of slack for where the
-    run's end cuts the slow channel."""
+    as many as in the clean baseline run ``base``, give or take one plan (``per_plan`` = 2
+    channels x 2 neighbours deliveries in paper_triangle) where the run's end cuts the slow
+    channel. A run with a deadline miss raises ``HostStalled``: plans queued behind a stall are
+    rejected STALE and the router drops what a stalled receiver cannot take (DROP congestion
+    control), which is no loss the attack caused."""
+    _require_no_misses(summary, "own messages")
+    assert int(base["deadline_misses"]) == 0, "the baseline is a clean run"
     msgs, base_msgs = summary["messages"], base["messages"]
-    if int(summary["deadline_misses"]) > 0 or int(base["deadline_misses"]) > 0:
-        # a host stall: plans queued behind it are rejected STALE, and the router drops what a
-        # stalled receiver cannot take (DROP congestion control): not a loss the attack caused
-        print(f"[own messages] not compared (a run had deadline misses): {msgs} vs {base_msgs}")
-        return
 
     def timing(m: dict[str, Any]) -> int:
         return sum(split_timing(dict(m["rejected_by_reason"]))[1].values())
 
-    got = msgs["received"] + timing(msgs) + per_plan * int(summary["deadline_misses"])
-    want = base_msgs["received"] + timing(base_msgs) + per_plan * int(base["deadline_misses"])
+    got = msgs["received"] + timing(msgs)
+    want = base_msgs["received"] + timing(base_msgs)
     assert got >= want - per_plan, (msgs, base_msgs)
 
 
 def baseline_run(
     out: Path, scenario_path: Path = SCENARIO_PATH, *, insecure: bool = False
 ) -> dict[str, Any]:
-    """A clean fault-free run of the scenario on this machine, for comparison."""
-    t = ProcessTracker()
-    try:
-        fleet = start_fleet(t, out, scenario_path=scenario_path, insecure=insecure)
-        summary = finish(fleet)
-        rows = check_completed(fleet, summary)
-        summary["late_ms"] = late_ms(rows)
-        check_rejects(summary, {})
-    finally:
-        t.cleanup()
-    return summary
+    """A clean fault-free run of the scenario on this machine, for comparison: flown again
+    (into ``out/run<i>``) while the host stalls, see :func:`until_clean`."""
+
+    def fly(run: Path) -> dict[str, Any]:
+        t = ProcessTracker()
+        try:
+            fleet = start_fleet(t, run, scenario_path=scenario_path, insecure=insecure)
+            summary = finish(fleet)
+            rows = check_completed(fleet, summary)
+            summary["late_ms"] = late_ms(rows)
+            check_rejects(summary, {})
+        finally:
+            t.cleanup()
+        return summary
+
+    return until_clean(f"baseline {scenario_path.stem}", out, fly)
 
 
 def vehicle_counters(summary: dict[str, Any]) -> dict[int, dict[str, int]]:
@@ -438,7 +442,9 @@ def check_rejects_capped(summary: dict[str, Any], expected: Counter[str] | dict[
     ``expected`` reasons) or dropped on arrival by the flood cap (``bus/rx_cap.py``, counted in
     ``rx_overflow``): ``rejected + rx_overflow == delivered`` exactly. (A plan of the fleet's own
     that met a full budget would be dropped too and break the equality: none may be.) Without
-    any drop this is :func:`check_rejects`."""
+    any drop this is :func:`check_rejects`. A run with a deadline miss raises ``HostStalled``
+    (timing rejects of the fleet's own plans queued behind the stall are not the attack's)."""
+    _require_no_misses(summary, "rejects")
     overflow = sum(c.get("rx_overflow", 0) for c in vehicle_counters(summary).values())
     if overflow == 0:
         check_rejects(summary, expected)

@@ -33,6 +33,7 @@ from bus.messages import Channel
 from bus.rx_cap import DEFAULT_MAX_BYTES, DEFAULT_MAX_COUNT
 from bus.zenoh_config import MAX_MESSAGE_SIZE
 from tests.integration.procs import ProcessTracker
+from tests.reliability.clean_runs import until_clean
 from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     MAX_PAYLOAD,
@@ -182,21 +183,26 @@ def test_oversized_payloads_never_reach_a_vehicle(
     tmp_path: Path,
     baseline: dict[str, Any],
 ) -> None:
-    between = 100 * 1024  # above the codec's cap, below Zenoh's: reaches the codec
-    r = _oversize(tracker, tmp_path / "run", [(1 << 20, 20), (between, 20), (1 << 20, 5)])
-    summary, rss = r["summary"], r["rss"]
-    _print_run("oversize 1 MiB", summary, r["rows"], rss, baseline)
-    print(f"[oversize 1 MiB] publish wall s per size {r['publish_s']}")
-    assert MAX_PAYLOAD < between < MAX_MESSAGE_SIZE < 1 << 20
-    # only the 100 KiB ones arrived (2 keys x 20, each at both neighbours): OVERSIZE, clipped
-    check_rejects(summary, {"oversize": 2 * 20 * 2})
-    counters = vehicle_counters(summary)
-    for vid in (2, 3):
-        assert counters[vid].get("rx_truncated") == 2 * 20
-        assert counters[vid].get("rx_overflow") == 0
-    assert all(g < RSS_LIMIT_MIB for v, g in rss.after_growth_mib().items() if v), rss.growth_mib()
-    assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK
-    check_own_messages(summary, baseline)
+    def fly(out: Path) -> None:
+        between = 100 * 1024  # above the codec's cap, below Zenoh's: reaches the codec
+        r = _oversize(tracker, out, [(1 << 20, 20), (between, 20), (1 << 20, 5)])
+        summary, rss = r["summary"], r["rss"]
+        _print_run("oversize 1 MiB", summary, r["rows"], rss, baseline)
+        print(f"[oversize 1 MiB] publish wall s per size {r['publish_s']}")
+        assert MAX_PAYLOAD < between < MAX_MESSAGE_SIZE < 1 << 20
+        # only the 100 KiB ones arrived (2 keys x 20, each at both neighbours): OVERSIZE, clipped
+        check_rejects(summary, {"oversize": 2 * 20 * 2})
+        counters = vehicle_counters(summary)
+        for vid in (2, 3):
+            assert counters[vid].get("rx_truncated") == 2 * 20
+            assert counters[vid].get("rx_overflow") == 0
+        assert all(g < RSS_LIMIT_MIB for v, g in rss.after_growth_mib().items() if v), (
+            rss.growth_mib()
+        )
+        assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK
+        check_own_messages(summary, baseline)
+
+    until_clean("test_oversized_payloads_never_reach_a_vehicle", tmp_path, fly)
 
 
 @pytest.mark.long
@@ -206,12 +212,18 @@ def test_100_mib_payloads_never_reach_a_vehicle(
 ) -> None:
     """100 MiB payloads (3 per key): the test process alone holds 100 MiB plus Zenoh's copy
     while publishing, hence a long test. The router drops each while reassembling it."""
-    r = _oversize(tracker, tmp_path / "run", [(100 << 20, 3), (100 * 1024, 5)])
-    summary, rss = r["summary"], r["rss"]
-    _print_run("oversize 100 MiB", summary, r["rows"], rss, None)
-    print(f"[oversize 100 MiB] publish wall s per size {r['publish_s']}")
-    check_rejects(summary, {"oversize": 2 * 5 * 2})
-    assert all(g < RSS_LIMIT_MIB for v, g in rss.after_growth_mib().items() if v), rss.growth_mib()
+
+    def fly(out: Path) -> None:
+        r = _oversize(tracker, out, [(100 << 20, 3), (100 * 1024, 5)])
+        summary, rss = r["summary"], r["rss"]
+        _print_run("oversize 100 MiB", summary, r["rows"], rss, None)
+        print(f"[oversize 100 MiB] publish wall s per size {r['publish_s']}")
+        check_rejects(summary, {"oversize": 2 * 5 * 2})
+        assert all(g < RSS_LIMIT_MIB for v, g in rss.after_growth_mib().items() if v), (
+            rss.growth_mib()
+        )
+
+    until_clean("test_100_mib_payloads_never_reach_a_vehicle", tmp_path, fly)
 
 
 # -- floods ----------------------------------------------------------------------------------
@@ -284,18 +296,22 @@ def test_paced_flood_5s_fleet_unaffected(
     """300 max-size (64 KiB) payloads/s on vehicle 1's fast key for 5 s: 30 per step, ~19 MiB/s
     (the fleet itself sends 60 plans/s of ~1 KiB). Everything is delivered (the attacker's
     publisher blocks rather than drop) and rejected exactly; the fleet flies as without it."""
-    rate, seconds = 300.0, 5.0
-    r = _flood(tracker, tmp_path / "run", seconds, MAX_PAYLOAD, rate)
-    summary = r["summary"]
-    _print_flood("flood paced 300/s x 64 KiB", r, baseline)
-    rows = check_completed(r["fleet"], summary)  # every step, no false detection
-    check_rejects_capped(summary, r["expected"])
-    assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
-        "rss"
-    ].growth_mib()
-    assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK
-    check_own_messages(summary, baseline)
-    assert rows
+
+    def fly(out: Path) -> None:
+        rate, seconds = 300.0, 5.0
+        r = _flood(tracker, out, seconds, MAX_PAYLOAD, rate)
+        summary = r["summary"]
+        _print_flood("flood paced 300/s x 64 KiB", r, baseline)
+        rows = check_completed(r["fleet"], summary)  # every step, no false detection
+        check_rejects_capped(summary, r["expected"])
+        assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
+            "rss"
+        ].growth_mib()
+        assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK
+        check_own_messages(summary, baseline)
+        assert rows
+
+    until_clean("test_paced_flood_5s_fleet_unaffected", tmp_path, fly)
 
 
 @pytest.mark.parametrize(("size", "label"), [(MAX_PAYLOAD, "64KiB"), (200, "200B")])
@@ -339,12 +355,16 @@ def test_paced_flood_30s_fleet_unaffected(
 ) -> None:
     path = _scenario_with_duration(tmp_path, 45.0)
     base = baseline_run(tmp_path / "baseline", scenario_path=path, insecure=True)
-    r = _flood(tracker, tmp_path / "run", 30.0, MAX_PAYLOAD, 300.0, scenario_path=path)
-    _print_flood("flood paced 30 s 300/s x 64 KiB", r, base)
-    check_completed(r["fleet"], r["summary"])
-    check_rejects_capped(r["summary"], r["expected"])
-    assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
-        "rss"
-    ].growth_mib()
-    assert int(r["summary"]["deadline_misses"]) <= int(base["deadline_misses"]) + DEADLINE_SLACK
-    check_own_messages(r["summary"], base)
+
+    def fly(out: Path) -> None:
+        r = _flood(tracker, out, 30.0, MAX_PAYLOAD, 300.0, scenario_path=path)
+        _print_flood("flood paced 30 s 300/s x 64 KiB", r, base)
+        check_completed(r["fleet"], r["summary"])
+        check_rejects_capped(r["summary"], r["expected"])
+        assert all(g < RSS_LIMIT_MIB for g in r["rss"].after_growth_mib().values()), r[
+            "rss"
+        ].growth_mib()
+        assert int(r["summary"]["deadline_misses"]) <= int(base["deadline_misses"]) + DEADLINE_SLACK
+        check_own_messages(r["summary"], base)
+
+    until_clean("test_paced_flood_30s_fleet_unaffected", tmp_path, fly)

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from tests.integration.procs import ProcessTracker
+from tests.reliability.clean_runs import until_clean
 from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     SCENARIO_PATH,
@@ -119,24 +120,27 @@ def test_garbage_rejected_exactly(
     tmp_path: Path,
     baseline: dict[str, object],
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
-    until = fleet.scenario.timing.duration - END_MARGIN
-    b = barrage(fleet, n=1000, seed=4, rate=3000.0, until=until)
-    summary = finish(fleet)
-    _report("garbage N=1000", b, summary, baseline)
-    rows = check_completed(fleet, summary)
-    print(
-        f"[garbage N=1000] step lateness p50/p99 {late_ms(rows)} ms (baseline"
-        f" {baseline['late_ms']})"
-    )
-    msgs = summary["messages"]
-    assert isinstance(msgs, dict)
-    assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * 1000
-    # rejected by reason exactly, or (if the flood cap had to drop some on arrival: a slow key
-    # holds 0.45 s of this barrage, ~3 MiB, against its 8 MiB budget) rejected + dropped exactly
-    check_rejects_capped(summary, b.expected or Counter())
-    assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK  # type: ignore[call-overload]
-    check_own_messages(summary, baseline)
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out, insecure=True)
+        until = fleet.scenario.timing.duration - END_MARGIN
+        b = barrage(fleet, n=1000, seed=4, rate=3000.0, until=until)
+        summary = finish(fleet)
+        _report("garbage N=1000", b, summary, baseline)
+        rows = check_completed(fleet, summary)
+        print(
+            f"[garbage N=1000] step lateness p50/p99 {late_ms(rows)} ms (baseline"
+            f" {baseline['late_ms']})"
+        )
+        msgs = summary["messages"]
+        assert isinstance(msgs, dict)
+        assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * 1000
+        # rejected by reason exactly, or (if the flood cap had to drop some on arrival: a slow key
+        # holds 0.45 s of this barrage, ~3 MiB, against its 8 MiB budget) rejected + dropped exactly
+        check_rejects_capped(summary, b.expected or Counter())
+        assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK  # type: ignore[call-overload]
+        check_own_messages(summary, baseline)
+
+    until_clean("test_garbage_rejected_exactly", tmp_path, fly)
 
 
 def _long_scenario(tmp_path: Path, duration: float) -> Path:
@@ -154,24 +158,22 @@ def test_garbage_rejected_exactly_long(
 ) -> None:
     n = 10_000
     path = _long_scenario(tmp_path, LONG_S)
-    base_tracker = ProcessTracker()
-    try:
-        base = start_fleet(base_tracker, tmp_path / "baseline", scenario_path=path, insecure=True)
-        base_summary = finish(base)
-        check_completed(base, base_summary)
-    finally:
-        base_tracker.cleanup()
-    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=path, insecure=True)
-    b = barrage(fleet, n=n, seed=5, rate=1500.0, until=LONG_S - END_MARGIN)
-    summary = finish(fleet)
-    _report("garbage N=10000", b, summary, base_summary)
-    rows = check_completed(fleet, summary, detections=True)
-    print(
-        f"[garbage N=10000] detections {len(false_detections(rows))} rows"
-        f" {dict(Counter((v, w) for v, _, w in false_detections(rows)))}"
-    )
-    assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * n
-    check_rejects_capped(summary, b.expected or Counter())
-    misses, base_misses = int(summary["deadline_misses"]), int(base_summary["deadline_misses"])  # type: ignore[call-overload]
-    assert misses <= base_misses + 2 * DEADLINE_SLACK
-    check_own_messages(summary, base_summary)
+    base_summary = baseline_run(tmp_path / "baseline", scenario_path=path, insecure=True)
+
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out, scenario_path=path, insecure=True)
+        b = barrage(fleet, n=n, seed=5, rate=1500.0, until=LONG_S - END_MARGIN)
+        summary = finish(fleet)
+        _report("garbage N=10000", b, summary, base_summary)
+        rows = check_completed(fleet, summary, detections=True)
+        print(
+            f"[garbage N=10000] detections {len(false_detections(rows))} rows"
+            f" {dict(Counter((v, w) for v, _, w in false_detections(rows)))}"
+        )
+        assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * n
+        check_rejects_capped(summary, b.expected or Counter())
+        misses, base_misses = int(summary["deadline_misses"]), int(base_summary["deadline_misses"])  # type: ignore[call-overload]
+        assert misses <= base_misses + 2 * DEADLINE_SLACK
+        check_own_messages(summary, base_summary)
+
+    until_clean("test_garbage_rejected_exactly_long", tmp_path, fly)

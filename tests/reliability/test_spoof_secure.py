@@ -31,6 +31,7 @@ import bus.zenoh_config as zc
 from bus.messages import Channel
 from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import REPO, ProcessTracker, proc_cmdline
+from tests.reliability.clean_runs import until_clean
 from tests.reliability.hostile_tools import (
     SCENARIO_PATH,
     FleetClock,
@@ -164,86 +165,89 @@ def test_secure_fleet_refuses_strangers_and_confines_insiders(
     tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
-    out = tmp_path / "run"
     path = tmp_path / "paper_triangle_20s.toml"
     path.write_text(SCENARIO_PATH.read_text().replace("duration = 12.0", "duration = 20.0"))
-    fleet = start_fleet(tracker, out, scenario_path=path)
-    secrets_dir = out / "secrets"
-    clock = FleetClock(fleet)
-    clock.sync(1.5)
-    creds = {vid: cr.Credentials.read(secrets_dir / f"vehicle-{vid}.json") for vid in (1, 2, 3)}
-    # never on a command line
-    for pid in fleet.vehicles().values():
-        cmdline = " ".join(proc_cmdline(pid))
-        assert "--credentials" in cmdline
-        assert all(c.password not in cmdline for c in creds.values())
-    # an insider with vehicle 1's credentials
-    insider = attacker(fleet, auth=creds[1])
-    reads = KeyLog()
-    rng = np.random.default_rng(3)
-    expected: Counter[str] = Counter()
-    forged_on_2 = own_on_1 = 0
-    try:
-        insider.subscribe(f"fleet/{fleet.namespace}/**", reads)
-        for key_vid in (2, 3):
-            insider.subscribe(fleet.keys.plan(key_vid, Channel.FAST), reads)
-        insider.subscribe(fleet.keys.telemetry_all(), reads)
-        for _ in range(200):
-            for ch in (Channel.FAST, Channel.SLOW):
-                payload, _ = garbage(rng, 4096)
-                insider.publish(fleet.keys.plan(2, ch), payload)  # not its key: ACL drops
-                forged_on_2 += 1
-                payload, reason = garbage(rng, 4096)
-                insider.publish(fleet.keys.plan(1, ch), payload)  # its own key: delivered
-                own_on_1 += 1
-                expected[reason] += 2  # vehicles 2 and 3 hear vehicle 1
-            time.sleep(0.005)
-        time.sleep(1.0)
-        assert clock.now() < fleet.scenario.timing.duration - 1.5
-        seen = reads.snapshot()
-    finally:
-        insider.close()
-    # strangers, in parallel, while the fleet still flies
-    strangers = {
-        "no credentials": None,
-        "wrong password": cr.Credentials("vehicle-1", "0" * 32),
-        "unknown user": cr.Credentials("mallory", creds[1].password),
-    }
-    refused: dict[str, tuple[bool, str, int]] = {}
 
-    def attempt(name: str, auth: cr.Credentials | None) -> None:
-        refused[name] = _refused(fleet.endpoint, auth)
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out, scenario_path=path)
+        secrets_dir = out / "secrets"
+        clock = FleetClock(fleet)
+        clock.sync(1.5)
+        creds = {vid: cr.Credentials.read(secrets_dir / f"vehicle-{vid}.json") for vid in (1, 2, 3)}
+        # never on a command line
+        for pid in fleet.vehicles().values():
+            cmdline = " ".join(proc_cmdline(pid))
+            assert "--credentials" in cmdline
+            assert all(c.password not in cmdline for c in creds.values())
+        # an insider with vehicle 1's credentials
+        insider = attacker(fleet, auth=creds[1])
+        reads = KeyLog()
+        rng = np.random.default_rng(3)
+        expected: Counter[str] = Counter()
+        forged_on_2 = own_on_1 = 0
+        try:
+            insider.subscribe(f"fleet/{fleet.namespace}/**", reads)
+            for key_vid in (2, 3):
+                insider.subscribe(fleet.keys.plan(key_vid, Channel.FAST), reads)
+            insider.subscribe(fleet.keys.telemetry_all(), reads)
+            for _ in range(200):
+                for ch in (Channel.FAST, Channel.SLOW):
+                    payload, _ = garbage(rng, 4096)
+                    insider.publish(fleet.keys.plan(2, ch), payload)  # not its key: ACL drops
+                    forged_on_2 += 1
+                    payload, reason = garbage(rng, 4096)
+                    insider.publish(fleet.keys.plan(1, ch), payload)  # its own key: delivered
+                    own_on_1 += 1
+                    expected[reason] += 2  # vehicles 2 and 3 hear vehicle 1
+                time.sleep(0.005)
+            time.sleep(1.0)
+            assert clock.now() < fleet.scenario.timing.duration - 1.5
+            seen = reads.snapshot()
+        finally:
+            insider.close()
+        # strangers, in parallel, while the fleet still flies
+        strangers = {
+            "no credentials": None,
+            "wrong password": cr.Credentials("vehicle-1", "0" * 32),
+            "unknown user": cr.Credentials("mallory", creds[1].password),
+        }
+        refused: dict[str, tuple[bool, str, int]] = {}
 
-    threads = [threading.Thread(target=attempt, args=item) for item in strangers.items()]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join(timeout=30.0)
-    assert clock.now() < fleet.scenario.timing.duration, "the strangers came after the run"
-    summary = finish(fleet)
-    check_completed(fleet, summary)
-    counters = vehicle_counters(summary)
-    print(
-        f"\n[secure] strangers: {refused}"
-        f"\n[secure] insider (vehicle 1's credentials) received per key: {seen}"
-        f"\n[secure] insider published {forged_on_2} on vehicle 2's keys (ACL) and {own_on_1}"
-        f" on its own; fleet rejected {summary['messages']['rejected_by_reason']}"
-        f" (vehicle 1: {counters[1].get('rejected')}, 2: {counters[2].get('rejected')},"
-        f" 3: {counters[3].get('rejected')}); deadline misses {summary['deadline_misses']}"
-    )
-    for name, (was_refused, _err, samples) in refused.items():
-        assert was_refused, f"{name}: the session opened (and saw {samples} samples)"
-    # what the insider read: its neighbours' plans and the control keys (plus, locally, what it
-    # published itself: Zenoh delivers to the publishing session's own subscriptions)
-    permitted = {fleet.keys.plan(j, ch) for j in (1, 2, 3) for ch in Channel}
-    permitted |= {fleet.keys.ctl("start"), fleet.keys.ctl("stop")}
-    assert set(seen) <= permitted, seen
-    assert not any("/telemetry/" in k for k in seen), seen
-    assert seen.get(fleet.keys.plan(3, Channel.FAST), 0) > 0  # positive control: it can read
-    # nothing it forged on vehicle 2's keys reached a vehicle; its own key's garbage did
-    check_rejects(summary, expected)
-    assert sum(expected.values()) == 2 * own_on_1
-    assert counters[1].get("rejected_malformed", 0) == 0  # vehicle 1 hears 2 and 3 only
+        def attempt(name: str, auth: cr.Credentials | None) -> None:
+            refused[name] = _refused(fleet.endpoint, auth)
+
+        threads = [threading.Thread(target=attempt, args=item) for item in strangers.items()]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(timeout=30.0)
+        assert clock.now() < fleet.scenario.timing.duration, "the strangers came after the run"
+        summary = finish(fleet)
+        check_completed(fleet, summary)
+        counters = vehicle_counters(summary)
+        print(
+            f"\n[secure] strangers: {refused}"
+            f"\n[secure] insider (vehicle 1's credentials) received per key: {seen}"
+            f"\n[secure] insider published {forged_on_2} on vehicle 2's keys (ACL) and {own_on_1}"
+            f" on its own; fleet rejected {summary['messages']['rejected_by_reason']}"
+            f" (vehicle 1: {counters[1].get('rejected')}, 2: {counters[2].get('rejected')},"
+            f" 3: {counters[3].get('rejected')}); deadline misses {summary['deadline_misses']}"
+        )
+        for name, (was_refused, _err, samples) in refused.items():
+            assert was_refused, f"{name}: the session opened (and saw {samples} samples)"
+        # what the insider read: its neighbours' plans and the control keys (plus, locally, what it
+        # published itself: Zenoh delivers to the publishing session's own subscriptions)
+        permitted = {fleet.keys.plan(j, ch) for j in (1, 2, 3) for ch in Channel}
+        permitted |= {fleet.keys.ctl("start"), fleet.keys.ctl("stop")}
+        assert set(seen) <= permitted, seen
+        assert not any("/telemetry/" in k for k in seen), seen
+        assert seen.get(fleet.keys.plan(3, Channel.FAST), 0) > 0  # positive control: it can read
+        # nothing it forged on vehicle 2's keys reached a vehicle; its own key's garbage did
+        check_rejects(summary, expected)
+        assert sum(expected.values()) == 2 * own_on_1
+        assert counters[1].get("rejected_malformed", 0) == 0  # vehicle 1 hears 2 and 3 only
+
+    until_clean("test_secure_fleet_refuses_strangers_and_confines_insiders", tmp_path, fly)
 
 
 @pytest.mark.integration
@@ -251,12 +255,15 @@ def test_secure_fleet_flies_like_an_open_one(
     tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run")
-    summary = finish(fleet)
-    rows = check_completed(fleet, summary)
-    check_rejects(summary, {})
-    counts: dict[str, Any] = summary["messages"]
-    print(
-        f"\n[secure] clean run: {len(rows)} telemetry rows, messages {counts},"
-        f" deadline misses {summary['deadline_misses']}, solve {summary['solve_ms']}"
-    )
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out)
+        summary = finish(fleet)
+        rows = check_completed(fleet, summary)
+        check_rejects(summary, {})
+        counts: dict[str, Any] = summary["messages"]
+        print(
+            f"\n[secure] clean run: {len(rows)} telemetry rows, messages {counts},"
+            f" deadline misses {summary['deadline_misses']}, solve {summary['solve_ms']}"
+        )
+
+    until_clean("test_secure_fleet_flies_like_an_open_one", tmp_path, fly)

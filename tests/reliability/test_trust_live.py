@@ -21,6 +21,7 @@ import pytest
 from bus.codec import decode, encode
 from bus.messages import Channel, FaultAction, FaultCmd, HangCmd, PlanMsg, StartMsg, StopMsg
 from tests.integration.procs import ProcessTracker, wait_for
+from tests.reliability.clean_runs import until_clean
 from tests.reliability.hostile_tools import (
     FleetClock,
     attacker,
@@ -40,35 +41,38 @@ ROUNDS = 20
 def test_forged_control_is_ignored_and_counted_live(
     tracker: ProcessTracker, tmp_path: Path
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
-    clock = FleetClock(fleet)
-    session = attacker(fleet)
-    keys = fleet.keys
-    forged = [
-        (keys.ctl("stop"), StopMsg("end of scenario", "forged")),
-        (keys.fault(VICTIM), FaultCmd(VICTIM, Channel.FAST, FaultAction.FAIL, run_id="forged")),
-        (keys.fault(VICTIM), FaultCmd(VICTIM, Channel.SLOW, FaultAction.FAIL, run_id="forged")),
-        (keys.fault(VICTIM), HangCmd(VICTIM, "forged")),
-        (keys.ctl("start"), StartMsg(time.time() + 3600.0, "forged")),
-    ]
-    try:
-        clock.sync(1.0)
-        for _ in range(ROUNDS):
-            for key, msg in forged:
-                session.publish(key, encode(msg))
-    finally:
-        session.close()
-    summary = finish(fleet)
-    check_completed(fleet, summary)
-    counters = vehicle_counters(summary)
-    print(
-        f"\n[trust live] {ROUNDS} x {len(forged)} forged control messages;"
-        f" ctl_foreign per vehicle { ({v: c.get('ctl_foreign') for v, c in counters.items()}) };"
-        f" stop reason {summary.get('stop_reason')!r}"
-    )
-    for vid, c in counters.items():
-        assert c.get("ctl_foreign") == ROUNDS * len(forged), (vid, c)
-        assert c.get("ctl_implausible_start", 0) == 0
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out, insecure=True)
+        clock = FleetClock(fleet)
+        session = attacker(fleet)
+        keys = fleet.keys
+        forged = [
+            (keys.ctl("stop"), StopMsg("end of scenario", "forged")),
+            (keys.fault(VICTIM), FaultCmd(VICTIM, Channel.FAST, FaultAction.FAIL, run_id="forged")),
+            (keys.fault(VICTIM), FaultCmd(VICTIM, Channel.SLOW, FaultAction.FAIL, run_id="forged")),
+            (keys.fault(VICTIM), HangCmd(VICTIM, "forged")),
+            (keys.ctl("start"), StartMsg(time.time() + 3600.0, "forged")),
+        ]
+        try:
+            clock.sync(1.0)
+            for _ in range(ROUNDS):
+                for key, msg in forged:
+                    session.publish(key, encode(msg))
+        finally:
+            session.close()
+        summary = finish(fleet)
+        check_completed(fleet, summary)
+        counters = vehicle_counters(summary)
+        print(
+            f"\n[trust live] {ROUNDS} x {len(forged)} forged control messages;"
+            f" ctl_foreign per vehicle { ({v: c.get('ctl_foreign') for v, c in counters.items()}) };"
+            f" stop reason {summary.get('stop_reason')!r}"
+        )
+        for vid, c in counters.items():
+            assert c.get("ctl_foreign") == ROUNDS * len(forged), (vid, c)
+            assert c.get("ctl_implausible_start", 0) == 0
+
+    until_clean("test_forged_control_is_ignored_and_counted_live", tmp_path, fly)
 
 
 def test_plan_hijack_is_caught_live(tracker: ProcessTracker, tmp_path: Path) -> None:

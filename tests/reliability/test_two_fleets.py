@@ -28,6 +28,7 @@ import pytest
 from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import ProcessTracker
 from tests.integration.sockets import sockets_of
+from tests.reliability.clean_runs import until_clean
 from tests.reliability.hostile_tools import (
     SCENARIO_PATH,
     TIMING_REASONS,
@@ -134,6 +135,7 @@ def _check_isolated(fleet: Fleet, other: Fleet, summary: dict[str, Any]) -> dict
 
 
 def _two_fleets(procs: ProcessTracker, tmp_path: Path, duration: float) -> None:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     path = _scenario(tmp_path, duration)
     tag = uuid.uuid4().hex[:6]
     a = start_fleet(
@@ -183,7 +185,7 @@ def test_two_fleets_side_by_side(
     tmp_path: Path,
 ) -> None:
     """20 s in the normal suite (the suite's budget); several minutes in the long variant."""
-    _two_fleets(tracker, tmp_path, 20.0)
+    until_clean("two fleets 20 s", tmp_path, lambda out: _two_fleets(tracker, out, 20.0))
 
 
 @pytest.mark.long
@@ -191,4 +193,4 @@ def test_two_fleets_several_minutes(
     tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
-    _two_fleets(tracker, tmp_path, 240.0)
+    until_clean("two fleets 240 s", tmp_path, lambda out: _two_fleets(tracker, out, 240.0))

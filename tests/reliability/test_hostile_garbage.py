@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from tests.integration.procs import ProcessTracker
-from tests.reliability.clean_runs import until_clean
+from tests.reliability.clean_runs import HostStalled, until_clean
 from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     SCENARIO_PATH,
@@ -56,8 +56,9 @@ LONG_S = 100.0  # s: the long test's scenario (120,000 payloads at 1,500/s take 
 
 def barrage(fleet: Fleet, n: int, seed: int, rate: float, until: float) -> Barrage:
     """Publish n random + n mutated payloads on every plan key of ``fleet`` (interleaved,
-    keys round robin) at ``rate`` payloads/s, starting when the fleet is at START_AT s; fails
-    if the fleet reaches ``until`` s before everything is out."""
+    keys round robin) at ``rate`` payloads/s, starting when the fleet is at START_AT s; raises
+    ``HostStalled`` (after the run ended) if the fleet reaches ``until`` s before everything is
+    out."""
     rng = np.random.default_rng(seed)
     clock = FleetClock(fleet)
     session = attacker(fleet)
@@ -82,15 +83,19 @@ def barrage(fleet: Fleet, n: int, seed: int, rate: float, until: float) -> Barra
             subscribers = fleet.subscribers(vid)
             result.delivered += subscribers
             result.expected[reason] += subscribers
-            if result.published % 500 == 0:
-                assert clock.now() < until, (
-                    f"fleet at t={clock.now():.1f} s with {result.published}/{len(jobs)} published:"
-                    " the machine is too slow for this rate"
-                )
+            if result.published % 500 == 0 and clock.now() >= until:
+                break
         result.seconds = time.monotonic() - t0
-        assert clock.now() < until
+        on_time = result.published == len(jobs) and clock.now() < until
+        late_at = clock.now()
     finally:
         session.close()
+    if not on_time:  # the last payloads may not be decoded before the end: no exact count
+        finish(fleet)  # the run ends by itself before it is flown again
+        raise HostStalled(
+            f"fleet at t={late_at:.1f} s with {result.published}/{len(jobs)} published:"
+            f" the host was too slow for {rate:g}/s"
+        )
     return result
 
 

@@ -5,6 +5,9 @@ BIN := $(VENV)/bin
 SCENARIO ?= scenarios/paper_triangle.toml
 ALGORITHM ?= reconfigurable
 ARGS ?=
+# pytest-xdist workers of `make test` (0: one process). Two suit this 2-core machine: a live
+# test mostly waits on the fleet's wall clock, so one runs beside a CPU-bound one.
+JOBS ?= 2
 
 .PHONY: install test test-long lint bench compare fleet sim clean
 
@@ -17,7 +20,7 @@ $(BIN)/fleet: pyproject.toml
 install: $(BIN)/fleet
 
 test: $(BIN)/fleet
-	$(BIN)/python -m pytest -m "not long" $(ARGS)
+	$(BIN)/python -m pytest -m "not long" -n $(JOBS) --dist loadgroup $(ARGS)
 
 test-long: $(BIN)/fleet
 	$(BIN)/python -m pytest -m long $(ARGS)

@@ -61,8 +61,9 @@ FLOODED = 1  # the vehicle whose fast key is flooded; its neighbours 2 and 3 rec
 
 
 @pytest.fixture(scope="module")
-def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
+def baseline(live_baseline: dict[str, Any]) -> dict[str, Any]:
+    """The session's baseline run (``tests/reliability/conftest.py``)."""
+    return live_baseline
 
 
 def _scenario_with_duration(tmp_path: Path, duration: float) -> Path:

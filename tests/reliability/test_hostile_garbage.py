@@ -116,8 +116,9 @@ def _report(name: str, b: Barrage, summary: dict[str, object], base: dict[str, o
 
 
 @pytest.fixture(scope="module")
-def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
+def baseline(live_baseline: dict[str, Any]) -> dict[str, Any]:
+    """The session's baseline run (``tests/reliability/conftest.py``)."""
+    return live_baseline
 
 
 def test_garbage_rejected_exactly(

@@ -31,7 +31,6 @@ from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     FleetClock,
     attacker,
-    baseline_run,
     check_completed,
     check_own_messages,
     check_rejects,
@@ -49,8 +48,9 @@ REPLAY_LAG = 3  # steps
 
 
 @pytest.fixture(scope="module")
-def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
+def baseline(live_baseline: dict[str, Any]) -> dict[str, Any]:
+    """The session's baseline run (``tests/reliability/conftest.py``)."""
+    return live_baseline
 
 
 def test_forged_plans_rejected_live(

@@ -6,6 +6,7 @@ timing.
 
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -18,8 +19,10 @@ if str(ROOT) not in sys.path:  # ``bench`` is not an installed package; run from
     sys.path.insert(0, str(ROOT))
 
 from agents.qp_problem import QpProblem  # noqa: E402
+from bench import __main__ as bench_main  # noqa: E402
 from bench import controller as bc  # noqa: E402
 from bench import sim_throughput as st  # noqa: E402
+from bench import solvers as bs  # noqa: E402
 from bench.__main__ import main  # noqa: E402
 from bench.qp_reference import relative_gap, solve_reference  # noqa: E402
 
@@ -76,7 +79,12 @@ def test_sim_bench_tiny() -> None:
     assert all(sum(c.problems.values()) == 36 for c in cases)
 
 
-def test_main_runs(capsys: pytest.CaptureFixture[str]) -> None:
+def test_main_runs(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    # What is checked here is the wiring of the sections, so they run on short flights: the
+    # solver section records 20 steps, not the scenario's 120 (test_solvers.py checks the
+    # comparison on such a recording), the sim section flies 1.2 s (as test_sim_bench_tiny)
+    monkeypatch.setattr(bs, "paper_recording", functools.partial(bs.paper_recording, steps=20))
+    monkeypatch.setattr(bench_main, "paper_cases", functools.partial(st.paper_cases, duration=1.2))
     assert main(["--quick", "--steps", "3", "--runs", "1", "--only", "controller,sim,solvers"]) == 0
     out = capsys.readouterr().out
     needles = ("1. Per-step controller QP", "2. Solver comparison", "3. Simulated-time runner")

@@ -682,8 +682,11 @@ def test_same_seed_same_summary(paper: Scenario) -> None:
 
 
 def test_cli_seed_flag_is_reproducible(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 3 s of the scenario (its fault at 1 s, the command at 2 s): reproducibility of the flag
+    # needs no longer run than test_same_seed_same_summary's
     text = PAPER.read_text()
-    assert "t_c = 0.25\n" in text
+    assert "t_c = 0.25\n" in text and "duration = 12.0\n" in text
+    text = text.replace("duration = 12.0\n", "duration = 3.0\n", 1)
     lossy = tmp_path / "lossy.toml"
     lossy.write_text(text.replace("t_c = 0.25\n", "t_c = 0.25\nfast_loss = 0.2\n", 1))
     outs = []

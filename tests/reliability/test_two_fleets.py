@@ -1,5 +1,5 @@
 """Two fleets on one machine at once: different namespaces and router ports, the same
-vehicle ids (1, 2, 3), flying ``paper_triangle`` (no faults) side by side for about a minute
+vehicle ids (1, 2, 3), flying ``paper_triangle`` (no faults) side by side for its 12 s
 (several minutes in the long test). ``--insecure``, so that namespaces alone keep them apart
 (with credentials each router would refuse the other fleet outright).
 
@@ -184,8 +184,10 @@ def test_two_fleets_side_by_side(
     tracker: ProcessTracker,
     tmp_path: Path,
 ) -> None:
-    """20 s in the normal suite (the suite's budget); several minutes in the long variant."""
-    until_clean("two fleets 20 s", tmp_path, lambda out: _two_fleets(tracker, out, 20.0))
+    """The scenario's 12 s in the normal suite: cross-talk would show from the first plans on
+    (the same keys every step), so a longer flight adds samples, not cases; several minutes in
+    the long variant."""
+    until_clean("two fleets 12 s", tmp_path, lambda out: _two_fleets(tracker, out, 12.0))
 
 
 @pytest.mark.long

@@ -519,6 +519,7 @@ def test_losses_to_alarm_is_floor_t_c_over_dt() -> None:
     )
 
 
+@pytest.mark.long  # a sweep: its twin test_loss_sweep_long runs every rate on 200 seeds
 def test_loss_sweep(paper: Scenario) -> None:
     points = [loss_point(paper, p, range(8), range(100, 102)) for p in LOSS_RATES]
     report_loss(points, losses_to_alarm(paper.timing.dt, paper.channels.t_c), paper.timing.dt)
@@ -653,6 +654,7 @@ def check_delay(pt: DelayPoint, scenario: Scenario) -> None:
     assert pt.startup_alarm_runs == 0
 
 
+@pytest.mark.long  # a sweep: its twin test_delay_sweep_long runs every delay on 200 seeds
 def test_delay_sweep(paper: Scenario) -> None:
     points = [delay_point(paper, d, range(4)) for d in DELAY_STEPS]
     report_delay(points, paper.channels.t_c)

@@ -11,7 +11,9 @@ subscribes to its two neighbours' keys, so the fleet must reject exactly ``2 x 1
 by reason. Asserted: the run completes, no vehicle crashed, every vehicle ran every step,
 ``messages.rejected`` and ``messages.rejected_by_reason`` in summary.json equal the expectation
 exactly, no false detection, and deadline misses within a few of a baseline run's.
-N = 1000 in the normal suite, 10,000 in the long test (on a 60 s variant of the scenario).
+N = 400 in the normal suite (4,800 payloads, about 75 MiB: what this shared 2-core machine gets
+through its fleet within the 12 s flight while other tests run beside it), 10,000 in the long
+test (on a 100 s variant of the scenario).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ pytestmark = pytest.mark.integration
 
 START_AT = 1.2  # s of fleet time: publish only once every vehicle is flying
 END_MARGIN = 2.5  # s before the end of the scenario: stop publishing by then
+N = 400  # random and mutated payloads per plan key in the normal suite
 LONG_S = 100.0  # s: the long test's scenario (120,000 payloads at 1,500/s take 80 s)
 
 
@@ -129,17 +132,17 @@ def test_garbage_rejected_exactly(
     def fly(out: Path) -> None:
         fleet = start_fleet(tracker, out, insecure=True)
         until = fleet.scenario.timing.duration - END_MARGIN
-        b = barrage(fleet, n=1000, seed=4, rate=3000.0, until=until)
+        b = barrage(fleet, n=N, seed=4, rate=3000.0, until=until)
         summary = finish(fleet)
-        _report("garbage N=1000", b, summary, baseline)
+        _report(f"garbage N={N}", b, summary, baseline)
         rows = check_completed(fleet, summary)
         print(
-            f"[garbage N=1000] step lateness p50/p99 {late_ms(rows)} ms (baseline"
+            f"[garbage N={N}] step lateness p50/p99 {late_ms(rows)} ms (baseline"
             f" {baseline['late_ms']})"
         )
         msgs = summary["messages"]
         assert isinstance(msgs, dict)
-        assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * 1000
+        assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * N
         # rejected by reason exactly, or (if the flood cap had to drop some on arrival: a slow key
         # holds 0.45 s of this barrage, ~3 MiB, against its 8 MiB budget) rejected + dropped exactly
         check_rejects_capped(summary, b.expected or Counter())

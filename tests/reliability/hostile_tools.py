@@ -438,20 +438,14 @@ class RssWatch:
 
 
 def check_rejects_capped(summary: dict[str, Any], expected: Counter[str] | dict[str, int]) -> None:
-    """Every hostile payload the vehicles received was either rejected (under one of the
-    ``expected`` reasons) or dropped on arrival by the flood cap (``bus/rx_cap.py``, counted in
-    ``rx_overflow``): ``rejected + rx_overflow == delivered`` exactly. (A plan of the fleet's own
-    that met a full budget would be dropped too and break the equality: none may be.) Without
-    any drop this is :func:`check_rejects`. A run with a deadline miss raises ``HostStalled``
-    (timing rejects of the fleet's own plans queued behind the stall are not the attack's)."""
+    """Every hostile payload the vehicles received was rejected, exactly ``expected`` by reason
+    (:func:`check_rejects`), on a run where no receiver fell behind. The flood cap
+    (``bus/rx_cap.py``) drops a payload on arrival only when a receiver has not polled its
+    (sender, channel) budget for a step or more: then the payload dropped may be a plan of the
+    fleet's own as well as the attack's, and no exact count holds. Such a run, like one with a
+    deadline miss, raises ``HostStalled``."""
     _require_no_misses(summary, "rejects")
-    overflow = sum(c.get("rx_overflow", 0) for c in vehicle_counters(summary).values())
-    if overflow == 0:
-        check_rejects(summary, expected)
-        return
-    other, timing = split_timing(dict(summary["messages"]["rejected_by_reason"]))
-    assert set(other) <= set(expected), other
-    for reason, n in expected.items():
-        assert other.get(reason, 0) <= n, (reason, other, expected)
-    assert sum(other.values()) + overflow == sum(expected.values()), (other, overflow, expected)
-    assert sum(timing.values()) <= timing_slack(summary), timing
+    overflow = {v: c.get("rx_overflow", 0) for v, c in vehicle_counters(summary).items()}
+    if any(overflow.values()):
+        raise HostStalled(f"the flood cap dropped payloads on arrival: {overflow}")
+    check_rejects(summary, expected)

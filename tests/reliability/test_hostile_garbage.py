@@ -143,8 +143,8 @@ def test_garbage_rejected_exactly(
         msgs = summary["messages"]
         assert isinstance(msgs, dict)
         assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * N
-        # rejected by reason exactly, or (if the flood cap had to drop some on arrival: a slow key
-        # holds 0.45 s of this barrage, ~3 MiB, against its 8 MiB budget) rejected + dropped exactly
+        # rejected by reason exactly (a slow key holds 0.45 s of this barrage, ~1 MiB, against
+        # its 8 MiB budget: the flood cap drops nothing unless a receiver fell behind)
         check_rejects_capped(summary, b.expected or Counter())
         assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK  # type: ignore[call-overload]
         check_own_messages(summary, baseline)

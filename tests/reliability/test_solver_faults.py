@@ -69,15 +69,21 @@ def baseline(paper: Scenario) -> RunRecord:
     return run_sim(paper)
 
 
+BUDGET_S = 5.0  # s of wall time: far above a real solve (milliseconds) even on a loaded host,
+# which a budget of dt (100 ms, a live run's) is not: there a real solve can overrun too
+
+
 def run_with_fault(paper: Scenario, fault: SolverFault) -> tuple[RunRecord, list[StepOutput]]:
-    """Run paper_triangle with ``fault`` injected on VICTIM (solve budget dt, as in a live run);
-    returns the record and VICTIM's step outputs."""
+    """Run paper_triangle with ``fault`` injected on VICTIM, under a solve budget of
+    :data:`BUDGET_S` that an injected overrun exceeds (its delay set to twice that) and a real
+    solve never does; returns the record and VICTIM's step outputs."""
+    fault = dataclasses.replace(fault, delay_s=2.0 * BUDGET_S)
 
     def faulted(scenario: Scenario, vid: int) -> Mission:
         m = mission_for(scenario, vid)
         if vid != VICTIM:
             return m
-        ctl = dataclasses.replace(m.controller, solver_fault=fault, solve_budget_s=m.dt)
+        ctl = dataclasses.replace(m.controller, solver_fault=fault, solve_budget_s=BUDGET_S)
         return dataclasses.replace(m, controller=ctl)
 
     outs: list[StepOutput] = []

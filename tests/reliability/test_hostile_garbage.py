@@ -11,7 +11,9 @@ subscribes to its two neighbours' keys, so the fleet must reject exactly ``2 x 1
 by reason. Asserted: the run completes, no vehicle crashed, every vehicle ran every step,
 ``messages.rejected`` and ``messages.rejected_by_reason`` in summary.json equal the expectation
 exactly, no false detection, and deadline misses within a few of a baseline run's.
-N = 1000 in the normal suite, 10,000 in the long test (on a 60 s variant of the scenario).
+N = 400 in the normal suite (4,800 payloads, about 75 MiB: what this shared 2-core machine gets
+through its fleet within the 12 s flight while other tests run beside it), 10,000 in the long
+test (on a 100 s variant of the scenario).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 import pytest
 
 from tests.integration.procs import ProcessTracker
+from tests.reliability.clean_runs import HostStalled, until_clean
 from tests.reliability.hostile_tools import (
     DEADLINE_SLACK,
     SCENARIO_PATH,
@@ -50,13 +53,15 @@ pytestmark = pytest.mark.integration
 
 START_AT = 1.2  # s of fleet time: publish only once every vehicle is flying
 END_MARGIN = 2.5  # s before the end of the scenario: stop publishing by then
+N = 400  # random and mutated payloads per plan key in the normal suite
 LONG_S = 100.0  # s: the long test's scenario (120,000 payloads at 1,500/s take 80 s)
 
 
 def barrage(fleet: Fleet, n: int, seed: int, rate: float, until: float) -> Barrage:
     """Publish n random + n mutated payloads on every plan key of ``fleet`` (interleaved,
-    keys round robin) at ``rate`` payloads/s, starting when the fleet is at START_AT s; fails
-    if the fleet reaches ``until`` s before everything is out."""
+    keys round robin) at ``rate`` payloads/s, starting when the fleet is at START_AT s; raises
+    ``HostStalled`` (after the run ended) if the fleet reaches ``until`` s before everything is
+    out."""
     rng = np.random.default_rng(seed)
     clock = FleetClock(fleet)
     session = attacker(fleet)
@@ -81,15 +86,19 @@ def barrage(fleet: Fleet, n: int, seed: int, rate: float, until: float) -> Barra
             subscribers = fleet.subscribers(vid)
             result.delivered += subscribers
             result.expected[reason] += subscribers
-            if result.published % 500 == 0:
-                assert clock.now() < until, (
-                    f"fleet at t={clock.now():.1f} s with {result.published}/{len(jobs)} published:"
-                    " the machine is too slow for this rate"
-                )
+            if result.published % 500 == 0 and clock.now() >= until:
+                break
         result.seconds = time.monotonic() - t0
-        assert clock.now() < until
+        on_time = result.published == len(jobs) and clock.now() < until
+        late_at = clock.now()
     finally:
         session.close()
+    if not on_time:  # the last payloads may not be decoded before the end: no exact count
+        finish(fleet)  # the run ends by itself before it is flown again
+        raise HostStalled(
+            f"fleet at t={late_at:.1f} s with {result.published}/{len(jobs)} published:"
+            f" the host was too slow for {rate:g}/s"
+        )
     return result
 
 
@@ -110,8 +119,9 @@ def _report(name: str, b: Barrage, summary: dict[str, object], base: dict[str, o
 
 
 @pytest.fixture(scope="module")
-def baseline(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return baseline_run(tmp_path_factory.mktemp("baseline") / "run", insecure=True)
+def baseline(live_baseline: dict[str, Any]) -> dict[str, Any]:
+    """The session's baseline run (``tests/reliability/conftest.py``)."""
+    return live_baseline
 
 
 def test_garbage_rejected_exactly(
@@ -119,24 +129,27 @@ def test_garbage_rejected_exactly(
     tmp_path: Path,
     baseline: dict[str, object],
 ) -> None:
-    fleet = start_fleet(tracker, tmp_path / "run", insecure=True)
-    until = fleet.scenario.timing.duration - END_MARGIN
-    b = barrage(fleet, n=1000, seed=4, rate=3000.0, until=until)
-    summary = finish(fleet)
-    _report("garbage N=1000", b, summary, baseline)
-    rows = check_completed(fleet, summary)
-    print(
-        f"[garbage N=1000] step lateness p50/p99 {late_ms(rows)} ms (baseline"
-        f" {baseline['late_ms']})"
-    )
-    msgs = summary["messages"]
-    assert isinstance(msgs, dict)
-    assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * 1000
-    # rejected by reason exactly, or (if the flood cap had to drop some on arrival: a slow key
-    # holds 0.45 s of this barrage, ~3 MiB, against its 8 MiB budget) rejected + dropped exactly
-    check_rejects_capped(summary, b.expected or Counter())
-    assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK  # type: ignore[call-overload]
-    check_own_messages(summary, baseline)
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out, insecure=True)
+        until = fleet.scenario.timing.duration - END_MARGIN
+        b = barrage(fleet, n=N, seed=4, rate=3000.0, until=until)
+        summary = finish(fleet)
+        _report(f"garbage N={N}", b, summary, baseline)
+        rows = check_completed(fleet, summary)
+        print(
+            f"[garbage N={N}] step lateness p50/p99 {late_ms(rows)} ms (baseline"
+            f" {baseline['late_ms']})"
+        )
+        msgs = summary["messages"]
+        assert isinstance(msgs, dict)
+        assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * N
+        # rejected by reason exactly (a slow key holds 0.45 s of this barrage, ~1 MiB, against
+        # its 8 MiB budget: the flood cap drops nothing unless a receiver fell behind)
+        check_rejects_capped(summary, b.expected or Counter())
+        assert int(summary["deadline_misses"]) <= int(baseline["deadline_misses"]) + DEADLINE_SLACK  # type: ignore[call-overload]
+        check_own_messages(summary, baseline)
+
+    until_clean("test_garbage_rejected_exactly", tmp_path, fly)
 
 
 def _long_scenario(tmp_path: Path, duration: float) -> Path:
@@ -154,24 +167,22 @@ def test_garbage_rejected_exactly_long(
 ) -> None:
     n = 10_000
     path = _long_scenario(tmp_path, LONG_S)
-    base_tracker = ProcessTracker()
-    try:
-        base = start_fleet(base_tracker, tmp_path / "baseline", scenario_path=path, insecure=True)
-        base_summary = finish(base)
-        check_completed(base, base_summary)
-    finally:
-        base_tracker.cleanup()
-    fleet = start_fleet(tracker, tmp_path / "run", scenario_path=path, insecure=True)
-    b = barrage(fleet, n=n, seed=5, rate=1500.0, until=LONG_S - END_MARGIN)
-    summary = finish(fleet)
-    _report("garbage N=10000", b, summary, base_summary)
-    rows = check_completed(fleet, summary, detections=True)
-    print(
-        f"[garbage N=10000] detections {len(false_detections(rows))} rows"
-        f" {dict(Counter((v, w) for v, _, w in false_detections(rows)))}"
-    )
-    assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * n
-    check_rejects_capped(summary, b.expected or Counter())
-    misses, base_misses = int(summary["deadline_misses"]), int(base_summary["deadline_misses"])  # type: ignore[call-overload]
-    assert misses <= base_misses + 2 * DEADLINE_SLACK
-    check_own_messages(summary, base_summary)
+    base_summary = baseline_run(tmp_path / "baseline", scenario_path=path, insecure=True)
+
+    def fly(out: Path) -> None:
+        fleet = start_fleet(tracker, out, scenario_path=path, insecure=True)
+        b = barrage(fleet, n=n, seed=5, rate=1500.0, until=LONG_S - END_MARGIN)
+        summary = finish(fleet)
+        _report("garbage N=10000", b, summary, base_summary)
+        rows = check_completed(fleet, summary, detections=True)
+        print(
+            f"[garbage N=10000] detections {len(false_detections(rows))} rows"
+            f" {dict(Counter((v, w) for v, _, w in false_detections(rows)))}"
+        )
+        assert b.delivered == sum((b.expected or Counter()).values()) == 2 * 12 * n
+        check_rejects_capped(summary, b.expected or Counter())
+        misses, base_misses = int(summary["deadline_misses"]), int(base_summary["deadline_misses"])  # type: ignore[call-overload]
+        assert misses <= base_misses + 2 * DEADLINE_SLACK
+        check_own_messages(summary, base_summary)
+
+    until_clean("test_garbage_rejected_exactly_long", tmp_path, fly)

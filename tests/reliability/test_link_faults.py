@@ -523,6 +523,7 @@ def test_losses_to_alarm_is_floor_t_c_over_dt() -> None:
     )
 
 
+@pytest.mark.long  # a sweep: its twin test_loss_sweep_long runs every rate on 200 seeds
 def test_loss_sweep(paper: Scenario) -> None:
     points = [loss_point(paper, p, range(8), range(100, 102)) for p in LOSS_RATES]
     report_loss(points, losses_to_alarm(paper.timing.dt, paper.channels.t_c), paper.timing.dt)
@@ -657,6 +658,7 @@ def check_delay(pt: DelayPoint, scenario: Scenario) -> None:
     assert pt.startup_alarm_runs == 0
 
 
+@pytest.mark.long  # a sweep: its twin test_delay_sweep_long runs every delay on 200 seeds
 def test_delay_sweep(paper: Scenario) -> None:
     points = [delay_point(paper, d, range(4)) for d in DELAY_STEPS]
     report_delay(points, paper.channels.t_c)
@@ -686,8 +688,11 @@ def test_same_seed_same_summary(paper: Scenario) -> None:
 
 
 def test_cli_seed_flag_is_reproducible(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # 3 s of the scenario (its fault at 1 s, the command at 2 s): reproducibility of the flag
+    # needs no longer run than test_same_seed_same_summary's
     text = PAPER.read_text()
-    assert "t_c = 0.25\n" in text
+    assert "t_c = 0.25\n" in text and "duration = 12.0\n" in text
+    text = text.replace("duration = 12.0\n", "duration = 3.0\n", 1)
     lossy = tmp_path / "lossy.toml"
     lossy.write_text(text.replace("t_c = 0.25\n", "t_c = 0.25\nfast_loss = 0.2\n", 1))
     outs = []

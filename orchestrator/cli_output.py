@@ -1,0 +1,102 @@
+"""What the ``fleet`` subcommands share: exit codes, the one-line error, the scenario variant
+of the run options and the terminal summary of a run (``docs/orchestrator.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.text import Text
+
+from agents.scenario import Algorithm, Scenario
+from orchestrator import cli_types
+
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "EXIT_INVALID",
+    "EXIT_IO",
+    "EXIT_OK",
+    "configure_run",
+    "error",
+    "print_summary",
+    "sim_variant",
+]
+
+EXIT_OK = 0
+EXIT_IO = 1
+EXIT_INVALID = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
+
+
+def error(message: str) -> None:
+    """The one ``error:`` line of a refused command, on stderr."""
+    print(f"error: {message}", file=sys.stderr)
+
+
+def _fmt(value: float | None, unit: str = "m") -> str:
+    return "–" if value is None else f"{value:.3f} {unit}"
+
+
+def configure_run(p: argparse.ArgumentParser) -> None:
+    """The options of a run (``sim``, ``live``): scenario, algorithm, faults, seed, folder."""
+    p.add_argument("scenario", type=Path, help="scenario TOML file")
+    p.add_argument(
+        "--algorithm",
+        choices=[a.value for a in Algorithm],
+        help="override the scenario's algorithm (naive = paper Alg. 1, reconfigurable = Alg. 2)",
+    )
+    p.add_argument("--no-faults", action="store_true", help="drop the fault script")
+    p.add_argument("--seed", type=cli_types.seed, help="override the scenario's seed")
+    p.add_argument("--out", type=Path, help="run folder (default: runs/sim/<scenario name>)")
+
+
+def sim_variant(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """``scenario`` with the options ``--algorithm``, ``--no-faults`` and ``--seed`` applied."""
+    if args.algorithm is not None:
+        scenario = scenario.with_algorithm(args.algorithm)
+    if args.no_faults:
+        scenario = scenario.without_faults()
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    return scenario
+
+
+def print_summary(console: Console, summary: dict[str, Any], out: Path) -> None:
+    """A run's summary on the terminal: verdict, formation error, detections, QP failures."""
+    d_min = summary["d_min"]
+    min_distance = summary["min_distance"]
+    safe = min_distance is not None and min_distance >= d_min
+    faults = "with faults" if summary["faults"] else "no faults"
+    console.print(
+        Text.assemble(
+            (summary["scenario"], "bold"),
+            f"  {summary['algorithm']}, {faults}, seed {summary['seed']},"
+            f" {summary['steps']} steps of {summary['dt']:g} s",
+        )
+    )
+    console.print(
+        Text.assemble(
+            "min distance ",
+            (_fmt(min_distance), "bold green" if safe else "bold red"),
+            f" (d_min {d_min:g} m, {'safe' if safe else 'VIOLATED'}), ",
+            f"steps below d_min: {summary['steps_below_d_min']}",
+        )
+    )
+    console.print(
+        f"formation error: RMS {_fmt(summary['formation_error_rms'])},"
+        f" final {_fmt(summary['formation_error_final'])}"
+    )
+    groups: dict[tuple[int, float], list[str]] = {}
+    for d in summary["detections"]:
+        who = f"{d['vehicle']} (own)" if d["vehicle"] == d["suspect"] else f"{d['vehicle']}"
+        seen = "missed" if d["latency_s"] is None else f"in {d['latency_s']:.2f} s"
+        groups.setdefault((d["suspect"], d["injected_at"]), []).append(f"{who} {seen}")
+    for (suspect, at), parts in groups.items():
+        console.print(f"fault of {suspect} at {at:g} s detected by: " + ", ".join(parts))
+    console.print(
+        f"QP failures {summary['qp_failures']}, fallback steps {summary['fallback_steps']}"
+    )
+    console.print(f"results: {out}")

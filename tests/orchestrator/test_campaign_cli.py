@@ -74,13 +74,15 @@ def test_family_campaign_writes_json_csv_and_the_table(
 
 
 def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The shipped file, as a user would: draw 1 of seed 1 (the file's seed), all four cases."""
-    args = ["campaign", str(FAMILIES_TOML), "--runs", "3", "--index", "1", "--out", str(tmp_path)]
+    """The shipped file, as a user would: draw 3 of seed 1 (the file's seed; a fast-channel fault
+    in a 3-vehicle ring, the smallest fleet among the first draws), all four cases."""
+    args = ["campaign", str(FAMILIES_TOML), "--runs", "4", "--index", "3", "--out", str(tmp_path)]
     assert main(args) == 0
     capsys.readouterr()
-    run_dir = tmp_path / "run-1"
+    run_dir = tmp_path / "run-3"
     sc = load_scenario(FAMILIES_TOML)
-    draw = draw_family(sc, 1, 1)
+    draw = draw_family(sc, 1, 3)
+    assert draw.vehicles == 3 and draw.family == "fast"
     assert json.loads((run_dir / "draw.json").read_text()) == draw.to_dict()
     flown = parse_scenario(json.loads((run_dir / "scenario.json").read_text()))
     assert flown == family_scenario(sc, draw)

@@ -18,6 +18,7 @@ if str(ROOT) not in sys.path:  # ``bench`` is not an installed package; run from
 from agents.controller import Controller  # noqa: E402
 from agents.qp import DrhcQp  # noqa: E402
 from agents.vehicle import VehicleNode  # noqa: E402
+from bench import solver_sessions as sessions  # noqa: E402
 from bench import solvers as bs  # noqa: E402
 from bench.qp_recording import RecordedQp, Recording, paper_recording  # noqa: E402
 from bench.qp_reference import relative_gap, solve_reference  # noqa: E402
@@ -76,7 +77,7 @@ def test_recording_restores_the_wrapped_methods_and_is_frozen(recording: Recordi
 def test_piqp_replay_reproduces_the_run(recording: Recording) -> None:
     """The same update sequence as in the run: PIQP takes the same iterations, same optimum."""
     for seq in recording.sequences().values():
-        session = bs.PiqpSession(seq)
+        session = sessions.PiqpSession(seq)
         for i, q in enumerate(seq):
             s = session.solve(i)
             assert s.ok and s.iterations == q.run_iterations
@@ -87,7 +88,7 @@ def test_piqp_replay_reproduces_the_run(recording: Recording) -> None:
 @pytest.mark.parametrize("kind", ["P1", "P3"])
 def test_each_solver_reaches_the_reference(recording: Recording, solver: str, kind: str) -> None:
     seq = _first(recording, kind)[:FEW]
-    session = bs.make_session(solver, seq, OSQP_EPS)
+    session = sessions.make_session(solver, seq, OSQP_EPS)
     for i, q in enumerate(seq):
         ref = solve_reference(q.problem, settings=bs.REFERENCE_SETTINGS)
         assert ref.solved
@@ -100,7 +101,7 @@ def test_each_solver_reaches_the_reference(recording: Recording, solver: str, ki
 @pytest.mark.parametrize("kind", ["P1", "P3"])
 def test_condensing_is_exact(recording: Recording, kind: str) -> None:
     seq = _first(recording, kind)[:FEW]
-    condenser = bs.Condenser(seq[0].problem, seq[0].states)
+    condenser = sessions.Condenser(seq[0].problem, seq[0].states)
     rng = np.random.default_rng(0)
     for q in seq:
         p = q.problem
@@ -116,13 +117,13 @@ def test_condensing_is_exact(recording: Recording, kind: str) -> None:
             consts.append(p.objective(z) - float(0.5 * w @ cq.H @ w + cq.f @ w))
         assert abs(consts[0] - consts[1]) <= 1e-7 * max(1.0, abs(consts[0]))
         # the condensed solution expanded back satisfies the original equalities
-        ds = bs.DaqpSession([q])
+        ds = sessions.DaqpSession([q])
         s = ds.solve(0)
         assert s.ok
         w, *_ = ds.model.solve()
         z = condenser.expand(np.asarray(w), cq.shift)
         assert np.max(np.abs(p.A @ z - p.b)) < 1e-8
-        assert bs.violation(p, z) < 1e-6
+        assert sessions.violation(p, z) < 1e-6
 
 
 def test_osqp_tolerance_ladder(recording: Recording) -> None:

@@ -30,12 +30,13 @@ import multiprocessing
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
 
 from agents.scenario import Scenario, parse_scenario
 from orchestrator.campaign_draws import DRAW_DECIMALS, Draw, campaign_of, draw_run, draw_scenario
+from orchestrator.campaign_log import LoggedDraw
 from orchestrator.campaign_metrics import count_false_alarms, false_alarms, run_metrics
 from orchestrator.campaign_report import (
     ALGORITHMS,
@@ -127,29 +128,34 @@ def run_campaign(
     runs: int,
     seed: int,
     jobs: int | None = None,
-    on_result: Callable[[dict[str, Any]], None] | None = None,
+    on_result: Callable[[dict[str, Any], float], None] | None = None,
     first: int | None = None,
+    done: Mapping[int, LoggedDraw] | None = None,
 ) -> CampaignResult:
     """Run draws ``0 .. runs-1`` on ``jobs`` spawn-started worker processes (``jobs = 1``: in
-    this process). ``on_result`` is called in completion order; the result is sorted. ``first``
-    overrides a family campaign's ``all_algorithms_first``."""
+    this process), except those in ``done`` (a resumed log's, taken as they are).
+    ``on_result(result, wall_s)`` is called for each draw flown, in completion order; the
+    result is sorted. ``first`` overrides a family campaign's ``all_algorithms_first``."""
     campaign_of(scenario)
     if runs < 1:
         raise ValueError(f"runs must be >= 1 (got {runs})")
     k = all_algorithms_first(scenario, first)
     jobs = max(1, min(jobs if jobs is not None else default_jobs(), runs))
     t0 = time.perf_counter()
-    results: dict[int, dict[str, Any]] = {}
-    walls: dict[int, float] = {}
+    earlier = {i: d for i, d in (done or {}).items() if 0 <= i < runs}
+    results = {i: d.result for i, d in earlier.items()}
+    walls = {i: d.wall_s for i, d in earlier.items()}
+    todo = [i for i in range(runs) if i not in earlier]
+    jobs = max(1, min(jobs, len(todo)))
 
     def collect(result: dict[str, Any], wall: float) -> None:
         results[result["index"]] = result
         walls[result["index"]] = wall
         if on_result is not None:
-            on_result(result)
+            on_result(result, wall)
 
     if jobs == 1:
-        for index in range(runs):
+        for index in todo:
             start = time.perf_counter()
             collect(run_index(scenario, seed, index, k), time.perf_counter() - start)
     else:
@@ -161,12 +167,12 @@ def run_campaign(
             initargs=(scenario.to_dict(), scenario.name, seed, k, os.getpid()),
         ) as pool:
             pending: set[Future[tuple[dict[str, Any], float]]] = {
-                pool.submit(_work, index) for index in range(runs)
+                pool.submit(_work, index) for index in todo
             }
             try:
                 while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in finished:
                         collect(*future.result())
             except BaseException:
                 for future in pending:
@@ -179,4 +185,5 @@ def run_campaign(
         wall_s=time.perf_counter() - t0,
         run_wall_s=[walls[i] for i in order],
         jobs=jobs,
+        resumed=len(earlier),
     )

@@ -9,6 +9,7 @@ campaign, ``draws.csv``) into ``--out``; ``--index I`` flies draw ``I`` again wi
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from rich.progress import (
 from agents.scenario import Scenario, load_scenario
 from orchestrator.campaign import default_jobs, run_campaign
 from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
+from orchestrator.campaign_log import DrawLog, log_header
 from orchestrator.campaign_report import (
     ALGORITHMS,
     CAMPAIGN_FILE,
@@ -50,7 +52,9 @@ from orchestrator.family_report import (
 from orchestrator.results import write_json
 from orchestrator.sim import RunRecord, run_sim
 
-__all__ = ["campaign_command"]
+__all__ = ["PROGRESS_LINES", "campaign_command"]
+
+PROGRESS_LINES = 100  # off a terminal: a progress line per hundredth of the campaign
 
 
 def run_with_progress(
@@ -60,17 +64,25 @@ def run_with_progress(
     jobs: int | None,
     console: Console,
     first: int | None = None,
+    log: DrawLog | None = None,
 ) -> CampaignResult:
-    """:func:`run_campaign` with a rich progress bar (counting the runs where each algorithm
-    was not collision-free so far)."""
+    """:func:`run_campaign` with a progress bar (counting the runs where each algorithm was
+    not collision-free so far), appending every draw to ``log`` as it arrives and skipping
+    the draws it already holds. Off a terminal the progress is a line per ``PROGRESS_LINES``th
+    of the campaign."""
     families = campaign_of(scenario).families is not None
     labels = list(FAMILY_CASES) if families else list(ALGORITHMS)
     unsafe = dict.fromkeys(labels, 0)
+    done = {i: d for i, d in (log.done if log is not None else {}).items() if i < runs}
+    for logged in done.values():
+        _count_unsafe(logged.result, labels, unsafe)
 
     def status() -> str:
         shown = (f"{label.replace('algorithm ', 'Alg. ')} {n}" for label, n in unsafe.items())
         return "not collision-free: " + ", ".join(shown)
 
+    if done:
+        console.print(f"resumed: {len(done)} of {runs} draws from {log.path if log else ''}")
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -79,16 +91,29 @@ def run_with_progress(
         TimeElapsedColumn(),
         TimeRemainingColumn(),
         console=console,
+        disable=not console.is_terminal,
     ) as progress:
-        task = progress.add_task(scenario.name, total=runs, status=status())
+        task = progress.add_task(scenario.name, total=runs, completed=len(done), status=status())
+        every = max(1, runs // PROGRESS_LINES)
+        t0 = time.monotonic()
 
-        def on_result(result: dict[str, Any]) -> None:
-            for label in labels:
-                if label in result and not result[label]["collision_free"]:
-                    unsafe[label] += 1
+        def on_result(result: dict[str, Any], wall_s: float) -> None:
+            if log is not None:
+                log.append(result, wall_s)
+            _count_unsafe(result, labels, unsafe)
             progress.update(task, advance=1, status=status())
+            count = int(progress.tasks[0].completed)
+            if not console.is_terminal and (count % every == 0 or count == runs):
+                minutes = (time.monotonic() - t0) / 60.0
+                console.print(f"{count}/{runs} draws, {minutes:.1f} min, {status()}")
 
-        return run_campaign(scenario, runs, seed, jobs, on_result, first)
+        return run_campaign(scenario, runs, seed, jobs, on_result, first, done)
+
+
+def _count_unsafe(result: dict[str, Any], labels: list[str], unsafe: dict[str, int]) -> None:
+    for label in labels:
+        if label in result and not result[label]["collision_free"]:
+            unsafe[label] += 1
 
 
 def _replay(
@@ -139,7 +164,9 @@ def campaign_command(args: Any, console: Console) -> int:
         f"campaign {scenario.name}: {args.runs} {what}, seed {seed},"
         f" {min(jobs, args.runs)} worker process(es)"
     )
-    result = run_with_progress(scenario, args.runs, seed, jobs, console, first)
+    header = log_header(scenario.to_dict(), seed, first)
+    with DrawLog(out, header, resume=args.resume) as log:
+        result = run_with_progress(scenario, args.runs, seed, jobs, console, first, log)
     if c.families is not None:
         report = family_report(scenario, seed, first, result.runs)
         write_campaign(out, report, result)

@@ -54,6 +54,7 @@ class CampaignResult:
     wall_s: float
     run_wall_s: list[float]  # per run (both algorithms), by index
     jobs: int
+    resumed: int = 0  # runs taken from a resumed draw log, not flown in ``wall_s``
 
 
 def mean(values: Sequence[float]) -> float | None:
@@ -138,8 +139,13 @@ def write_timing(out_dir: Path, result: CampaignResult) -> None:
             "note": "wall clock, not reproducible",
             "jobs": result.jobs,
             "runs": len(result.runs),
+            "resumed": result.resumed,
             "wall_s": round(result.wall_s, 3),
-            "runs_per_s": round(len(result.runs) / result.wall_s, 3) if result.wall_s else None,
+            "runs_per_s": (
+                round((len(result.runs) - result.resumed) / result.wall_s, 3)
+                if result.wall_s
+                else None
+            ),
             "run_wall_s": {
                 "p50": round(float(np.percentile(walls, 50)), 3),
                 "p99": round(float(np.percentile(walls, 99)), 3),

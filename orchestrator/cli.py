@@ -129,6 +129,12 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
         help="family campaigns: fly algorithm 1 and the paper variant on the first K draws only"
         " (default: the campaign file's all_algorithms_first, 1000)",
     )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the draws already in OUT/draws.jsonl (an interrupted or shorter campaign"
+        " with the same file, seed and K) and fly only the others",
+    )
 
 
 def _run_campaign(args: argparse.Namespace, console: Console) -> int:

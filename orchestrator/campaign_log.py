@@ -2,7 +2,8 @@
 interrupted campaign loses no finished draw and ``fleet campaign --resume`` skips them.
 
 Line 1 names the campaign (``kind``, ``scenario`` as :meth:`Scenario.to_dict`, ``seed``,
-``all_algorithms_first``); every later line is ``{"index", "wall_s", "result"}``. A draw's
+``all_algorithms_first`` and ``code``, a digest of the project's Python sources, so that draws
+flown by other code are never mixed in); every later line is ``{"index", "wall_s", "result"}``. A draw's
 result depends only on that header and its index, so the log may hold draws from any number of
 sessions, in any order, and a longer ``--runs`` extends it. JSON keeps every float exactly
 (``repr``), so a report aggregated from the log equals one from memory. A last line cut off by
@@ -11,6 +12,7 @@ a kill is dropped (that draw is flown again); any other bad line is an error nam
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Mapping
@@ -18,7 +20,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["LOG_FILE", "LOG_KIND", "CampaignLogError", "DrawLog", "LoggedDraw", "log_header"]
+__all__ = [
+    "LOG_FILE",
+    "LOG_KIND",
+    "CampaignLogError",
+    "DrawLog",
+    "LoggedDraw",
+    "code_digest",
+    "log_header",
+]
 
 LOG_FILE = "draws.jsonl"
 LOG_KIND = "fleet-campaign-draws/1"
@@ -37,13 +47,31 @@ class LoggedDraw:
     wall_s: float
 
 
-def log_header(scenario: Mapping[str, Any], seed: int, first: int) -> dict[str, Any]:
-    """The first line of a campaign's log: what a draw's result depends on."""
+PACKAGES = ("agents", "bus", "orchestrator")  # the code a draw's result can depend on
+SOURCE_ROOT = Path(__file__).resolve().parents[1]  # where PACKAGES are (checkout or site)
+
+
+def code_digest(root: Path = SOURCE_ROOT) -> str:
+    """SHA-256 of every ``.py`` file of :data:`PACKAGES` under ``root`` (paths and bytes)."""
+    digest = hashlib.sha256()
+    for package in PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+            digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def log_header(
+    scenario: Mapping[str, Any], seed: int, first: int, code: str | None = None
+) -> dict[str, Any]:
+    """The first line of a campaign's log: what a draw's result depends on (``code``:
+    :func:`code_digest` unless given)."""
     return {
         "kind": LOG_KIND,
         "scenario": json.loads(json.dumps(scenario)),
         "seed": seed,
         "all_algorithms_first": first,
+        "code": code_digest() if code is None else code,
     }
 
 

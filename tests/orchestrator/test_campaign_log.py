@@ -8,11 +8,17 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.campaign_log import LOG_FILE, CampaignLogError, DrawLog, log_header
+from orchestrator.campaign_log import (
+    LOG_FILE,
+    CampaignLogError,
+    DrawLog,
+    code_digest,
+    log_header,
+)
 from orchestrator.cli import main
 from tests.orchestrator.short_families import short_families_toml
 
-HEADER = log_header({"name": "x", "dt": 0.1}, seed=3, first=1)
+HEADER = log_header({"name": "x", "dt": 0.1}, seed=3, first=1, code="a")
 
 
 def _result(index: int) -> dict[str, object]:
@@ -54,9 +60,10 @@ def test_a_line_cut_off_by_a_kill_is_dropped_and_flown_again(tmp_path: Path) -> 
 @pytest.mark.parametrize(
     ("header", "named"),
     [
-        (log_header({"name": "x", "dt": 0.1}, seed=4, first=1), "seed"),
-        (log_header({"name": "x", "dt": 0.1}, seed=3, first=2), "all_algorithms_first"),
-        (log_header({"name": "x", "dt": 0.2}, seed=3, first=1), "scenario"),
+        (log_header({"name": "x", "dt": 0.1}, seed=4, first=1, code="a"), "seed"),
+        (log_header({"name": "x", "dt": 0.1}, 3, first=2, code="a"), "all_algorithms_first"),
+        (log_header({"name": "x", "dt": 0.2}, seed=3, first=1, code="a"), "scenario"),
+        (log_header({"name": "x", "dt": 0.1}, seed=3, first=1, code="b"), "code"),
     ],
 )
 def test_a_log_of_another_campaign_is_refused_naming_the_difference(
@@ -85,6 +92,17 @@ def test_a_bad_line_inside_the_log_is_an_error_naming_it(
     path.write_bytes(path.read_bytes() + line + b"\n")
     with pytest.raises(CampaignLogError, match=message):
         DrawLog(tmp_path, HEADER, resume=True)
+
+
+def test_the_code_digest_follows_every_source_byte(tmp_path: Path) -> None:
+    for package in ("agents", "bus", "orchestrator"):
+        (tmp_path / package / "sub").mkdir(parents=True)
+        (tmp_path / package / "sub" / "m.py").write_text("x = 1\n")
+    first = code_digest(tmp_path)
+    assert code_digest(tmp_path) == first and len(first) == 64
+    (tmp_path / "bus" / "sub" / "m.py").write_text("x = 2\n")
+    assert code_digest(tmp_path) != first
+    assert code_digest() == log_header({}, 0, 0)["code"]  # the installed tree's, by default
 
 
 def test_a_resumed_campaign_writes_the_same_report(

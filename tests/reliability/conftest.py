@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from tests.reliability.hostile_tools import baseline_run
+from tests.reliability.hostile_checks import baseline_run
 
 
 @pytest.fixture(scope="session")

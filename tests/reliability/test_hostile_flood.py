@@ -34,25 +34,20 @@ from bus.rx_cap import DEFAULT_MAX_BYTES, DEFAULT_MAX_COUNT
 from bus.zenoh_config import MAX_MESSAGE_SIZE
 from tests.integration.procs import ProcessTracker
 from tests.reliability.clean_runs import until_clean
-from tests.reliability.hostile_tools import (
+from tests.reliability.hostile_checks import (
     DEADLINE_SLACK,
-    MAX_PAYLOAD,
-    SCENARIO_PATH,
-    FleetClock,
-    RssWatch,
-    attacker,
     baseline_run,
     check_completed,
     check_own_messages,
     check_rejects,
     check_rejects_capped,
     false_detections,
-    finish,
     late_ms,
-    reason_of,
-    start_fleet,
     vehicle_counters,
 )
+from tests.reliability.hostile_fleet import SCENARIO_PATH, FleetClock, attacker, finish, start_fleet
+from tests.reliability.hostile_payloads import MAX_PAYLOAD, reason_of
+from tests.reliability.rss_watch import RssWatch
 
 pytestmark = pytest.mark.integration
 

@@ -28,26 +28,25 @@ import pytest
 
 from tests.integration.procs import ProcessTracker
 from tests.reliability.clean_runs import HostStalled, until_clean
-from tests.reliability.hostile_tools import (
+from tests.reliability.hostile_checks import (
     DEADLINE_SLACK,
-    SCENARIO_PATH,
-    Barrage,
-    Fleet,
-    FleetClock,
-    attacker,
     baseline_run,
-    capture_plans,
     check_completed,
     check_own_messages,
     check_rejects_capped,
     false_detections,
-    finish,
-    garbage,
     late_ms,
-    mutate,
-    paced,
+)
+from tests.reliability.hostile_fleet import (
+    SCENARIO_PATH,
+    Fleet,
+    FleetClock,
+    attacker,
+    capture_plans,
+    finish,
     start_fleet,
 )
+from tests.reliability.hostile_payloads import Barrage, garbage, mutate, paced
 
 pytestmark = pytest.mark.integration
 

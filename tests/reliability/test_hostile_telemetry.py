@@ -29,15 +29,10 @@ import pytest
 from bus.codec import decode, encode
 from bus.messages import TelemetryMsg
 from tests.integration.procs import ProcessTracker, wait_for
-from tests.reliability.hostile_tools import (
-    FleetClock,
-    RssWatch,
-    attacker,
-    finish,
-    start_fleet,
-    steps_per_vehicle,
-)
+from tests.reliability.hostile_checks import steps_per_vehicle
+from tests.reliability.hostile_fleet import FleetClock, attacker, finish, start_fleet
 from tests.reliability.process_fault_tools import SCENARIOS
+from tests.reliability.rss_watch import RssWatch
 
 pytestmark = pytest.mark.integration
 
@@ -92,7 +87,9 @@ def test_forged_and_foreign_input_is_counted_and_ignored(
                 on_2 = replace(r, sender=1, state=np.array(r.state))  # vehicle 1 "at" vehicle 2
                 session.publish(keys.telemetry(2), encode(r))  # replay
                 session.publish(keys.telemetry(3), encode(on_2))
-                ahead = replace(on_2, step=min(r.step + 30, sc.steps - 1))  # >= 2.4 s ahead
+                # the run's last step: >= 2.4 s ahead of the fleet clock while this loop runs,
+                # however stale the replayed row (a batch captured before a stall of ours)
+                ahead = replace(on_2, step=sc.steps - 1)
                 session.publish(keys.telemetry(1), encode(ahead))
                 session.publish(keys.telemetry(99), encode(replace(r, sender=99)))
                 session.publish(f"fleet/{keys.namespace}/telemetry/x1", encode(r))

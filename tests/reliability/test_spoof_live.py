@@ -27,18 +27,15 @@ from bus.codec import decode, encode
 from bus.messages import Channel, PlanMsg
 from tests.integration.procs import ProcessTracker, wait_for
 from tests.reliability.clean_runs import until_clean
-from tests.reliability.hostile_tools import (
+from tests.reliability.hostile_checks import (
     DEADLINE_SLACK,
-    FleetClock,
-    attacker,
     check_completed,
     check_own_messages,
     check_rejects,
     false_detections,
-    finish,
-    start_fleet,
     vehicle_counters,
 )
+from tests.reliability.hostile_fleet import FleetClock, attacker, finish, start_fleet
 
 pytestmark = pytest.mark.integration
 

@@ -33,17 +33,9 @@ from bus.messages import Channel, FaultAction, FaultCmd, HangCmd, StopMsg
 from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import REPO, ProcessTracker, proc_cmdline
 from tests.reliability.clean_runs import until_clean
-from tests.reliability.hostile_tools import (
-    SCENARIO_PATH,
-    FleetClock,
-    attacker,
-    check_completed,
-    check_rejects,
-    finish,
-    garbage,
-    start_fleet,
-    vehicle_counters,
-)
+from tests.reliability.hostile_checks import check_completed, check_rejects, vehicle_counters
+from tests.reliability.hostile_fleet import SCENARIO_PATH, FleetClock, attacker, finish, start_fleet
+from tests.reliability.hostile_payloads import garbage
 
 NEIGHBOURS = {1: (2, 3), 2: (1, 3), 3: (1, 2)}
 

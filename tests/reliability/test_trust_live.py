@@ -22,14 +22,8 @@ from bus.codec import decode, encode
 from bus.messages import Channel, FaultAction, FaultCmd, HangCmd, PlanMsg, StartMsg, StopMsg
 from tests.integration.procs import ProcessTracker, wait_for
 from tests.reliability.clean_runs import until_clean
-from tests.reliability.hostile_tools import (
-    FleetClock,
-    attacker,
-    check_completed,
-    finish,
-    start_fleet,
-    vehicle_counters,
-)
+from tests.reliability.hostile_checks import check_completed, vehicle_counters
+from tests.reliability.hostile_fleet import FleetClock, attacker, finish, start_fleet
 
 pytestmark = pytest.mark.integration
 

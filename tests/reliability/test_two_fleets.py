@@ -29,17 +29,13 @@ from bus.zenoh_transport import ZenohTransport
 from tests.integration.procs import ProcessTracker
 from tests.integration.sockets import sockets_of
 from tests.reliability.clean_runs import until_clean
-from tests.reliability.hostile_tools import (
-    SCENARIO_PATH,
+from tests.reliability.hostile_checks import (
     TIMING_REASONS,
-    Fleet,
-    FleetClock,
     check_completed,
-    finish,
-    start_fleet,
     timing_slack,
     vehicle_counters,
 )
+from tests.reliability.hostile_fleet import SCENARIO_PATH, Fleet, FleetClock, finish, start_fleet
 
 pytestmark = [
     pytest.mark.integration,

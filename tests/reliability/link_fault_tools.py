@@ -18,6 +18,7 @@ from unittest import mock
 import numpy as np
 
 import orchestrator.sim as sim
+import orchestrator.sim_fleet as sim_fleet
 from agents.scenario import FaultEvent, Scenario, parse_scenario
 from agents.vehicle import StepOutput, VehicleNode
 from bus.channel import DualChannel
@@ -123,8 +124,8 @@ def _capturing(keep_telemetry: bool) -> Iterator[Captured]:
         return r
 
     with (
-        mock.patch.object(sim, "DualChannel", channel),
-        mock.patch.object(sim, "VehicleNode", node),
+        mock.patch.object(sim_fleet, "DualChannel", channel),
+        mock.patch.object(sim_fleet, "VehicleNode", node),
         mock.patch.object(sim, "RunRecord", record),
     ):
         yield captured

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-import orchestrator.sim as sim_module
+import orchestrator.sim_fleet as sim_module
 from agents.controller import Controller, Problem
 from agents.dynamics import braking_input
 from agents.mission import Mission, mission_for

@@ -139,6 +139,7 @@ def distances_figure(result: RunResult) -> Figure:
         _pair_panel(ax, result, p, spans)
         if n % cols == 0:
             ax.set_ylabel("distance (m)")
+        ax.tick_params(labelbottom=False)  # the time axis is shared: labelled on the strip
         axes.append(ax)
     strip_ax = fig.add_subplot(grid[rows, :], sharex=axes[0] if axes else None)
     _mode_strip(strip_ax, result, spans)

@@ -27,6 +27,7 @@ from agents.scenario import Scenario, load_scenario
 from orchestrator.campaign import default_jobs, run_campaign
 from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
 from orchestrator.campaign_log import DrawLog, log_header
+from orchestrator.cli_output import violation_exit
 from orchestrator.campaign_report import (
     ALGORITHMS,
     CAMPAIGN_FILE,
@@ -187,4 +188,8 @@ def campaign_command(args: Any, console: Console) -> int:
     console.print(f"results: {out / CAMPAIGN_FILE}")
     if c.families is not None:
         console.print(f"per draw: {out / DRAWS_FILE}")
-    return 0
+    claimed = [label for label in SAFE_LABELS if report["not_collision_free"].get(label)]
+    return violation_exit(args, [f"{label} draws" for label in claimed])
+
+
+SAFE_LABELS = ("fault-free", "algorithm 2")  # the campaign's cases that claim d_min

@@ -12,22 +12,29 @@ the signal for a live run interrupted before it flew. See ``docs/orchestrator.md
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 
 from agents.scenario import ScenarioError, load_scenario
 from orchestrator import cli_live, cli_pictures, cli_types
 from orchestrator.cli_output import (
+    EXIT_CODES_HELP,
     EXIT_INVALID,
     EXIT_IO,
     EXIT_OK,
+    add_fail_on_violation,
     configure_run,
     error,
+    linked_violation,
     print_summary,
     sim_variant,
+    violation_exit,
 )
 
 __all__ = ["COMMANDS", "Command", "build_parser", "main"]
@@ -42,6 +49,7 @@ class Command:
     help: str
     configure: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace, Console], int]
+    examples: tuple[str, ...] = ()  # command lines shown in its --help
 
 
 # ---- sim --------------------------------------------------------------------------------------
@@ -58,7 +66,7 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
     summary = write_run(record, out)
     save_run_pictures(record, out, summary=summary)
     print_summary(console, summary, out)
-    return EXIT_OK
+    return violation_exit(args, ["the run"] if linked_violation(summary) else [])
 
 
 # ---- compare ----------------------------------------------------------------------------------
@@ -67,6 +75,7 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
 def _configure_compare(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario TOML file (with a fault script)")
     p.add_argument("--out", type=Path, help="output folder (default: runs/compare/<name>)")
+    add_fail_on_violation(p, "the cases that claim safety (fault-free, algorithm 2)")
 
 
 def _run_compare(args: argparse.Namespace, console: Console) -> int:
@@ -77,7 +86,21 @@ def _run_compare(args: argparse.Namespace, console: Console) -> int:
     result = compare(scenario, out)
     console.print(render_compare_table(result))
     console.print(f"results: {out}")
-    return EXIT_OK
+    violated = [
+        label
+        for label in SAFE_CASES
+        if label in result["cases"]
+        and linked_violation(_summary(out / result["cases"][label]["dir"]))
+    ]
+    return violation_exit(args, violated)
+
+
+SAFE_CASES = ("fault-free", "algorithm 2")  # the cases of `compare` that claim d_min
+
+
+def _summary(run_dir: Path) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+    return data
 
 
 # ---- check ------------------------------------------------------------------------------------
@@ -106,7 +129,9 @@ def _run_check(args: argparse.Namespace, console: Console) -> int:
 def _configure_campaign(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario TOML file with a [campaign] table")
     p.add_argument(
-        "--runs", type=cli_types.runs, default=1000, help="number of draws (default 1000)"
+        "--runs",
+        type=cli_types.runs,
+        help=f"number of draws (default {DEFAULT_RUNS}; with --index, checked against it)",
     )
     p.add_argument(
         "--seed", type=cli_types.seed, help="campaign seed (default: the scenario's seed)"
@@ -135,11 +160,20 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
         help="keep the draws already in OUT/draws.jsonl (an interrupted or shorter campaign"
         " with the same file, seed and K) and fly only the others",
     )
+    add_fail_on_violation(p, "a fault-free or algorithm 2 draw")
+
+
+DEFAULT_RUNS = 1000  # draws of a campaign without --runs
 
 
 def _run_campaign(args: argparse.Namespace, console: Console) -> int:
     from orchestrator.campaign_cli import campaign_command
 
+    if args.index is not None and args.runs is not None and args.index >= args.runs:
+        error(f"--index {args.index} is not a draw of a campaign of --runs {args.runs}")
+        return EXIT_INVALID
+    if args.runs is None:
+        args.runs = DEFAULT_RUNS
     return campaign_command(args, console)
 
 
@@ -148,56 +182,108 @@ def _run_campaign(args: argparse.Namespace, console: Console) -> int:
 COMMANDS: dict[str, Command] = {
     c.name: c
     for c in (
-        Command("sim", "run a scenario in simulated time", configure_run, _run_sim),
+        Command(
+            "sim",
+            "run a scenario in simulated time",
+            configure_run,
+            _run_sim,
+            (
+                "fleet sim scenarios/paper_triangle.toml",
+                "fleet sim scenarios/hexagon_recovery.toml --algorithm naive --out runs/naive",
+            ),
+        ),
         Command(
             "compare",
             "the paper's three cases (fault-free, Alg. 1, Alg. 2) on identical conditions",
             _configure_compare,
             _run_compare,
+            ("fleet compare scenarios/paper_triangle.toml --fail-on-violation",),
         ),
-        Command("check", "validate scenario files", _configure_check, _run_check),
+        Command(
+            "check",
+            "validate scenario files",
+            _configure_check,
+            _run_check,
+            ("fleet check scenarios/*.toml",),
+        ),
         Command(
             "live",
             "fly the fleet in real time: one process per vehicle over Zenoh, live dashboard",
             cli_live.configure_live,
             cli_live.run_live,
+            (
+                "fleet live scenarios/paper_triangle.toml",
+                "fleet live scenarios/hexagon_recovery.toml --headless --speed 2",
+            ),
         ),
         Command(
             "router",
             "host a standalone Zenoh router",
             cli_live.configure_router,
             cli_live.run_router,
+            ("fleet router --listen tcp/127.0.0.1:7447 --credentials secrets --vehicles 1,2,3",),
         ),
         Command(
             "campaign",
             "Monte Carlo safety campaign: random faults, delays, losses and manoeuvres, Alg. 1 vs 2",
             _configure_campaign,
             _run_campaign,
+            (
+                "fleet campaign scenarios/campaign_triangle.toml --runs 200 --seed 1",
+                "fleet campaign scenarios/campaign_families.toml --runs 20 --index 7",
+            ),
         ),
         Command(
             "plot",
             "draw paths.png and distances.png of a run folder again from its files",
             cli_pictures.configure_plot,
             cli_pictures.run_plot,
+            ("fleet plot runs/sim/paper_triangle",),
         ),
         Command(
             "animate",
             "a GIF of a run's formation",
             cli_pictures.configure_animate,
             cli_pictures.run_animate,
+            ("fleet animate runs/sim/paper_triangle",),
         ),
     )
 }
 
 
+def _epilog(examples: Sequence[str]) -> str:
+    shown = "examples:\n" + "".join(f"  {line}\n" for line in examples) if examples else ""
+    return f"{shown}\n{EXIT_CODES_HELP}" if shown else EXIT_CODES_HELP
+
+
+def _version() -> str:
+    try:
+        return f"fleet {metadata.version('drhc-fleet')}"
+    except metadata.PackageNotFoundError:  # run from a checkout that is not installed
+        return "fleet (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The ``fleet`` parser: one subparser per :data:`COMMANDS` entry, each ``--help`` with
+    its examples and the exit codes."""
+    listing = "".join(f"  {c.name:<9} {c.help}\n" for c in COMMANDS.values())
     parser = argparse.ArgumentParser(
         prog="fleet",
-        description="DRHC vehicle fleet under communication failures: simulate, compare, check.",
+        description="A fleet of vehicles flying a formation with distributed MPC, surviving"
+        " communication failures by tube-based reconfiguration.\n\ncommands:\n" + listing,
+        epilog=_epilog(("fleet compare scenarios/paper_triangle.toml", "fleet live --help")),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS.values():
-        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        p = sub.add_parser(
+            command.name,
+            help=command.help,
+            description=command.help,
+            epilog=_epilog(command.examples),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         command.configure(p)
     return parser
 

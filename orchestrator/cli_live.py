@@ -20,8 +20,10 @@ from orchestrator.cli_output import (
     EXIT_OK,
     configure_run,
     error,
+    linked_violation,
     print_summary,
     sim_variant,
+    violation_exit,
 )
 
 if TYPE_CHECKING:
@@ -33,7 +35,7 @@ __all__ = ["INSECURE_WARNING", "configure_live", "configure_router", "run_live",
 
 
 def configure_live(p: argparse.ArgumentParser) -> None:
-    configure_run(p)
+    configure_run(p, kind="live")
     p.add_argument("--headless", action="store_true", help="no dashboard: a progress line")
     p.add_argument(
         "--speed",
@@ -223,9 +225,6 @@ def run_live(args: argparse.Namespace, console: Console) -> int:
     from orchestrator.live_context import DEFAULT_STAGGER, LiveError, LiveOptions
     from orchestrator.live_ui import run_live
 
-    if args.seed is not None:
-        error("--seed applies to simulated runs; the processes of a live run are not seeded")
-        return EXIT_INVALID
     stagger = DEFAULT_STAGGER if args.stagger is None else args.stagger
     if not 0.0 <= stagger <= MAX_STAGGER:
         error(f"--stagger must be in [0, {MAX_STAGGER}] (got {stagger})")
@@ -265,7 +264,7 @@ def run_live(args: argparse.Namespace, console: Console) -> int:
     try:
         with locked_folder(out):
             run, summary = run_live(scenario, opts, out, faults=not args.no_faults, console=console)
-            return _live_results(run, summary, out, console)
+            return _live_results(run, summary, out, console, args)
     except FolderInUse as exc:
         error(str(exc))
         return EXIT_INVALID
@@ -277,7 +276,9 @@ def run_live(args: argparse.Namespace, console: Console) -> int:
         return EXIT_INTERRUPTED
 
 
-def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Console) -> int:
+def _live_results(
+    run: LiveRun, summary: dict[str, Any], out: Path, console: Console, args: argparse.Namespace
+) -> int:
     """Write the live run's summary and plot, print them; the exit code."""
     import signal
 
@@ -296,7 +297,7 @@ def _live_results(run: LiveRun, summary: dict[str, Any], out: Path, console: Con
         console.print(f"incomplete run: {summary['stop_reason']}")
     for ex in run.exits:
         console.print(f"vehicle {ex['vehicle']} exited at t={ex['t']} s (code {ex['returncode']})")
-    return EXIT_OK
+    return violation_exit(args, ["the run"] if linked_violation(summary) else [])
 
 
 def configure_router(p: argparse.ArgumentParser) -> None:

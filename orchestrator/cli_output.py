@@ -15,20 +15,34 @@ from agents.scenario import Algorithm, Scenario
 from orchestrator import cli_types
 
 __all__ = [
+    "EXIT_CODES_HELP",
     "EXIT_INTERRUPTED",
     "EXIT_INVALID",
     "EXIT_IO",
     "EXIT_OK",
+    "EXIT_VIOLATION",
+    "add_fail_on_violation",
     "configure_run",
     "error",
+    "linked_violation",
     "print_summary",
     "sim_variant",
+    "violation_exit",
 ]
 
 EXIT_OK = 0
 EXIT_IO = 1
+EXIT_VIOLATION = 1  # with --fail-on-violation: a linked pair went below d_min
 EXIT_INVALID = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
+
+EXIT_CODES_HELP = """exit codes:
+  0    the run completed, whatever its safety verdict (see --fail-on-violation)
+  1    a linked pair went below d_min (with --fail-on-violation); a result cannot be
+       written; a live run cannot start
+  2    an invalid scenario or usage (one 'error:' line on stderr)
+  130  interrupted (128 + the signal's number)"""
+"""The exit codes, as every ``--help`` shows them (``docs/orchestrator.md``)."""
 
 
 def error(message: str) -> None:
@@ -40,17 +54,45 @@ def _fmt(value: float | None, unit: str = "m") -> str:
     return "–" if value is None else f"{value:.3f} {unit}"
 
 
-def configure_run(p: argparse.ArgumentParser) -> None:
-    """The options of a run (``sim``, ``live``): scenario, algorithm, faults, seed, folder."""
+def configure_run(p: argparse.ArgumentParser, *, kind: str = "sim") -> None:
+    """The options of a run (``sim``, ``live``): scenario, algorithm, faults, seed (simulated
+    runs only: live processes are not seeded), folder, ``--fail-on-violation``."""
     p.add_argument("scenario", type=Path, help="scenario TOML file")
     p.add_argument(
         "--algorithm",
         choices=[a.value for a in Algorithm],
-        help="override the scenario's algorithm (naive = paper Alg. 1, reconfigurable = Alg. 2)",
+        help="override the scenario's algorithm (naive = paper Alg. 1, reconfigurable = Alg. 2,"
+        " paper = Problem 3 exactly as the paper writes it)",
     )
     p.add_argument("--no-faults", action="store_true", help="drop the fault script")
-    p.add_argument("--seed", type=cli_types.seed, help="override the scenario's seed")
-    p.add_argument("--out", type=Path, help="run folder (default: runs/sim/<scenario name>)")
+    if kind == "sim":
+        p.add_argument("--seed", type=cli_types.seed, help="override the scenario's seed")
+    p.add_argument("--out", type=Path, help=f"run folder (default: runs/{kind}/<scenario name>)")
+    add_fail_on_violation(p, "the run")
+
+
+def add_fail_on_violation(p: argparse.ArgumentParser, what: str) -> None:
+    """``--fail-on-violation``: exit 1 when ``what`` brought a linked pair below d_min."""
+    p.add_argument(
+        "--fail-on-violation",
+        action="store_true",
+        help=f"exit 1 when a linked pair came below d_min in {what} (for CI scripts)",
+    )
+
+
+def violation_exit(args: argparse.Namespace, violated: list[str]) -> int:
+    """The exit code of a finished command: :data:`EXIT_VIOLATION` when ``--fail-on-violation``
+    was given and ``violated`` (what went below d_min) is not empty, after saying so."""
+    if getattr(args, "fail_on_violation", False) and violated:
+        error("--fail-on-violation: a linked pair came below d_min in " + ", ".join(violated))
+        return EXIT_VIOLATION
+    return EXIT_OK
+
+
+def linked_violation(summary: dict[str, Any]) -> bool:
+    """Whether the run of ``summary`` brought a linked pair below its ``d_min``."""
+    linked = summary.get("min_distance_linked")
+    return linked is not None and linked < summary["d_min"]
 
 
 def sim_variant(scenario: Scenario, args: argparse.Namespace) -> Scenario:
@@ -59,7 +101,7 @@ def sim_variant(scenario: Scenario, args: argparse.Namespace) -> Scenario:
         scenario = scenario.with_algorithm(args.algorithm)
     if args.no_faults:
         scenario = scenario.without_faults()
-    if args.seed is not None:
+    if getattr(args, "seed", None) is not None:
         scenario = scenario.with_seed(args.seed)
     return scenario
 

@@ -35,13 +35,13 @@ bench: $(BIN)/fleet
 	$(BIN)/python -m bench
 
 compare: $(BIN)/fleet
-	$(BIN)/fleet compare $(SCENARIO) --out runs/compare
+	$(BIN)/fleet compare $(SCENARIO)
 
 sim: $(BIN)/fleet
-	$(BIN)/fleet sim $(SCENARIO) --algorithm $(ALGORITHM) --out runs/sim
+	$(BIN)/fleet sim $(SCENARIO) --algorithm $(ALGORITHM)
 
 fleet: $(BIN)/fleet
-	$(BIN)/fleet live $(SCENARIO) --algorithm $(ALGORITHM) --out runs/live $(ARGS)
+	$(BIN)/fleet live $(SCENARIO) --algorithm $(ALGORITHM) $(ARGS)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache .hypothesis

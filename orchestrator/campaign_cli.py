@@ -27,7 +27,6 @@ from agents.scenario import Scenario, load_scenario
 from orchestrator.campaign import default_jobs, run_campaign
 from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
 from orchestrator.campaign_log import DrawLog, log_header
-from orchestrator.cli_output import violation_exit
 from orchestrator.campaign_report import (
     ALGORITHMS,
     CAMPAIGN_FILE,
@@ -41,6 +40,7 @@ from orchestrator.campaign_runs import (
     family_case_scenarios,
     run_draw_records,
 )
+from orchestrator.cli_output import violation_exit
 from orchestrator.families import draw_family, family_scenario
 from orchestrator.family_report import (
     DRAWS_FILE,
@@ -51,6 +51,7 @@ from orchestrator.family_report import (
     write_draws_csv,
 )
 from orchestrator.results import write_json
+from orchestrator.run_dirs import latest_run_dir, new_run_dir
 from orchestrator.sim import RunRecord, run_sim
 
 __all__ = ["PROGRESS_LINES", "campaign_command"]
@@ -143,12 +144,18 @@ def _replay(
     console.print(f"results: {run_dir}")
 
 
+def _default_folder(name: str, resume: bool) -> Path:
+    """A new campaign folder, or with ``--resume`` the latest one (a new one if none)."""
+    latest = latest_run_dir("campaign", name) if resume else None
+    return latest if latest is not None else new_run_dir("campaign", name)
+
+
 def campaign_command(args: Any, console: Console) -> int:
     """``fleet campaign`` (arguments from :mod:`orchestrator.cli`); returns the exit code."""
     scenario = load_scenario(args.scenario)
     c = campaign_of(scenario, str(args.scenario))
     seed = scenario.seed if args.seed is None else args.seed
-    out = args.out if args.out is not None else Path("runs") / "campaign" / scenario.name
+    out = args.out if args.out is not None else _default_folder(scenario.name, args.resume)
     first = all_algorithms_first(scenario, args.all_algorithms_first)
     if not console.is_terminal:
         console = Console(highlight=False, width=max(console.width, 160), file=console.file)

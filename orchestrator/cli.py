@@ -24,6 +24,7 @@ from rich.console import Console
 from agents.scenario import ScenarioError, load_scenario
 from orchestrator import cli_live, cli_pictures, cli_types
 from orchestrator.cli_output import (
+    DEFAULT_FOLDER,
     EXIT_CODES_HELP,
     EXIT_INVALID,
     EXIT_IO,
@@ -36,6 +37,7 @@ from orchestrator.cli_output import (
     sim_variant,
     violation_exit,
 )
+from orchestrator.run_dirs import new_run_dir
 
 __all__ = ["COMMANDS", "Command", "build_parser", "main"]
 
@@ -61,7 +63,7 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
     from orchestrator.sim import run_sim
 
     scenario = sim_variant(load_scenario(args.scenario), args)
-    out = args.out if args.out is not None else Path("runs") / "sim" / scenario.name
+    out = args.out if args.out is not None else new_run_dir("sim", scenario.name)
     record = run_sim(scenario)
     summary = write_run(record, out)
     save_run_pictures(record, out, summary=summary)
@@ -74,7 +76,9 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
 
 def _configure_compare(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario TOML file (with a fault script)")
-    p.add_argument("--out", type=Path, help="output folder (default: runs/compare/<name>)")
+    p.add_argument(
+        "--out", type=Path, help=f"output folder (default: {DEFAULT_FOLDER % 'compare'})"
+    )
     add_fail_on_violation(p, "the cases that claim safety (fault-free, algorithm 2)")
 
 
@@ -82,7 +86,7 @@ def _run_compare(args: argparse.Namespace, console: Console) -> int:
     from orchestrator.compare import compare, render_compare_table
 
     scenario = load_scenario(args.scenario)
-    out = args.out if args.out is not None else Path("runs") / "compare" / scenario.name
+    out = args.out if args.out is not None else new_run_dir("compare", scenario.name)
     result = compare(scenario, out)
     console.print(render_compare_table(result))
     console.print(f"results: {out}")
@@ -141,7 +145,11 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
         type=cli_types.jobs,
         help="worker processes (default: one per CPU; 1 = in-process)",
     )
-    p.add_argument("--out", type=Path, help="output folder (default: runs/campaign/<name>)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help=f"output folder (default: {DEFAULT_FOLDER % 'campaign'}; with --resume its latest)",
+    )
     p.add_argument(
         "--index",
         type=cli_types.index,
@@ -238,14 +246,14 @@ COMMANDS: dict[str, Command] = {
             "draw paths.png and distances.png of a run folder again from its files",
             cli_pictures.configure_plot,
             cli_pictures.run_plot,
-            ("fleet plot runs/sim/paper_triangle",),
+            ("fleet plot runs/sim/paper_triangle/latest",),
         ),
         Command(
             "animate",
             "a GIF of a run's formation",
             cli_pictures.configure_animate,
             cli_pictures.run_animate,
-            ("fleet animate runs/sim/paper_triangle",),
+            ("fleet animate runs/sim/paper_triangle/latest",),
         ),
     )
 }

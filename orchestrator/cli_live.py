@@ -25,6 +25,7 @@ from orchestrator.cli_output import (
     sim_variant,
     violation_exit,
 )
+from orchestrator.run_dirs import new_run_dir
 
 if TYPE_CHECKING:
     from bus.credentials import FleetSecrets
@@ -241,7 +242,7 @@ def run_live(args: argparse.Namespace, console: Console) -> int:
         return EXIT_INVALID
     if args.insecure:
         print(f"warning: {INSECURE_WARNING}", file=sys.stderr, flush=True)
-    out = args.out if args.out is not None else Path("runs") / "live" / scenario.name
+    out = args.out if args.out is not None else new_run_dir("live", scenario.name)
     opts = LiveOptions(
         scenario_path=args.scenario,
         headless=args.headless,

@@ -15,6 +15,7 @@ from agents.scenario import Algorithm, Scenario
 from orchestrator import cli_types
 
 __all__ = [
+    "DEFAULT_FOLDER",
     "EXIT_CODES_HELP",
     "EXIT_INTERRUPTED",
     "EXIT_INVALID",
@@ -35,6 +36,8 @@ EXIT_IO = 1
 EXIT_VIOLATION = 1  # with --fail-on-violation: a linked pair went below d_min
 EXIT_INVALID = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
+
+DEFAULT_FOLDER = "runs/%s/<scenario name>/<time>, a new one per run, and .../latest"
 
 EXIT_CODES_HELP = """exit codes:
   0    the run completed, whatever its safety verdict (see --fail-on-violation)
@@ -67,7 +70,7 @@ def configure_run(p: argparse.ArgumentParser, *, kind: str = "sim") -> None:
     p.add_argument("--no-faults", action="store_true", help="drop the fault script")
     if kind == "sim":
         p.add_argument("--seed", type=cli_types.seed, help="override the scenario's seed")
-    p.add_argument("--out", type=Path, help=f"run folder (default: runs/{kind}/<scenario name>)")
+    p.add_argument("--out", type=Path, help=f"run folder (default: {DEFAULT_FOLDER % kind})")
     add_fail_on_violation(p, "the run")
 
 

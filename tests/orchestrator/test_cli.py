@@ -61,7 +61,7 @@ def test_sim_options_and_default_folder(
     monkeypatch.chdir(tmp_path)
     argv = ["sim", str(tiny), "--algorithm", "naive", "--no-faults", "--seed", "5"]
     assert main(argv) == 0
-    summary = json.loads((tmp_path / "runs/sim/paper_triangle/summary.json").read_text())
+    summary = json.loads((tmp_path / "runs/sim/paper_triangle/latest/summary.json").read_text())
     assert summary["algorithm"] == "naive"
     assert summary["faults"] is False
     assert summary["seed"] == 5

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import secrets
 import signal
+import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -97,6 +98,7 @@ class LiveRun:
         self.stop_t: float | None = None  # s on the shared time axis when the stop was requested
         self.signalled = False  # the stop came from a signal (SIGINT / SIGTERM)
         self.failure = ""  # the exception that ended run(), if one did
+        self.flown_until: float | None = None  # wall clock (s, epoch) when the flight ended
         out.mkdir(parents=True, exist_ok=True)
         self.ctx = RunContext(
             scenario,
@@ -205,6 +207,7 @@ class LiveRun:
                 flight = Flight(self.ctx, transport, self._intake, self._faults, self._ends)
                 flight.start()
                 flight.fly(lambda: self.stop_requested, self._tick)
+                self.flown_until = time.time()
         except BaseException as exc:
             self.failure = f"{type(exc).__name__}: {exc}"
             raise
@@ -230,7 +233,10 @@ class LiveRun:
     def result(self) -> RunRecord:
         """The record built from the rows kept so far (also after a failure)."""
         exits = [{"kind": "exit", **e} for e in self.exits]
-        return live_record(self.scenario, self.telemetry, [*self.events, *exits])
+        record = live_record(self.scenario, self.telemetry, [*self.events, *exits])
+        if self.epoch is not None:  # wall s flown, from step 0 to the end of the flight
+            record.wall_s = max(0.0, (self.flown_until or time.time()) - self.epoch)
+        return record
 
 
 def install_signal_handlers(run: LiveRun) -> Callable[[], None]:

@@ -20,9 +20,10 @@ HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
 CASES: dict[str, tuple[str, ...]] = {
     "no_faults": ("--no-faults",),
-    "naive": ("--algorithm", "naive"),
-    "reconfigurable": ("--algorithm", "reconfigurable"),
+    "naive": ("--algorithm", "naive", "--fail-on-violation"),
+    "reconfigurable": ("--algorithm", "reconfigurable", "--fail-on-violation"),
 }
+EXIT = {"naive": 1}  # --fail-on-violation: Algorithm 1 breaks d_min; every other run exits 0
 
 
 @dataclass
@@ -67,8 +68,12 @@ def _print_figures(r: LiveResult) -> None:
     )
 
 
+def rows_of(out: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in (out / "telemetry.jsonl").read_text().splitlines()]
+
+
 def _summary(r: LiveResult) -> dict[str, Any]:
-    assert r.returncode == 0, r.output
+    assert r.returncode == EXIT.get(r.name, 0), r.output
     assert r.summary is not None, f"no summary.json in {r.out}\n{r.output}"
     assert r.summary["mode"] == "live"
     return r.summary
@@ -89,9 +94,17 @@ def test_run_completes_with_live_results(runs: dict[str, LiveResult], name: str)
     orch, vehicles = fleet_pids(r.out)
     assert orch is not None and sorted(vehicles) == [1, 2, 3]
     assert s["stop_reason"] == "end of scenario"
+    timing = json.loads((r.out / "timing.json").read_text())
+    sc = load_scenario(REPO / SCENARIO)
+    # the shared clock is wall time (speed 1): step k flies at k dt after the epoch
+    assert timing["wall_s"] >= (s["steps"] - 1) * sc.timing.dt
+    assert timing["vehicle_steps"] == len(rows_of(r.out))
+    assert timing["vehicle_steps_per_s"] == pytest.approx(
+        timing["vehicle_steps"] / timing["wall_s"], rel=1e-3
+    )
     # every vehicle that ended during the run ended by itself, cleanly
     assert all(e["returncode"] == 0 for e in s["process_exits"]), s["process_exits"]
-    rows = [json.loads(line) for line in (r.out / "telemetry.jsonl").read_text().splitlines()]
+    rows = rows_of(r.out)
     steps: dict[int, set[int]] = {}
     for row in rows:
         steps.setdefault(row["vehicle"], set()).add(row["step"])

@@ -5,8 +5,9 @@ Each subcommand is one :class:`Command` (a function adding its arguments and a f
 it) registered in :data:`COMMANDS`; ``live`` and ``router`` are in :mod:`orchestrator.cli_live`,
 ``plot`` and ``animate`` in :mod:`orchestrator.cli_pictures`. Exit codes
 (:mod:`orchestrator.cli_output`): 0 when the run completed, whatever its verdict; 2 for an
-invalid scenario or usage; 1 when a result cannot be written or a live run cannot start; 128 +
-the signal for a live run interrupted before it flew. See ``docs/orchestrator.md``.
+invalid scenario or usage; 1 when a result cannot be written or a live run cannot start, or
+with ``--fail-on-violation``; 128 + the signal for a live run stopped by a signal. See
+``docs/orchestrator.md``.
 """
 
 from __future__ import annotations

@@ -298,6 +298,13 @@ def _live_results(
         console.print(f"incomplete run: {summary['stop_reason']}")
     for ex in run.exits:
         console.print(f"vehicle {ex['vehicle']} exited at t={ex['t']} s (code {ex['returncode']})")
+    cut = summary.get("interrupted")
+    if cut:
+        console.print(
+            f"interrupted ({cut['by']}) at step {cut['steps_flown']} of {cut['of_steps']}:"
+            " the verdict covers the steps flown"
+        )
+        return 128 + signal.Signals[cut["by"]].value
     return violation_exit(args, ["the run"] if linked_violation(summary) else [])
 
 

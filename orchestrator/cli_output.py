@@ -115,11 +115,13 @@ def print_summary(console: Console, summary: dict[str, Any], out: Path) -> None:
     min_distance = summary["min_distance"]
     safe = min_distance is not None and min_distance >= d_min
     faults = "with faults" if summary["faults"] else "no faults"
+    cut = summary.get("interrupted")
+    steps = f"{cut['steps_flown']} of {cut['of_steps']}" if cut else f"{summary['steps']}"
     console.print(
         Text.assemble(
             (summary["scenario"], "bold"),
             f"  {summary['algorithm']}, {faults}, seed {summary['seed']},"
-            f" {summary['steps']} steps of {summary['dt']:g} s",
+            f" {steps} steps of {summary['dt']:g} s",
         )
     )
     console.print(

@@ -131,6 +131,12 @@ def _summary(run: LiveRun, out: Path, record: RunRecord | None = None) -> dict[s
         summary["stop_reason"] = "interrupted"
         summary["interrupted_by"] = run.stop_reason
         summary["verdict"] = None
+    elif run.signalled:  # stopped by a signal in flight: the verdict covers the steps flown
+        summary["interrupted"] = {
+            "by": run.stop_reason,
+            "steps_flown": int(record.times.size),
+            "of_steps": run.scenario.steps,
+        }
     summary["secure"] = run.opts.secure
     summary["tls"] = run.opts.tls is not None
     summary["external_vehicles"] = list(run.opts.external)

@@ -66,4 +66,4 @@ def test_live_fleet_sockets_are_loopback_only(tracker: ProcessTracker, tmp_path:
         assert any(s.established and s.remote_port == port for s in socks[name]), name
 
     os.kill(orch, signal.SIGINT)  # no need to fly the remaining 10 s
-    assert proc.wait_exit(15.0) == 0, proc.output()
+    assert proc.wait_exit(15.0) == 128 + signal.SIGINT, proc.output()

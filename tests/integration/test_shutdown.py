@@ -1,4 +1,5 @@
-"""Stopping a live run from outside: SIGINT / SIGTERM stop everyone in order (exit code 0);
+"""Stopping a live run from outside: SIGINT / SIGTERM stop everyone in order (exit code 128 +
+the signal, the summary and the printout saying at which step of how many);
 SIGKILL of the orchestrator leaves no vehicle behind (they notice the parent's death)."""
 
 from __future__ import annotations
@@ -46,12 +47,17 @@ def test_signal_stops_the_fleet_in_order(
     proc, vehicles = _start(tracker, out)
     os.kill(proc.pid, sig)
     rc = proc.wait_exit(ORDERLY_EXIT_S)
-    assert rc == 0, proc.output()
+    assert rc == 128 + sig.value, proc.output()
     # the orchestrator reaped its vehicles before exiting
     wait_for(lambda: _all_gone(vehicles), 5.0, f"vehicles {vehicles} gone")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "live"
-    assert summary["stop_reason"] == sig.name
+    assert summary["stop_reason"] == sig.name and summary["complete"] is False
+    cut = summary["interrupted"]
+    assert cut["by"] == sig.name and cut["of_steps"] == summary["steps"] == 120
+    assert 10 <= cut["steps_flown"] < 120  # signalled after step 10 (1 s), long before the end
+    assert f"interrupted ({sig.name}) at step {cut['steps_flown']} of 120" in proc.output()
+    assert f"{cut['steps_flown']} of 120 steps" in proc.output()
     print(
         f"\n[{sig.name}] orchestrator exit {rc}, stop_reason {summary['stop_reason']},"
         f" process_exits {summary['process_exits']}"

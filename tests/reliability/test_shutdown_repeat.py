@@ -143,7 +143,7 @@ def _sigterm_once(tracker: ProcessTracker, out: Path) -> Stopped:
     gone = _gone_times(vehicles, t0, STOP_DEADLINE_S)
     rc = proc.wait_exit(STOP_DEADLINE_S)  # 0 hangs: it exits, and in order
     t_orch = time.monotonic() - t0
-    assert rc == 0, proc.output()
+    assert rc == 128 + signal.SIGTERM, proc.output()
     assert sorted(gone) == sorted(vehicles), gone
     stopped = Stopped(t_orch, gone, {})
     _check_stop(out, "SIGTERM", stopped)
@@ -187,7 +187,7 @@ def _sigint_in_a_terminal_once(tracker: ProcessTracker, out: Path) -> Stopped:
     after = child.before.strip()
     child.expect(pexpect.EOF, timeout=10.0)
     gone = watch.result()
-    assert rc == 0
+    assert rc == 128 + signal.SIGINT
     assert sorted(gone) == sorted(vehicles), gone
     assert after == before, f"terminal settings changed:\nbefore:\n{before}\nafter:\n{after}"
     assert re.search(r"(?<!-)icanon\b", after) and re.search(r"(?<!-)echo\b", after), after

@@ -13,7 +13,7 @@ from typing import Any
 
 from agents.scenario import TIME_EPS, Channel, FaultAction, Scenario
 from bus.messages import TelemetryMsg
-from orchestrator.metrics import DetectorSeries, detector_series
+from orchestrator.metrics import DetectorSeries, detection_missed, detector_series
 from orchestrator.results import summarize
 from orchestrator.sim import RunRecord
 
@@ -92,7 +92,7 @@ def run_metrics(record: RunRecord) -> dict[str, Any]:
         "formation_error_rms": summary["formation_error_rms"],
         "formation_error_final": summary["formation_error_final"],
         "detection_latency_max": num(max(latencies)) if latencies else None,
-        "detections_missed": sum(1 for d in summary["detections"] if d["latency_s"] is None),
+        "detections_missed": sum(1 for d in summary["detections"] if detection_missed(d)),
         "false_alarms": false_alarms(record.scenario, record.telemetry),
         "qp_failures": summary["qp_failures"],
         "fallback_steps": summary["fallback_steps"],

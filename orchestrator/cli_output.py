@@ -139,7 +139,10 @@ def print_summary(console: Console, summary: dict[str, Any], out: Path) -> None:
     groups: dict[tuple[int, float], list[str]] = {}
     for d in summary["detections"]:
         who = f"{d['vehicle']} (own)" if d["vehicle"] == d["suspect"] else f"{d['vehicle']}"
-        seen = "missed" if d["latency_s"] is None else f"in {d['latency_s']:.2f} s"
+        seen = f"in {d['latency_s']:.2f} s" if d["latency_s"] is not None else "missed"
+        if d["latency_s"] is None and not d.get("expected", True):
+            lasted = d["restored_at"] - d["injected_at"]
+            seen = f"not expected (restored after {lasted:.2f} s, within T_c + dt)"
         groups.setdefault((d["suspect"], d["injected_at"]), []).append(f"{who} {seen}")
     for (suspect, at), parts in groups.items():
         console.print(f"fault of {suspect} at {at:g} s detected by: " + ", ".join(parts))

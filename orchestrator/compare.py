@@ -21,6 +21,7 @@ from rich.table import Table
 from rich.text import Text
 
 from agents.scenario import Algorithm, Scenario
+from orchestrator.metrics import detection_missed
 from orchestrator.pictures import save_run_pictures
 from orchestrator.plot import plot_distances
 from orchestrator.results import write_json, write_run
@@ -117,7 +118,7 @@ def compare(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
 def detection_latency_max(detections: list[dict[str, Any]]) -> tuple[float | None, int]:
     """``(largest detection latency in s or None, number of missed detections)``."""
     latencies = [d["latency_s"] for d in detections if d.get("latency_s") is not None]
-    missed = sum(1 for d in detections if d.get("latency_s") is None)
+    missed = sum(1 for d in detections if detection_missed(d))
     return (max(latencies) if latencies else None), missed
 
 

@@ -133,6 +133,14 @@ class Detection:
     injected_at: float  # s
     detected_at: float | None  # s; None = never detected
     latency_s: float | None
+    restored_at: float | None = None  # s, when the script restored the channel (None: never)
+    expected: bool = True  # the fault lasted the detector's bound T_c + dt (or was not undone)
+
+    @property
+    def missed(self) -> bool:
+        """Not detected though the fault lasted long enough to be (a fault undone sooner is
+        not a miss)."""
+        return self.detected_at is None and self.expected
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -141,7 +149,14 @@ class Detection:
             "injected_at": round(self.injected_at, 9),
             "detected_at": None if self.detected_at is None else round(self.detected_at, 9),
             "latency_s": None if self.latency_s is None else round(self.latency_s, 9),
+            "restored_at": None if self.restored_at is None else round(self.restored_at, 9),
+            "expected": self.expected,
         }
+
+
+def detection_missed(row: Mapping[str, object]) -> bool:
+    """Whether a detection row of a summary (:meth:`Detection.to_dict`) is a miss."""
+    return row.get("detected_at") is None and row.get("expected", True) is True
 
 
 DetectorSeries = dict[int, list[tuple[float, frozenset[int], bool]]]
@@ -159,6 +174,23 @@ def detector_series(telemetry: Iterable[TelemetryMsg]) -> DetectorSeries:
     return series
 
 
+def _fast_spans(scenario: Scenario) -> list[tuple[int, float, float | None, float | None]]:
+    """Every scripted fast-channel failure: ``(vehicle, failed at, restored at, next failure
+    at)`` (s; None: never)."""
+    events = sorted(
+        (ev for ev in scenario.faults if ev.channel.value == "fast"), key=lambda ev: ev.at
+    )
+    spans = []
+    for n, ev in enumerate(events):
+        if ev.action.value != "fail":
+            continue
+        later = [e for e in events[n + 1 :] if e.vehicle == ev.vehicle]
+        restored = next((e.at for e in later if e.action.value == "restore"), None)
+        again = next((e.at for e in later if e.action.value == "fail"), None)
+        spans.append((ev.vehicle, ev.at, restored, again))
+    return spans
+
+
 def detections(
     scenario: Scenario,
     vf_series: Mapping[int, Sequence[tuple[float, frozenset[int], bool]]],
@@ -166,23 +198,27 @@ def detections(
     """For every scripted fast-channel failure of vehicle ``f`` at ``t_f``: when the vehicles
     involved noticed it. ``vf_series[v]`` lists ``(t, V_F, own_fault)`` per step of vehicle
     ``v``. ``f`` detects when it declares its own fault; a neighbour ``j`` when ``f`` enters
-    its ``V_F``; both the first step at or after ``t_f``."""
+    its ``V_F``; both the first step at or after ``t_f``, and no later than ``T_c + dt`` after
+    the channel's restore or the next failure of ``f`` (a later fault's detection is its own).
+    A failure restored within ``T_c + dt`` need not be detected (``expected`` false)."""
+    bound = scenario.channels.t_c + scenario.timing.dt
     out: list[Detection] = []
-    for ev in scenario.faults:
-        if ev.channel.value != "fast" or ev.action.value != "fail":
-            continue
-        f = ev.vehicle
+    for f, at, restored, again in _fast_spans(scenario):
+        ends = [t for t in (None if restored is None else restored + bound, again) if t is not None]
+        until = min(ends) if ends else float("inf")
+        expected = restored is None or restored - at >= bound - 1e-9
         involved = [(f, f), *((j, f) for j in scenario.neighbours(f))]
         for vehicle, suspect in involved:
             found = None
             for t, vf, own in vf_series.get(vehicle, ()):
-                if t + 1e-9 < ev.at:
+                if t + 1e-9 < at:
                     continue
+                if t >= until - 1e-9:
+                    break
                 hit = own if vehicle == suspect else (suspect in vf and not own)
                 if hit:
                     found = t
                     break
-            out.append(
-                Detection(vehicle, suspect, ev.at, found, None if found is None else found - ev.at)
-            )
+            latency = None if found is None else found - at
+            out.append(Detection(vehicle, suspect, at, found, latency, restored, expected))
     return out

@@ -57,7 +57,9 @@ def test_summary_keys_and_types(record: RunRecord) -> None:
     assert isinstance(s["formation_error_final"], float) and s["formation_error_final"] >= 0
     assert isinstance(s["detections"], list) and s["detections"]
     for d in s["detections"]:
-        assert set(d) == {"vehicle", "suspect", "injected_at", "detected_at", "latency_s"}
+        assert set(d) == {
+            "vehicle", "suspect", "injected_at", "detected_at", "latency_s", "restored_at", "expected"
+        }  # fmt: skip
         assert d["suspect"] == 2 and d["injected_at"] == 1.0
     assert {d["vehicle"] for d in s["detections"]} == {1, 2, 3}
     # Wall-clock figures are kept out of the sim summary.

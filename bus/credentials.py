@@ -169,8 +169,9 @@ def fleet_access_control(namespace: str, neighbours: Mapping[int, Sequence[int]]
 
     For the orchestrator (user :data:`ORCHESTRATOR_USER`; only filtered when it joins a router
     as a client, the router it hosts is its own session): ingress ``put`` only on ``ctl/**``,
-    its liveliness token only on its own key, subscriptions only to telemetry and the vehicles'
-    liveliness; egress ``put`` only from telemetry.
+    its liveliness token only on its own key, subscriptions only to telemetry, every vehicle's
+    plans on both channels and ``ctl/**`` (what ``fleet live --record`` records) and the
+    vehicles' liveliness; egress ``put`` only from those same keys.
 
     Everyone may receive declarations (``declare_subscriber``, ``declare_liveliness_subscriber``,
     ``liveliness_token``, ``reply``) anywhere in the namespace: they carry key expressions,
@@ -178,6 +179,7 @@ def fleet_access_control(namespace: str, neighbours: Mapping[int, Sequence[int]]
     """
     keys = KeyBuilder(namespace)
     watch = ("declare_liveliness_subscriber", "liveliness_query")
+    orch_heard = [keys.telemetry_all(), *(keys.plans(ch) for ch in Channel), keys.ctl_all()]
     rules: list[dict[str, Any]] = [
         _rule(
             "declarations",
@@ -187,9 +189,9 @@ def fleet_access_control(namespace: str, neighbours: Mapping[int, Sequence[int]]
         ),
         _rule("orch-publish", "ingress", ["put"], [keys.ctl_all()]),
         _rule("orch-token", "ingress", ["liveliness_token"], [keys.alive_orchestrator()]),
-        _rule("orch-subscribe", "ingress", ["declare_subscriber"], [keys.telemetry_all()]),
+        _rule("orch-subscribe", "ingress", ["declare_subscriber"], orch_heard),
         _rule("orch-watch", "ingress", watch, [keys.alive_vehicles()]),
-        _rule("orch-receive", "egress", ["put"], [keys.telemetry_all()]),
+        _rule("orch-receive", "egress", ["put"], orch_heard),
     ]
     subjects: list[dict[str, Any]] = [{"id": "orch-user", "usernames": [ORCHESTRATOR_USER]}]
     parts = ("publish", "token", "subscribe", "watch", "receive")

@@ -48,7 +48,11 @@ def test_acl_keys_come_from_the_key_builder() -> None:
     ]  # fmt: skip
     assert rules["v2-watch"]["key_exprs"] == [KEYS.alive_orchestrator(), KEYS.alive_vehicles()]
     assert rules["orch-publish"]["key_exprs"] == [KEYS.ctl_all()]
-    assert rules["orch-subscribe"]["key_exprs"] == [KEYS.telemetry_all()]
+    orch_heard = [
+        KEYS.telemetry_all(), KEYS.plans(Channel.FAST), KEYS.plans(Channel.SLOW), KEYS.ctl_all(),
+    ]  # fmt: skip
+    assert rules["orch-subscribe"]["key_exprs"] == orch_heard
+    assert rules["orch-receive"]["key_exprs"] == orch_heard
     assert rules["declarations"]["key_exprs"] == [KEYS.everything()]
     # only the orchestrator may put on the control keys
     ctl_writers = [
@@ -129,7 +133,8 @@ def test_each_participant_gets_exactly_its_own_rights(fleet: dict[str, ZenohTran
         session.subscribe_liveliness(KEYS.alive_vehicles(), inbox.token)
         session.subscribe_liveliness(KEYS.alive_orchestrator(), inbox.token)
     orch.subscribe(KEYS.telemetry_all(), got["orch"].data)
-    orch.subscribe(KEYS.plans(Channel.FAST), got["orch"].data)  # refused
+    orch.subscribe(KEYS.plans(Channel.FAST), got["orch"].data)  # what --record records
+    orch.subscribe(KEYS.ctl_all(), got["orch"].data)
     orch.subscribe_liveliness(KEYS.alive_vehicles(), got["orch"].token)
 
     # every subscription the positive controls need has reached the publishers
@@ -164,6 +169,8 @@ def test_each_participant_gets_exactly_its_own_rights(fleet: dict[str, ZenohTran
     arrived("v1", KEYS.plan(3, Channel.FAST))
     arrived("orch", KEYS.telemetry(2))
     arrived("orch", KEYS.telemetry(3))
+    arrived("orch", KEYS.plan(2, Channel.FAST))
+    arrived("orch", KEYS.plan(3, Channel.FAST))
     # v2's forged orchestrator token came before its own token, on the same link: not passed
     assert not any(got[n].has("+" + KEYS.alive_orchestrator()) for n in ("v1", "v3", "orch"))
     orch.declare_liveliness(KEYS.alive_orchestrator())
@@ -183,7 +190,7 @@ def test_each_participant_gets_exactly_its_own_rights(fleet: dict[str, ZenohTran
             "+" + KEYS.alive_orchestrator(),
         },
         "v3": {KEYS.telemetry(3)},
-        "orch": {KEYS.plan(1, Channel.FAST), "+" + KEYS.alive(3)},
+        "orch": {KEYS.plan(1, Channel.FAST), KEYS.ctl("stop"), "+" + KEYS.alive(3)},
     }  # fmt: skip
     seen = {name: inbox.snapshot() - own[name] for name, inbox in got.items()}
     print(f"\n[acl] received from the others: { {n: sorted(k) for n, k in seen.items()} }")
@@ -193,7 +200,11 @@ def test_each_participant_gets_exactly_its_own_rights(fleet: dict[str, ZenohTran
     }  # fmt: skip
     assert seen["v2"] == {KEYS.ctl("stop")}
     assert seen["v3"] == {KEYS.ctl("stop"), "+" + KEYS.alive(2), "+" + KEYS.alive_orchestrator()}
-    assert seen["orch"] == {KEYS.telemetry(2), KEYS.telemetry(3), "+" + KEYS.alive(2)}
+    # the real plans and telemetry; neither v2's forged plan nor its forged control
+    assert seen["orch"] == {
+        KEYS.telemetry(2), KEYS.telemetry(3), KEYS.plan(2, Channel.FAST),
+        KEYS.plan(3, Channel.FAST), "+" + KEYS.alive(2),
+    }  # fmt: skip
 
 
 def test_a_stranger_cannot_open_a_session(fleet: dict[str, ZenohTransport]) -> None:

@@ -1,4 +1,5 @@
-"""Result files of one run: ``summary.json``, ``timing.json`` and ``telemetry.jsonl``.
+"""Result files of one run: ``summary.json``, ``timing.json``, ``telemetry.jsonl`` and
+``telemetry.csv`` (its rows as flat columns, :mod:`orchestrator.flat_telemetry`).
 
 Figures on the true states; distances in m, times in s, solve times in ms, floats rounded to
 :data:`DECIMALS` decimals. In sim mode ``summary.json`` is byte-identical for the same scenario
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from bus.messages import TelemetryMsg
+from orchestrator.flat_telemetry import TELEMETRY_CSV, flat_row, write_telemetry_csv
 from orchestrator.metrics import (
     FloatArray,
     detections,
@@ -35,6 +37,7 @@ __all__ = [
     "TELEMETRY_FILE",
     "TIMING_FILE",
     "formation_error_series",
+    "json_rows",
     "summarize",
     "telemetry_row",
     "timing",
@@ -188,21 +191,33 @@ def write_json(path: Path, data: Mapping[str, Any]) -> None:
     )
 
 
+def json_rows(record: RunRecord) -> list[tuple[TelemetryMsg, dict[str, Any]]]:
+    """Every telemetry row of ``record`` with its JSON row (:func:`telemetry_row`), in the
+    record's order."""
+    problems: list[str | None] = list(record.problems)
+    problems += [None] * (len(record.telemetry) - len(problems))
+    return [
+        (row, telemetry_row(row, problem))
+        for row, problem in zip(record.telemetry, problems, strict=False)
+    ]
+
+
 def write_run(record: RunRecord, out_dir: Path, *, telemetry: bool = True) -> dict[str, Any]:
-    """Write ``summary.json``, ``timing.json`` and (unless ``telemetry`` is False: a live run
-    streamed it already) ``telemetry.jsonl`` of ``record`` into ``out_dir`` (created if
-    missing) and return the summary."""
+    """Write ``summary.json``, ``timing.json``, ``telemetry.csv`` and (unless ``telemetry`` is
+    False: a live run streamed it already) ``telemetry.jsonl`` of ``record`` into ``out_dir``
+    (created if missing) and return the summary."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summarize(record)
     write_json(out_dir / SUMMARY_FILE, summary)
     write_json(out_dir / TIMING_FILE, timing(record))
+    rows = json_rows(record)
+    flat = (flat_row(data, row.counters, record.ids) for row, data in rows)
+    write_telemetry_csv(out_dir / TELEMETRY_CSV, flat, record.ids)
     if not telemetry:
         return summary
-    problems: list[str | None] = list(record.problems)
-    problems += [None] * (len(record.telemetry) - len(problems))
     with (out_dir / TELEMETRY_FILE).open("w", encoding="utf-8") as fh:
-        for row, problem in zip(record.telemetry, problems, strict=False):
-            fh.write(json.dumps(telemetry_row(row, problem), sort_keys=True, allow_nan=False))
+        for _, data in rows:
+            fh.write(json.dumps(data, sort_keys=True, allow_nan=False))
             fh.write("\n")
     return summary

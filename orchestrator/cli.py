@@ -56,6 +56,11 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
     out = args.out if args.out is not None else Path("runs") / "sim" / scenario.name
     record = run_sim(scenario)
     summary = write_run(record, out)
+    if args.record:
+        from orchestrator.recording import RECORDING_FILE
+        from orchestrator.sim_recording import write_sim_recording
+
+        write_sim_recording(record, out / RECORDING_FILE)
     save_run_pictures(record, out, summary=summary)
     print_summary(console, summary, out)
     return EXIT_OK

@@ -259,6 +259,7 @@ def run_live(args: argparse.Namespace, console: Console) -> int:
         credentials=credentials,
         tls=tls,
         external=tuple(args.external_vehicles),
+        record=args.record,
     )
     from orchestrator.folder_lock import FolderInUse, locked_folder
 

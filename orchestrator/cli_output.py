@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ __all__ = [
     "EXIT_INVALID",
     "EXIT_IO",
     "EXIT_OK",
+    "RecordFlag",
     "configure_run",
     "error",
     "print_summary",
@@ -40,8 +42,31 @@ def _fmt(value: float | None, unit: str = "m") -> str:
     return "–" if value is None else f"{value:.3f} {unit}"
 
 
+class RecordFlag(argparse.Action):
+    """``--record``: a flag refused while parsing when the ``mcap`` package is missing (the
+    ``record`` extra), so that no run starts that cannot write its recording."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        from orchestrator.recording import mcap_missing
+
+        problem = mcap_missing()
+        if problem is not None:
+            parser.error(problem)
+        setattr(namespace, self.dest, True)
+
+
 def configure_run(p: argparse.ArgumentParser) -> None:
-    """The options of a run (``sim``, ``live``): scenario, algorithm, faults, seed, folder."""
+    """The options of a run (``sim``, ``live``): scenario, algorithm, faults, seed, folder,
+    recording."""
     p.add_argument("scenario", type=Path, help="scenario TOML file")
     p.add_argument(
         "--algorithm",
@@ -51,6 +76,12 @@ def configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-faults", action="store_true", help="drop the fault script")
     p.add_argument("--seed", type=cli_types.seed, help="override the scenario's seed")
     p.add_argument("--out", type=Path, help="run folder (default: runs/sim/<scenario name>)")
+    p.add_argument(
+        "--record",
+        action=RecordFlag,
+        help="also write recording.mcap in the run folder (Foxglove, PlotJuggler; needs the"
+        " mcap package: pip install '.[record]'; docs/recording.md)",
+    )
 
 
 def sim_variant(scenario: Scenario, args: argparse.Namespace) -> Scenario:

@@ -9,6 +9,7 @@ name. Why and the memory bound: ``docs/orchestrator.md``, "What the orchestrator
 from __future__ import annotations
 
 import threading
+import time
 from collections import deque
 from collections.abc import Iterable
 from typing import Generic, TypeVar
@@ -112,8 +113,8 @@ class BudgetQueue(Generic[T]):
 
 class TelemetryInbox:
     """The telemetry subscription's handler (:meth:`put`) and the main loop's source
-    (:meth:`drain`). Counts into ``tally``: ``queued``, ``foreign_key``, ``foreign_id``,
-    ``clipped``, ``inbox_full``."""
+    (:meth:`drain`, :meth:`drain_stamped`). Counts into ``tally``: ``queued``,
+    ``foreign_key``, ``foreign_id``, ``clipped``, ``inbox_full``."""
 
     def __init__(
         self,
@@ -129,7 +130,8 @@ class TelemetryInbox:
         self.tally = tally
         self.max_payload = max_payload
         self._ids = frozenset(vehicle_ids)
-        self.queue: BudgetQueue[bytes] = BudgetQueue(self._ids, max_count, max_bytes)
+        # (payload, arrival in wall ns: time.time_ns) per sample
+        self.queue: BudgetQueue[tuple[bytes, int]] = BudgetQueue(self._ids, max_count, max_bytes)
 
     def put(self, key: str, payload: bytes) -> None:
         """Called on Zenoh's thread with one sample; never blocks, never raises."""
@@ -143,11 +145,15 @@ class TelemetryInbox:
         if len(payload) > self.max_payload:
             payload = payload[: self.max_payload + 1]
             self.tally.add("clipped")
-        if self.queue.put(vid, payload, len(payload)):
+        if self.queue.put(vid, (payload, time.time_ns()), len(payload)):
             self.tally.add("queued")
         else:
             self.tally.add("inbox_full")
 
     def drain(self) -> list[tuple[int, bytes]]:
         """``(vehicle id of the key, payload)`` of everything queued, in arrival order."""
-        return self.queue.drain()
+        return [(vid, payload) for vid, payload, _ in self.drain_stamped()]
+
+    def drain_stamped(self) -> list[tuple[int, bytes, int]]:
+        """:meth:`drain` with each sample's arrival (wall ns, ``time.time_ns``)."""
+        return [(vid, payload, ns) for vid, (payload, ns) in self.queue.drain()]

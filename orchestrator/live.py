@@ -16,7 +16,8 @@ stop command first, then SIGTERM, then SIGKILL. It writes the same result files 
   telemetry and liveliness (:mod:`orchestrator.live_intake`) and the fault injection, scripted
   and from the dashboard's keys (:mod:`orchestrator.live_faults`);
 * the end: :mod:`orchestrator.live_end` (exits during the run, the orderly stop);
-* the record: :mod:`orchestrator.live_record`.
+* the record: :mod:`orchestrator.live_record`; with ``--record`` also ``recording.mcap``
+  (:mod:`orchestrator.live_recording`).
 
 Ground truth: the summary's distances come from the vehicles' telemetry, one row per vehicle
 and step: the first one received on that vehicle's key with that vehicle as sender (the checks
@@ -52,9 +53,11 @@ from orchestrator.live_faults import FaultInjector
 from orchestrator.live_intake import LiveIntake
 from orchestrator.live_loop import Flight
 from orchestrator.live_record import live_record
+from orchestrator.live_recording import LiveRecording
 from orchestrator.live_security import check_join, open_connection
 from orchestrator.live_spawn import VehicleLauncher
 from orchestrator.recorder import EVENTS_FILE
+from orchestrator.recording import RECORDING_FILE
 from orchestrator.results import TELEMETRY_FILE
 from orchestrator.sim import RunRecord
 from orchestrator.supervisor import Supervisor
@@ -110,6 +113,11 @@ class LiveRun:
             frozenset(opts.external),
         )
         self._intake = LiveIntake(self.ctx, out / TELEMETRY_FILE)
+        self.recording: LiveRecording | None = None
+        if opts.record:
+            self.recording = LiveRecording(out / RECORDING_FILE, self.ctx)
+            self._intake.recording = self.recording
+            self.ctx.events.tap = self.recording.event
         self._ends = LiveEnds(self.ctx)
         self._transport: ZenohTransport | None = None
         self._faults: FaultInjector | None = None  # once the session is open
@@ -197,6 +205,8 @@ class LiveRun:
             transport = self._transport = connection.transport
             transport.declare_liveliness(self.keys.alive_orchestrator())
             self._intake.subscribe(transport)
+            if self.recording is not None:
+                self.recording.subscribe(transport)
             launcher = VehicleLauncher(self.ctx, connection)
             self._faults = FaultInjector(self.ctx, transport, launcher, self._intake, self.script)
             launcher.spawn_fleet(lambda: self.stop_requested)
@@ -215,6 +225,8 @@ class LiveRun:
             finally:
                 self._intake.close()
                 self.ctx.events.close()
+                if self.recording is not None:
+                    self.recording.close()
         self.record = self.result()
         return self.record
 

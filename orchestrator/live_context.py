@@ -9,6 +9,7 @@ epoch is broadcast; step ``k`` is at ``k * dt``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +42,7 @@ class LiveOptions:
     credentials: FleetSecrets | None = None  # a credentials folder: its namespace and secrets
     tls: TlsFiles | None = None  # PEM files of tls/ endpoints (the CA goes to the vehicles too)
     external: tuple[int, ...] = ()  # vehicles started by hand, not spawned: waited for
+    record: bool = False  # --record: recording.mcap (orchestrator/live_recording.py)
 
 
 class LiveError(RuntimeError):
@@ -64,22 +66,30 @@ class LiveClock:
 
 class LiveEvents:
     """The run's event rows: the first ``MAX_EVENTS`` kept in :attr:`rows` and streamed to
-    ``path`` (``events.jsonl``) as they come; the exit rows go to the file only."""
+    ``path`` (``events.jsonl``) as they come; the exit rows go to the file only. ``tap``, when
+    set, gets every row written to the file."""
 
     def __init__(self, path: Path) -> None:
         self.rows: list[dict[str, object]] = []
+        self.tap: Callable[[dict[str, object]], None] | None = None
         self._log = JsonlWriter(path, max_lines=MAX_EVENTS)
+
+    def _write(self, row: dict[str, object]) -> bool:
+        if not self._log.add(row):
+            return False
+        self._log.flush()
+        if self.tap is not None:
+            self.tap(row)
+        return True
 
     def add(self, event: dict[str, object]) -> None:
         """Keep ``event`` and stream it, up to MAX_EVENTS (further ones are counted)."""
-        if self._log.add(event):
+        if self._write(event):
             self.rows.append(event)
-            self._log.flush()
 
     def add_exit(self, entry: dict[str, object]) -> None:
         """Stream the row of a vehicle process that exited during the run."""
-        self._log.add({"kind": "exit", **entry})
-        self._log.flush()
+        self._write({"kind": "exit", **entry})
 
     @property
     def dropped(self) -> int:

@@ -12,12 +12,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from bus.zenoh_transport import ZenohTransport
 from orchestrator.fleet_state import ProcessState
 from orchestrator.inbox import BudgetQueue, Tally, TelemetryInbox
 from orchestrator.live_context import RunContext
 from orchestrator.recorder import REJECTS, TelemetryRecorder
+
+if TYPE_CHECKING:
+    from orchestrator.live_recording import LiveRecording
 
 FUTURE_SLACK_WALL_S = 1.0  # wall s a telemetry row may lie ahead of our clock (host clock skew)
 ALIVE_BUDGET = 64  # liveliness changes per vehicle waiting for the main loop
@@ -48,6 +52,7 @@ class LiveIntake:
             future_slack=FUTURE_SLACK_WALL_S * ctx.opts.speed,
         )
         self.last_state: dict[int, tuple[int, tuple[float, ...]]] = {}  # vid -> (step, x)
+        self.recording: LiveRecording | None = None  # --record: gets every kept row
         self._foreign_noted = (0, 0.0)  # (foreign count, monotonic s) of the last note
 
     def subscribe(self, transport: ZenohTransport) -> None:
@@ -79,10 +84,12 @@ class LiveIntake:
         """The queued telemetry payloads; the kept rows are on disk when this returns."""
         ctx = self.ctx
         now = ctx.now()
-        for vid, payload in self._inbox.drain():
+        for vid, payload, received_ns in self._inbox.drain_stamped():
             msg = self.recorder.take(vid, payload, now)
             if msg is None:
                 continue
+            if self.recording is not None:
+                self.recording.telemetry(msg, received_ns)
             known = self.last_state.get(vid)
             if known is None or msg.step >= known[0]:  # a restart resumes at a later step
                 self.last_state[vid] = (msg.step, tuple(float(v) for v in msg.state))

@@ -137,6 +137,8 @@ def _summary(run: LiveRun, out: Path, record: RunRecord | None = None) -> dict[s
     summary["telemetry_rows"] = len(record.telemetry)
     summary["intake"] = run.intake
     summary["telemetry_rejected"] = run.intake["rejected"] + run.foreign
+    if run.recording is not None:
+        summary["recording"] = run.recording.stats()
     return summary
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -62,3 +63,16 @@ def test_inbox_counts_foreign_keys_and_ids_and_never_queues_them() -> None:
         "inbox_full": 1,
         "queued": 3,
     }
+
+
+def test_inbox_stamps_each_arrival_with_the_wall_clock() -> None:
+    inbox = TelemetryInbox(KEYS, (1, 2), Tally())
+    before = time.time_ns()
+    inbox.put(KEYS.telemetry(2), b"a")
+    inbox.put(KEYS.telemetry(1), b"b")
+    after = time.time_ns()
+    stamped = inbox.drain_stamped()
+    assert [(vid, payload) for vid, payload, _ in stamped] == [(2, b"a"), (1, b"b")]
+    stamps = [ns for _, _, ns in stamped]
+    assert before <= stamps[0] <= stamps[1] <= after
+    assert inbox.drain_stamped() == []

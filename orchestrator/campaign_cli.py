@@ -1,8 +1,9 @@
 """``fleet campaign``: run a campaign with a progress bar and print its table, or replay one
 draw (``--index I``).
 
-A full campaign writes ``campaign.json`` and ``campaign_timing.json`` (and, for a family
-campaign, ``draws.csv``) into ``--out``; ``--index I`` flies draw ``I`` again with the same
+A full campaign writes ``campaign.json``, ``campaign_timing.json`` and ``campaign.csv`` (one
+row per draw and algorithm) into ``--out``, besides the draw log ``draws.jsonl``; ``--index I``
+flies draw ``I`` again with the same
 ``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
 ``draw.json`` and the draw's ``scenario.json`` into ``OUT/run-I``.
 """
@@ -25,6 +26,7 @@ from rich.progress import (
 
 from agents.scenario import Scenario, load_scenario
 from orchestrator.campaign import default_jobs, run_campaign
+from orchestrator.campaign_csv import write_campaign_csv
 from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
 from orchestrator.campaign_log import DrawLog, log_header
 from orchestrator.campaign_report import (
@@ -42,12 +44,10 @@ from orchestrator.campaign_runs import (
 )
 from orchestrator.families import draw_family, family_scenario
 from orchestrator.family_report import (
-    DRAWS_FILE,
     FAMILY_CASES,
     family_labels,
     family_report,
     render_family_table,
-    write_draws_csv,
 )
 from orchestrator.results import write_json
 from orchestrator.sim import RunRecord, run_sim
@@ -170,12 +170,12 @@ def campaign_command(args: Any, console: Console) -> int:
     if c.families is not None:
         report = family_report(scenario, seed, first, result.runs)
         write_campaign(out, report, result)
-        write_draws_csv(out, result.runs)
         console.print(render_family_table(report))
     else:
         report = campaign_report(scenario, seed, result.runs)
         write_campaign(out, report, result)
         console.print(render_campaign_table(report))
+    per_draw = write_campaign_csv(out, report)
     for label, indices in report["not_collision_free"].items():
         if indices:
             shown = ", ".join(map(str, indices[:20])) + (" ..." if len(indices) > 20 else "")
@@ -185,6 +185,5 @@ def campaign_command(args: Any, console: Console) -> int:
         f" ({len(result.runs) / result.wall_s:.2f} runs/s); replay a run with --index I"
     )
     console.print(f"results: {out / CAMPAIGN_FILE}")
-    if c.families is not None:
-        console.print(f"per draw: {out / DRAWS_FILE}")
+    console.print(f"per draw: {per_draw}")
     return 0

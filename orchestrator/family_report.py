@@ -1,5 +1,5 @@
-"""The family campaign's report: per family and algorithm aggregates, ``campaign.json``,
-``draws.csv`` (one row per draw and algorithm) and the terminal table.
+"""The family campaign's report: per family and algorithm aggregates, ``campaign.json`` and the
+terminal table (per draw: :mod:`orchestrator.campaign_csv`).
 
 Each run (:func:`orchestrator.campaign_runs.run_family_draw`) holds ``index``, ``family``,
 ``draw``, ``algorithms`` (the labels flown, in :data:`FAMILY_CASES` order) and one figures dict
@@ -10,10 +10,7 @@ Distances and formation errors in m. Deterministic (no wall-clock figure).
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 from rich.console import JustifyMethod
@@ -27,16 +24,12 @@ from orchestrator.campaign_report import fmt_m, mean, rate_cell
 
 __all__ = [
     "ALWAYS_FLOWN",
-    "DRAWS_FILE",
     "FAMILY_CASES",
     "family_aggregate",
     "family_labels",
     "family_report",
     "render_family_table",
-    "write_draws_csv",
 ]
-
-DRAWS_FILE = "draws.csv"
 
 FAMILY_CASES: dict[str, tuple[Algorithm, bool]] = {
     "fault-free": (Algorithm.RECONFIGURABLE, False),  # the draw without its fault script
@@ -48,26 +41,6 @@ FAMILY_CASES: dict[str, tuple[Algorithm, bool]] = {
 
 ALWAYS_FLOWN = ("fault-free", "algorithm 2")
 """Labels flown on every draw; the others only on the first ``all_algorithms_first`` draws."""
-
-CSV_COLUMNS = (
-    "index",
-    "family",
-    "vehicles",
-    "topology",
-    "delay_steps",
-    "fast_loss",
-    "slow_loss",
-    "margin",
-    "algorithm",
-    "min_distance_linked",
-    "collision_free",
-    "qp_failures",
-    "fallback_steps",
-    "formation_error_rms",
-    "formation_error_final",
-    "error",
-)
-_FIGURE_COLUMNS = CSV_COLUMNS[CSV_COLUMNS.index("min_distance_linked") :]  # from the figures
 
 
 def family_labels(index: int, all_algorithms_first: int) -> tuple[str, ...]:
@@ -139,40 +112,6 @@ def family_report(
         "not_collision_free": failing,
         "runs": list(runs),
     }
-
-
-def draws_csv(runs: Sequence[Mapping[str, Any]]) -> str:
-    """``draws.csv``: one row per draw and label flown (:data:`CSV_COLUMNS`)."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
-    for run in runs:
-        draw = run["draw"]
-        for label in run["algorithms"]:
-            m = run[label]
-            writer.writerow(
-                [
-                    run["index"],
-                    run["family"],
-                    draw["vehicles"],
-                    draw["topology"],
-                    draw["delay_steps"],
-                    draw["fast_loss"],
-                    draw["slow_loss"],
-                    draw["margin"],
-                    label,
-                    *("" if m.get(key) is None else m[key] for key in _FIGURE_COLUMNS),
-                ]
-            )
-    return buffer.getvalue()
-
-
-def write_draws_csv(out_dir: Path, runs: Sequence[Mapping[str, Any]]) -> Path:
-    """Write ``draws.csv`` into ``out_dir``; returns its path."""
-    path = Path(out_dir) / DRAWS_FILE
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(draws_csv(runs), encoding="utf-8")
-    return path
 
 
 def render_family_table(report: Mapping[str, Any]) -> Table:

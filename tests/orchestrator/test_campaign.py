@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import csv
 import json
 import math
 import tomllib
@@ -33,6 +34,7 @@ from orchestrator.campaign import (
     run_family_draw,
     run_index,
 )
+from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import COMMANDS, main
 from orchestrator.families import draw_family
 from tests.orchestrator.short_families import short_families_raw
@@ -389,6 +391,19 @@ def test_six_run_campaign_is_deterministic_and_prints_the_table(
         assert f"({all_row[label]['collision_free']}/6)" in out
     timing = json.loads((tmp_path / "a" / "campaign_timing.json").read_text())
     assert timing["runs"] == 6 and timing["jobs"] == 2
+
+    # campaign.csv: both algorithms of every run, in the report's order, the same figures
+    with (tmp_path / "a" / CSV_FILE).open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert [(int(r["index"]), r["algorithm"]) for r in rows] == [
+        (i, label) for i in range(6) for label in ("algorithm 1", "algorithm 2")
+    ]
+    for row in rows:
+        run = report["runs"][int(row["index"])]
+        assert int(row["delay_steps"]) == run["draw"]["delay_steps"]
+        assert float(row["min_distance"]) == run[row["algorithm"]]["min_distance"]
+        assert row["collision_free"] == str(run[row["algorithm"]]["collision_free"])
+    assert (tmp_path / "b" / CSV_FILE).read_bytes() == (tmp_path / "a" / CSV_FILE).read_bytes()
 
 
 def test_replaying_one_run_gives_its_campaign_figures(

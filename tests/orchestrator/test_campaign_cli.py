@@ -12,9 +12,9 @@ import pytest
 
 from agents.scenario import load_scenario, parse_scenario
 from orchestrator.campaign import run_campaign
+from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
-from orchestrator.family_report import DRAWS_FILE
 from tests.orchestrator.short_families import FAMILIES_TOML, short_families_toml
 
 
@@ -45,7 +45,7 @@ def test_family_campaign_writes_json_csv_and_the_table(
     again = run_campaign(sc, 3, 2, jobs=1, first=1)
     assert json.loads(json.dumps(again.runs)) == runs
 
-    with (tmp_path / DRAWS_FILE).open(encoding="utf-8") as f:
+    with (tmp_path / CSV_FILE).open(encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 + 2 + 2
     assert [(r["index"], r["algorithm"]) for r in rows[:5]] == [
@@ -56,7 +56,10 @@ def test_family_campaign_writes_json_csv_and_the_table(
         ("1", "fault-free"),
     ]
     assert rows[0]["family"] == runs[0]["family"]
+    assert rows[0]["vehicles"] == str(runs[0]["draw"]["vehicles"])
     assert float(rows[3]["min_distance_linked"]) == runs[0]["algorithm 2"]["min_distance_linked"]
+    assert not (tmp_path / "draws.csv").exists()  # campaign.csv is the one per-draw file
+    assert f"perdraw:{tmp_path / CSV_FILE}" in "".join(out.split())  # however it wraps
 
     for word in ("fault-free", "algorithm 1", "paper", "algorithm 2", "all (3)", runs[0]["family"]):
         assert word in out

@@ -120,7 +120,7 @@ def test_a_resumed_campaign_writes_the_same_report(
     assert main([*base, "--runs", "4", "--out", str(parts), "--resume"]) == 0
     out = capsys.readouterr().out
     assert "resumed: 2 of 4 draws" in out
-    for name in ("campaign.json", "draws.csv"):
+    for name in ("campaign.json", "campaign.csv"):
         assert (parts / name).read_bytes() == (whole / name).read_bytes(), name
     timing = json.loads((parts / "campaign_timing.json").read_text())
     assert timing["runs"] == 4 and timing["resumed"] == 2

@@ -1,10 +1,8 @@
-"""Tests for the family campaign's aggregates, draws.csv and table (orchestrator/family_report.py),
-on hand-made run records (no flight)."""
+"""Tests for the family campaign's aggregates and table (orchestrator/family_report.py), on
+hand-made run records (no flight)."""
 
 from __future__ import annotations
 
-import csv
-import io
 from typing import Any
 
 import pytest
@@ -12,9 +10,7 @@ from rich.console import Console
 
 from agents.scenario import load_scenario
 from orchestrator.family_report import (
-    CSV_COLUMNS,
     FAMILY_CASES,
-    draws_csv,
     family_aggregate,
     family_labels,
     family_report,
@@ -82,20 +78,6 @@ def test_aggregate_per_family_and_label() -> None:
     slow = summary["by_family"][1]
     assert slow["paper"] == {**slow["paper"], "runs": 1, "errors": 1, "collision_free": 0}
     assert summary["all"]["draws"] == 3 and summary["all"]["fault-free"]["runs"] == 3
-
-
-def test_draws_csv_has_one_row_per_draw_and_label() -> None:
-    rows = list(csv.reader(io.StringIO(draws_csv(RUNS))))
-    assert tuple(rows[0]) == CSV_COLUMNS
-    body = [dict(zip(CSV_COLUMNS, r, strict=True)) for r in rows[1:]]
-    assert len(body) == 4 + 4 + 2
-    first = body[1]
-    assert (first["index"], first["family"], first["algorithm"]) == ("0", "fast", "algorithm 1")
-    assert (first["vehicles"], first["topology"], first["delay_steps"]) == ("4", "grid-2x2", "3")
-    assert (first["min_distance_linked"], first["collision_free"]) == ("3.2", "False")
-    failed = [r for r in body if r["error"]]
-    assert [(r["index"], r["algorithm"]) for r in failed] == [("1", "paper")]
-    assert failed[0]["min_distance_linked"] == ""
 
 
 def test_report_and_table() -> None:

@@ -18,9 +18,10 @@ figures go to ``campaign_timing.json``.
 
 The parts: the draws (:mod:`orchestrator.campaign_draws`, :mod:`orchestrator.families`), one
 draw flown (:mod:`orchestrator.campaign_runs`), its figures
-(:mod:`orchestrator.campaign_metrics`), the report and its table
-(:mod:`orchestrator.campaign_report`, :mod:`orchestrator.family_report`), its per-draw CSV
-(:mod:`orchestrator.campaign_csv`) and the command (:mod:`orchestrator.campaign_cli`); this module spreads the draws over the worker processes
+(:mod:`orchestrator.campaign_metrics`), the report (:mod:`orchestrator.campaign_report`,
+:mod:`orchestrator.family_report`), its tables (:mod:`orchestrator.campaign_tables`), its
+per-draw CSV (:mod:`orchestrator.campaign_csv`) and the command
+(:mod:`orchestrator.campaign_cli`); this module spreads the draws over the worker processes
 (:func:`run_campaign`) and names the campaign's public functions.
 """
 
@@ -45,7 +46,6 @@ from orchestrator.campaign_report import (
     CampaignResult,
     aggregate,
     campaign_report,
-    render_campaign_table,
     write_campaign,
 )
 from orchestrator.campaign_runs import (
@@ -56,6 +56,7 @@ from orchestrator.campaign_runs import (
     run_family_draw,
     run_index,
 )
+from orchestrator.campaign_tables import render_campaign_table
 
 __all__ = [
     "ALGORITHMS",

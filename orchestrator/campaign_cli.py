@@ -3,9 +3,12 @@ draw (``--index I``).
 
 A full campaign writes ``campaign.json``, ``campaign_timing.json`` and ``campaign.csv`` (one
 row per draw and algorithm) into ``--out``, besides the draw log ``draws.jsonl``; ``--index I``
-flies draw ``I`` again with the same
-``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
+flies draw ``I`` again with the same ``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
 ``draw.json`` and the draw's ``scenario.json`` into ``OUT/run-I``.
+
+The console's width is left alone: the tables fit 100 columns
+(:mod:`orchestrator.campaign_tables`) and wrap their cells on a narrower console; the other
+lines are printed whole (``soft_wrap``), so that a log holds one line per message.
 """
 
 from __future__ import annotations
@@ -34,7 +37,6 @@ from orchestrator.campaign_report import (
     CAMPAIGN_FILE,
     CampaignResult,
     campaign_report,
-    render_campaign_table,
     write_campaign,
 )
 from orchestrator.campaign_runs import (
@@ -42,13 +44,9 @@ from orchestrator.campaign_runs import (
     family_case_scenarios,
     run_draw_records,
 )
+from orchestrator.campaign_tables import render_campaign_table, render_family_table
 from orchestrator.families import draw_family, family_scenario
-from orchestrator.family_report import (
-    FAMILY_CASES,
-    family_labels,
-    family_report,
-    render_family_table,
-)
+from orchestrator.family_report import FAMILY_CASES, family_labels, family_report
 from orchestrator.results import write_json
 from orchestrator.sim import RunRecord, run_sim
 
@@ -82,7 +80,9 @@ def run_with_progress(
         return "not collision-free: " + ", ".join(shown)
 
     if done:
-        console.print(f"resumed: {len(done)} of {runs} draws from {log.path if log else ''}")
+        console.print(
+            f"resumed: {len(done)} of {runs} draws from {log.path if log else ''}", soft_wrap=True
+        )
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -105,7 +105,9 @@ def run_with_progress(
             count = int(progress.tasks[0].completed)
             if not console.is_terminal and (count % every == 0 or count == runs):
                 minutes = (time.monotonic() - t0) / 60.0
-                console.print(f"{count}/{runs} draws, {minutes:.1f} min, {status()}")
+                console.print(
+                    f"{count}/{runs} draws, {minutes:.1f} min, {status()}", soft_wrap=True
+                )
 
         return run_campaign(scenario, runs, seed, jobs, on_result, first, done)
 
@@ -137,9 +139,9 @@ def _replay(
     result = compare_records(records, run_dir)
     write_json(run_dir / "draw.json", drawn)
     write_json(run_dir / "scenario.json", flown.to_dict())
-    console.print(f"draw {index}: {drawn}")
+    console.print(f"draw {index}: {drawn}", soft_wrap=True)
     console.print(render_compare_table(result))
-    console.print(f"results: {run_dir}")
+    console.print(f"results: {run_dir}", soft_wrap=True)
 
 
 def campaign_command(args: Any, console: Console) -> int:
@@ -149,8 +151,6 @@ def campaign_command(args: Any, console: Console) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     out = args.out if args.out is not None else Path("runs") / "campaign" / scenario.name
     first = all_algorithms_first(scenario, args.all_algorithms_first)
-    if not console.is_terminal:
-        console = Console(highlight=False, width=max(console.width, 160), file=console.file)
     if args.index is not None:
         _replay(scenario, seed, args.index, first, out, console)
         return 0
@@ -162,28 +162,30 @@ def campaign_command(args: Any, console: Console) -> int:
     )
     console.print(
         f"campaign {scenario.name}: {args.runs} {what}, seed {seed},"
-        f" {min(jobs, args.runs)} worker process(es)"
+        f" {min(jobs, args.runs)} worker process(es)",
+        soft_wrap=True,
     )
     header = log_header(scenario.to_dict(), seed, first)
     with DrawLog(out, header, resume=args.resume) as log:
         result = run_with_progress(scenario, args.runs, seed, jobs, console, first, log)
     if c.families is not None:
         report = family_report(scenario, seed, first, result.runs)
-        write_campaign(out, report, result)
-        console.print(render_family_table(report))
+        table = render_family_table(report)
     else:
         report = campaign_report(scenario, seed, result.runs)
-        write_campaign(out, report, result)
-        console.print(render_campaign_table(report))
+        table = render_campaign_table(report)
+    write_campaign(out, report, result)
     per_draw = write_campaign_csv(out, report)
+    console.print(table)
     for label, indices in report["not_collision_free"].items():
         if indices:
             shown = ", ".join(map(str, indices[:20])) + (" ..." if len(indices) > 20 else "")
-            console.print(f"{label}: not collision-free in runs {shown}")
+            console.print(f"{label}: not collision-free in runs {shown}", soft_wrap=True)
     console.print(
         f"wall time {result.wall_s:.1f} s on {result.jobs} worker(s)"
-        f" ({len(result.runs) / result.wall_s:.2f} runs/s); replay a run with --index I"
+        f" ({len(result.runs) / result.wall_s:.2f} runs/s); replay a run with --index I",
+        soft_wrap=True,
     )
-    console.print(f"results: {out / CAMPAIGN_FILE}")
-    console.print(f"per draw: {per_draw}")
+    console.print(f"results: {out / CAMPAIGN_FILE}", soft_wrap=True)
+    console.print(f"per draw: {per_draw}", soft_wrap=True)
     return 0

@@ -1,5 +1,5 @@
-"""The triangle-style campaign's report: aggregation per slow-channel delay, ``campaign.json``,
-``campaign_timing.json`` and the terminal table (Algorithm 1 against Algorithm 2).
+"""The triangle-style campaign's report: aggregation per slow-channel delay, ``campaign.json``
+and ``campaign_timing.json`` (its terminal table: :mod:`orchestrator.campaign_tables`).
 
 Distances and formation errors in m, detection latencies in s. Deterministic except the timing
 file (wall clock).
@@ -13,8 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.table import Table
-from rich.text import Text
 
 from agents.scenario import Algorithm, Scenario
 from orchestrator.campaign_draws import campaign_of
@@ -28,10 +26,7 @@ __all__ = [
     "CampaignResult",
     "aggregate",
     "campaign_report",
-    "fmt_m",
     "mean",
-    "rate_cell",
-    "render_campaign_table",
     "write_campaign",
     "write_timing",
 ]
@@ -154,75 +149,3 @@ def write_timing(out_dir: Path, result: CampaignResult) -> None:
             },
         },
     )
-
-
-def rate_cell(group: Mapping[str, Any], runs: int) -> Text:
-    """``"97.5 % (39/40)"``, green when every run was collision-free."""
-    free = group["collision_free"]
-    rate = 100.0 * free / runs if runs else 0.0
-    style = "green" if free == runs else "red"
-    return Text(f"{rate:5.1f} % ({free}/{runs})", style=style)
-
-
-def fmt_m(value: float | None) -> str:
-    """A distance (m) with 3 decimals, ``–`` for none."""
-    return "–" if value is None else f"{value:.3f}"
-
-
-def _s(value: float | None) -> str:
-    return "–" if value is None else f"{value:.2f}"
-
-
-def render_campaign_table(report: Mapping[str, Any]) -> Table:
-    """The RMADER-style table: per delay, collision-free rate and mean formation error of both
-    algorithms, plus detection latency and false alarms."""
-    summary = report["summary"]
-    table = Table(
-        title=(
-            f"{report['scenario']}: {report['run_count']} runs, seed {report['seed']},"
-            f" d_min = {report['d_min']:g} m"
-        ),
-        caption=(
-            "collision-free: no pair below d_min over the whole run; form err: mean over runs of"
-            " the RMS formation error (m); min dist: worst run (m); detection: mean / max over"
-            " runs of each run's slowest detection (s); false alarms: total (runs with any),"
-            " Alg. 1 / Alg. 2; fallback: steps on the shifted previous plan, Alg. 1 / Alg. 2"
-        ),
-    )
-    table.add_column("delay\n[steps]", justify="right")
-    table.add_column("runs", justify="right")
-    table.add_column("Alg. 1\ncollision-free", justify="right", no_wrap=True)
-    table.add_column("Alg. 1\nform err", justify="right")
-    table.add_column("Alg. 1\nmin dist", justify="right")
-    table.add_column("Alg. 2\ncollision-free", justify="right", no_wrap=True)
-    table.add_column("Alg. 2\nform err", justify="right")
-    table.add_column("Alg. 2\nmin dist", justify="right")
-    table.add_column("detection\nmean / max", justify="right", no_wrap=True)
-    table.add_column("false alarms\nA1 / A2", justify="right", no_wrap=True)
-    table.add_column("fallback\nA1 / A2", justify="right", no_wrap=True)
-
-    def row(label: str, group: Mapping[str, Any], end_section: bool = False) -> None:
-        a1, a2 = group["algorithm 1"], group["algorithm 2"]
-        n = group["runs"]
-        table.add_row(
-            label,
-            str(n),
-            rate_cell(a1, n),
-            fmt_m(a1["formation_error_rms_mean"]),
-            fmt_m(a1["min_distance_min"]),
-            rate_cell(a2, n),
-            fmt_m(a2["formation_error_rms_mean"]),
-            fmt_m(a2["min_distance_min"]),
-            f"{_s(a2['detection_latency_mean'])} / {_s(a2['detection_latency_max'])}"
-            + (f" ({a2['detections_missed']} missed)" if a2["detections_missed"] else ""),
-            f"{a1['false_alarms']} ({a1['runs_with_false_alarms']}) /"
-            f" {a2['false_alarms']} ({a2['runs_with_false_alarms']})",
-            f"{a1['fallback_steps']} / {a2['fallback_steps']}",
-            end_section=end_section,
-        )
-
-    groups = summary["by_delay"]
-    for n, group in enumerate(groups):
-        row(str(group["delay_steps"]), group, end_section=n == len(groups) - 1)
-    row("all", summary["all"])
-    return table

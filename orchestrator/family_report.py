@@ -1,5 +1,5 @@
-"""The family campaign's report: per family and algorithm aggregates, ``campaign.json`` and the
-terminal table (per draw: :mod:`orchestrator.campaign_csv`).
+"""The family campaign's report: per family and algorithm aggregates and ``campaign.json`` (its
+terminal table: :mod:`orchestrator.campaign_tables`; per draw: :mod:`orchestrator.campaign_csv`).
 
 Each run (:func:`orchestrator.campaign_runs.run_family_draw`) holds ``index``, ``family``,
 ``draw``, ``algorithms`` (the labels flown, in :data:`FAMILY_CASES` order) and one figures dict
@@ -13,14 +13,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from rich.console import JustifyMethod
-from rich.table import Table
-
 from agents.scenario import Algorithm, Scenario
 from agents.scenario.family_spec import FAMILIES
 from orchestrator.campaign_draws import campaign_of
 from orchestrator.campaign_metrics import num
-from orchestrator.campaign_report import fmt_m, mean, rate_cell
+from orchestrator.campaign_report import mean
 
 __all__ = [
     "ALWAYS_FLOWN",
@@ -28,7 +25,6 @@ __all__ = [
     "family_aggregate",
     "family_labels",
     "family_report",
-    "render_family_table",
 ]
 
 FAMILY_CASES: dict[str, tuple[Algorithm, bool]] = {
@@ -112,56 +108,3 @@ def family_report(
         "not_collision_free": failing,
         "runs": list(runs),
     }
-
-
-def render_family_table(report: Mapping[str, Any]) -> Table:
-    """One section per family (and one for all draws), one row per algorithm label."""
-    summary = report["summary"]
-    table = Table(
-        title=(
-            f"{report['scenario']}: {report['run_count']} draws, seed {report['seed']},"
-            f" d_min = {report['d_min']:g} m; algorithm 1 and paper on the first"
-            f" {report['all_algorithms_first']} draws"
-        ),
-        caption=(
-            "collision-free: no linked pair below d_min over the whole run; min dist: worst"
-            " linked minimum distance (m); form err: mean RMS formation error, final: mean /"
-            " max final formation error (m); QP fail and fallback steps: totals"
-        ),
-    )
-    columns: tuple[tuple[str, JustifyMethod], ...] = (
-        ("family", "left"),
-        ("algorithm", "left"),
-        ("runs", "right"),
-        ("collision-free", "right"),
-        ("min dist\nlinked", "right"),
-        ("QP fail", "right"),
-        ("fallback", "right"),
-        ("form err\nRMS", "right"),
-        ("final err\nmean / max", "right"),
-    )
-    for name, justify in columns:
-        table.add_column(name, justify=justify, no_wrap=True)
-
-    def section(name: str, group: Mapping[str, Any]) -> None:
-        labels = [label for label in FAMILY_CASES if group[label]["runs"]]
-        for n, label in enumerate(labels):
-            cell = group[label]
-            table.add_row(
-                f"{name} ({group['draws']})" if n == 0 else "",
-                label,
-                str(cell["runs"]),
-                rate_cell(cell, cell["runs"]),
-                fmt_m(cell["min_distance_linked_min"]),
-                str(cell["qp_failures"]),
-                str(cell["fallback_steps"]),
-                fmt_m(cell["formation_error_rms_mean"]),
-                f"{fmt_m(cell['formation_error_final_mean'])} /"
-                f" {fmt_m(cell['formation_error_final_max'])}",
-                end_section=n == len(labels) - 1,
-            )
-
-    for group in summary["by_family"]:
-        section(group["family"], group)
-    section("all", summary["all"])
-    return table

@@ -6,6 +6,7 @@ import copy
 import csv
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -382,10 +383,13 @@ def test_six_run_campaign_is_deterministic_and_prints_the_table(
     delays = {r["draw"]["delay_steps"] for r in report["runs"]}
     assert [g["delay_steps"] for g in summary["by_delay"]] == sorted(delays)
 
-    # the table: one row per delay and a total, both algorithms' rates and formation errors
+    # the table: a section per delay and a total, both algorithms' rates and formation errors
+    words = " ".join(out.split())  # however the console wraps the table
     for word in ("Alg. 1", "Alg. 2", "collision-free", "form err", "detection", "false alarms"):
-        assert word in out
-    assert "all" in out
+        assert word in words
+    for group in summary["by_delay"]:
+        assert f"delay {group['delay_steps']}" in words
+    assert re.search(r"\ball\s*│\s*6 runs\b", out)
     all_row = summary["all"]
     for label in ("algorithm 1", "algorithm 2"):
         assert f"({all_row[label]['collision_free']}/6)" in out

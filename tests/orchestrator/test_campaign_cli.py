@@ -61,7 +61,7 @@ def test_family_campaign_writes_json_csv_and_the_table(
     assert not (tmp_path / "draws.csv").exists()  # campaign.csv is the one per-draw file
     assert f"perdraw:{tmp_path / CSV_FILE}" in "".join(out.split())  # however it wraps
 
-    for word in ("fault-free", "algorithm 1", "paper", "algorithm 2", "all (3)", runs[0]["family"]):
+    for word in ("fault-free", "algorithm 1", "paper", "algorithm 2", "3 draws", runs[0]["family"]):
         assert word in out
     assert (tmp_path / "campaign_timing.json").exists()
 

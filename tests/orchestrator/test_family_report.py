@@ -1,5 +1,5 @@
-"""Tests for the family campaign's aggregates and table (orchestrator/family_report.py), on
-hand-made run records (no flight)."""
+"""Tests for the family campaign's aggregates and report (orchestrator/family_report.py) and its
+table (orchestrator/campaign_tables.py), on hand-made run records (no flight)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import pytest
 from rich.console import Console
 
 from agents.scenario import load_scenario
+from orchestrator.campaign_tables import render_family_table
 from orchestrator.family_report import (
     FAMILY_CASES,
     family_aggregate,
     family_labels,
     family_report,
-    render_family_table,
 )
 from tests.orchestrator.short_families import FAMILIES_TOML
 
@@ -88,9 +88,9 @@ def test_report_and_table() -> None:
     assert report["not_collision_free"]["paper"] == [1]
     assert report["cases"]["fault-free"] == {"algorithm": "reconfigurable", "faults": False}
     assert report["campaign"]["families"]["vehicles"] == [3, 8]
-    console = Console(width=200, record=True)
+    console = Console(width=100, record=True)
     console.print(render_family_table(report))
     text = console.export_text()
-    for word in ("fast (2)", "slow (1)", "all (3)", "fault-free", "paper", "algorithm 1"):
+    for word in ("fast", "2 draws", "slow", "1 draw", "all", "3 draws", "fault-free", "paper"):
         assert word in text
     assert "0.0 % (0/1)" in text and "100.0 % (2/2)" in text

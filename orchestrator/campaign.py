@@ -19,10 +19,10 @@ figures go to ``campaign_timing.json``.
 The parts: the draws (:mod:`orchestrator.campaign_draws`, :mod:`orchestrator.families`), one
 draw flown (:mod:`orchestrator.campaign_runs`), its figures
 (:mod:`orchestrator.campaign_metrics`), the report (:mod:`orchestrator.campaign_report`,
-:mod:`orchestrator.family_report`), its tables (:mod:`orchestrator.campaign_tables`), its
-per-draw CSV (:mod:`orchestrator.campaign_csv`) and the command
-(:mod:`orchestrator.campaign_cli`); this module spreads the draws over the worker processes
-(:func:`run_campaign`) and names the campaign's public functions.
+:mod:`orchestrator.family_report`), its tables (:mod:`orchestrator.campaign_tables`), per-draw
+CSV (:mod:`orchestrator.campaign_csv`) and picture (:mod:`orchestrator.plot_campaign`) and the
+command (:mod:`orchestrator.campaign_cli`); this module spreads the draws over the worker
+processes (:func:`run_campaign`) and names the campaign's public functions.
 """
 
 from __future__ import annotations

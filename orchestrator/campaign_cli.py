@@ -1,9 +1,10 @@
 """``fleet campaign``: run a campaign with a progress bar and print its table, or replay one
 draw (``--index I``).
 
-A full campaign writes ``campaign.json``, ``campaign_timing.json`` and ``campaign.csv`` (one
-row per draw and algorithm) into ``--out``, besides the draw log ``draws.jsonl``; ``--index I``
-flies draw ``I`` again with the same ``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
+A full campaign writes ``campaign.json``, ``campaign_timing.json``, ``campaign.csv`` (one row
+per draw and algorithm) and ``campaign.png`` (with matplotlib) into ``--out``, besides the draw
+log ``draws.jsonl``; ``--index I`` flies draw ``I`` again with the same
+``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
 ``draw.json`` and the draw's ``scenario.json`` into ``OUT/run-I``.
 
 The console's width is left alone: the tables fit 100 columns
@@ -47,6 +48,7 @@ from orchestrator.campaign_runs import (
 from orchestrator.campaign_tables import render_campaign_table, render_family_table
 from orchestrator.families import draw_family, family_scenario
 from orchestrator.family_report import FAMILY_CASES, family_labels, family_report
+from orchestrator.pictures import write_campaign_picture
 from orchestrator.results import write_json
 from orchestrator.sim import RunRecord, run_sim
 
@@ -176,6 +178,7 @@ def campaign_command(args: Any, console: Console) -> int:
         table = render_campaign_table(report)
     write_campaign(out, report, result)
     per_draw = write_campaign_csv(out, report)
+    picture = write_campaign_picture(report, out)
     console.print(table)
     for label, indices in report["not_collision_free"].items():
         if indices:
@@ -187,5 +190,6 @@ def campaign_command(args: Any, console: Console) -> int:
         soft_wrap=True,
     )
     console.print(f"results: {out / CAMPAIGN_FILE}", soft_wrap=True)
-    console.print(f"per draw: {per_draw}", soft_wrap=True)
+    files = f"per draw: {per_draw}" + (f"; picture: {picture}" if picture else "")
+    console.print(files, soft_wrap=True)
     return 0

@@ -1,10 +1,12 @@
-"""The pictures of a run folder, ``paths.png`` and ``distances.png``: the thin file side.
+"""The pictures of a run folder, ``paths.png`` and ``distances.png``, and of a campaign folder,
+``campaign.png``: the thin file side.
 
 :func:`save_run_pictures` is what ``fleet sim``, ``fleet compare`` (per case) and ``fleet live``
 call after writing a run's result files; :func:`redraw` is ``fleet plot RUN_DIR`` (from the
 folder's files, :func:`orchestrator.run_folder.load_run`). The figures themselves are pure
-functions of the run's arrays (:mod:`orchestrator.plot_paths`, :mod:`orchestrator.plot_timeline`).
-Without matplotlib (the ``plot`` extra) nothing is drawn and a one-line hint goes to stderr.
+functions of the run's arrays (:mod:`orchestrator.plot_paths`, :mod:`orchestrator.plot_timeline`);
+:func:`write_campaign_picture` is what ``fleet campaign`` calls after ``campaign.json``
+(:mod:`orchestrator.plot_campaign`, a pure function of the report). Without matplotlib (the ``plot`` extra) nothing is drawn and a one-line hint goes to stderr.
 """
 
 from __future__ import annotations
@@ -23,16 +25,19 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
+    "CAMPAIGN_PICTURE_FILE",
     "DISTANCES_FILE",
     "PATHS_FILE",
     "redraw",
     "save_figure",
     "save_run_pictures",
+    "write_campaign_picture",
     "write_pictures",
 ]
 
 PATHS_FILE = "paths.png"
 DISTANCES_FILE = "distances.png"
+CAMPAIGN_PICTURE_FILE = "campaign.png"
 _HINT = "pictures skipped: matplotlib is not installed (pip install -e '.[plot]')"
 
 
@@ -58,6 +63,17 @@ def write_pictures(result: RunResult, out_dir: Path) -> list[Path]:
         save_figure(paths_figure(result), out_dir / PATHS_FILE),
         save_figure(distances_figure(result), out_dir / DISTANCES_FILE),
     ]
+
+
+def write_campaign_picture(report: Mapping[str, Any], out_dir: Path) -> Path | None:
+    """Draw ``campaign.png`` of a campaign ``report`` (``campaign.json``'s content) into
+    ``out_dir``; its path, or ``None`` after a hint on stderr without matplotlib."""
+    try:
+        from orchestrator.plot_campaign import campaign_figure
+    except ImportError:
+        print(_HINT, file=sys.stderr)
+        return None
+    return save_figure(campaign_figure(report), Path(out_dir) / CAMPAIGN_PICTURE_FILE)
 
 
 def save_run_pictures(

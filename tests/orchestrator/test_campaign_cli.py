@@ -4,8 +4,10 @@ table, worker processes against in-process, and ``--index I`` replay."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +18,8 @@ from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
 from tests.orchestrator.short_families import FAMILIES_TOML, short_families_toml
+
+HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +63,8 @@ def test_family_campaign_writes_json_csv_and_the_table(
     assert rows[0]["vehicles"] == str(runs[0]["draw"]["vehicles"])
     assert float(rows[3]["min_distance_linked"]) == runs[0]["algorithm 2"]["min_distance_linked"]
     assert not (tmp_path / "draws.csv").exists()  # campaign.csv is the one per-draw file
+    if HAVE_MATPLOTLIB:
+        assert (tmp_path / "campaign.png").read_bytes()[:4] == b"\x89PNG"
     assert f"perdraw:{tmp_path / CSV_FILE}" in "".join(out.split())  # however it wraps
 
     for word in ("fault-free", "algorithm 1", "paper", "algorithm 2", "3 draws", runs[0]["family"]):
@@ -74,6 +80,23 @@ def test_family_campaign_writes_json_csv_and_the_table(
     for label in compare["case_order"]:
         for key in ("formation_error_rms", "formation_error_final", "qp_failures"):
             assert compare["cases"][label][key] == runs[1][label][key]
+
+
+def test_without_matplotlib_the_campaign_writes_all_but_the_picture(
+    short_toml: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "orchestrator.plot_campaign", None)
+    args = ["campaign", str(short_toml), "--runs", "1", "--jobs", "1", "--out", str(tmp_path)]
+    assert main([*args, "--all-algorithms-first", "0"]) == 0
+    captured = capsys.readouterr()
+    assert "matplotlib is not installed" in captured.err
+    assert "picture:" not in captured.out
+    assert (tmp_path / "campaign.json").is_file() and (tmp_path / CSV_FILE).is_file()
+    assert not (tmp_path / "campaign.png").exists()
 
 
 def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -125,7 +148,6 @@ def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Pa
     notice the orphaning themselves and end (no orphan keeps a core busy)."""
     import signal
     import subprocess
-    import sys
 
     from tests.helpers import wait_until
 

@@ -5,7 +5,7 @@ triangle-style campaign, :data:`FAMILY_DRAW_COLUMNS` for a family campaign: coun
 a one-cell fault script instead of the lists of ``campaign.json``) and the algorithm's figures
 (:data:`FIGURE_COLUMNS`, :func:`orchestrator.campaign_metrics.run_metrics`). Built from the
 report's ``runs`` alone, so it follows ``campaign.json`` exactly. Units: m, s, degrees, steps;
-every column is described in ``docs/orchestrator.md`` ("campaign.csv").
+every column is described in ``docs/orchestrator.md`` ("Campaign files").
 """
 
 from __future__ import annotations

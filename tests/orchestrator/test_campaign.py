@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import copy
+import csv
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -33,6 +35,7 @@ from orchestrator.campaign import (
     run_family_draw,
     run_index,
 )
+from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import COMMANDS, main
 from orchestrator.families import draw_family
 from tests.orchestrator.short_families import short_families_raw
@@ -380,15 +383,31 @@ def test_six_run_campaign_is_deterministic_and_prints_the_table(
     delays = {r["draw"]["delay_steps"] for r in report["runs"]}
     assert [g["delay_steps"] for g in summary["by_delay"]] == sorted(delays)
 
-    # the table: one row per delay and a total, both algorithms' rates and formation errors
+    # the table: a section per delay and a total, both algorithms' rates and formation errors
+    words = " ".join(out.split())  # however the console wraps the table
     for word in ("Alg. 1", "Alg. 2", "collision-free", "form err", "detection", "false alarms"):
-        assert word in out
-    assert "all" in out
+        assert word in words
+    for group in summary["by_delay"]:
+        assert f"delay {group['delay_steps']}" in words
+    assert re.search(r"\ball\s*│\s*6 runs\b", out)
     all_row = summary["all"]
     for label in ("algorithm 1", "algorithm 2"):
         assert f"({all_row[label]['collision_free']}/6)" in out
     timing = json.loads((tmp_path / "a" / "campaign_timing.json").read_text())
     assert timing["runs"] == 6 and timing["jobs"] == 2
+
+    # campaign.csv: both algorithms of every run, in the report's order, the same figures
+    with (tmp_path / "a" / CSV_FILE).open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert [(int(r["index"]), r["algorithm"]) for r in rows] == [
+        (i, label) for i in range(6) for label in ("algorithm 1", "algorithm 2")
+    ]
+    for row in rows:
+        run = report["runs"][int(row["index"])]
+        assert int(row["delay_steps"]) == run["draw"]["delay_steps"]
+        assert float(row["min_distance"]) == run[row["algorithm"]]["min_distance"]
+        assert row["collision_free"] == str(run[row["algorithm"]]["collision_free"])
+    assert (tmp_path / "b" / CSV_FILE).read_bytes() == (tmp_path / "a" / CSV_FILE).read_bytes()
 
 
 def test_replaying_one_run_gives_its_campaign_figures(

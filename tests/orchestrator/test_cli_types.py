@@ -152,7 +152,7 @@ def test_the_entry_point_exits_2_without_a_traceback() -> None:
         (["sim", PAPER, "--seed", str(2**63 - 1)], "seed", 2**63 - 1),
         (["campaign", PAPER, "--runs", "6", "--jobs", "2"], "jobs", 2),
         (["campaign", PAPER, "--index", "0"], "index", 0),
-        (["campaign", PAPER], "runs", 1000),
+        (["campaign", PAPER], "runs", None),  # DEFAULT_RUNS when run: --index checks a given one
     ],
 )
 def test_valid_options_parse_as_given(argv: list[str], attribute: str, value: object) -> None:

@@ -1,24 +1,20 @@
-"""Tests for the family campaign's aggregates, draws.csv and table (orchestrator/family_report.py),
-on hand-made run records (no flight)."""
+"""Tests for the family campaign's aggregates and report (orchestrator/family_report.py) and its
+table (orchestrator/campaign_tables.py), on hand-made run records (no flight)."""
 
 from __future__ import annotations
 
-import csv
-import io
 from typing import Any
 
 import pytest
 from rich.console import Console
 
 from agents.scenario import load_scenario
+from orchestrator.campaign_tables import render_family_table
 from orchestrator.family_report import (
-    CSV_COLUMNS,
     FAMILY_CASES,
-    draws_csv,
     family_aggregate,
     family_labels,
     family_report,
-    render_family_table,
 )
 from tests.orchestrator.short_families import FAMILIES_TOML
 
@@ -84,20 +80,6 @@ def test_aggregate_per_family_and_label() -> None:
     assert summary["all"]["draws"] == 3 and summary["all"]["fault-free"]["runs"] == 3
 
 
-def test_draws_csv_has_one_row_per_draw_and_label() -> None:
-    rows = list(csv.reader(io.StringIO(draws_csv(RUNS))))
-    assert tuple(rows[0]) == CSV_COLUMNS
-    body = [dict(zip(CSV_COLUMNS, r, strict=True)) for r in rows[1:]]
-    assert len(body) == 4 + 4 + 2
-    first = body[1]
-    assert (first["index"], first["family"], first["algorithm"]) == ("0", "fast", "algorithm 1")
-    assert (first["vehicles"], first["topology"], first["delay_steps"]) == ("4", "grid-2x2", "3")
-    assert (first["min_distance_linked"], first["collision_free"]) == ("3.2", "False")
-    failed = [r for r in body if r["error"]]
-    assert [(r["index"], r["algorithm"]) for r in failed] == [("1", "paper")]
-    assert failed[0]["min_distance_linked"] == ""
-
-
 def test_report_and_table() -> None:
     sc = load_scenario(FAMILIES_TOML)
     report = family_report(sc, 7, 2, RUNS)
@@ -106,9 +88,9 @@ def test_report_and_table() -> None:
     assert report["not_collision_free"]["paper"] == [1]
     assert report["cases"]["fault-free"] == {"algorithm": "reconfigurable", "faults": False}
     assert report["campaign"]["families"]["vehicles"] == [3, 8]
-    console = Console(width=200, record=True)
+    console = Console(width=100, record=True)
     console.print(render_family_table(report))
     text = console.export_text()
-    for word in ("fast (2)", "slow (1)", "all (3)", "fault-free", "paper", "algorithm 1"):
+    for word in ("fast", "2 draws", "slow", "1 draw", "all", "3 draws", "fault-free", "paper"):
         assert word in text
     assert "0.0 % (0/1)" in text and "100.0 % (2/2)" in text

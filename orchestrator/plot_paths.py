@@ -4,8 +4,8 @@ Drawn: each vehicle's path (start ``o``, end ``s``), the slots of each formation
 formation ends (the reference point ``target.position + target.velocity t`` plus each slot
 offset, linked slots joined), the closest approach of every linked pair (a dotted segment
 between the two positions, red below ``d_min``, with discs of radius ``d_min / 2`` around the
-closest linked pair: they overlap exactly when it is below ``d_min``) and where each fault
-started. A pure function of a :class:`orchestrator.run_result.RunResult`; needs matplotlib.
+closest linked pair: they overlap exactly when it is below ``d_min``), where each fault
+started and the tubes held around a faulty vehicle (:mod:`orchestrator.plot_tubes`). A pure function of a :class:`orchestrator.run_result.RunResult`; needs matplotlib.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from orchestrator.plot_style import span_label, vehicle_colour
+from orchestrator.plot_tubes import held_tubes
 from orchestrator.run_marks import fault_spans
 from orchestrator.run_result import RunResult
 
@@ -130,6 +131,7 @@ def paths_figure(result: RunResult) -> Figure:
         ax.plot(*xy[-1], marker="s", color=colour, markersize=6)
     _formation_slots(result, ax)
     _closest_linked(result, ax)
+    held_tubes(result, ax)
     for span in fault_spans(result.events, float(result.times[-1])):
         if span.vehicle not in result.ids:
             continue

@@ -138,15 +138,7 @@ def _faults(faults: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
-_TRIANGLE_COPIED = (
-    "seed",
-    "delay_steps",
-    "fast_loss",
-    "slow_loss",
-    "formation_scale",
-    "formation_rotation_deg",
-    "command_time",
-)
+_TRIANGLE_COPIED = tuple(c for c in TRIANGLE_DRAW_COLUMNS if c not in _FAULT_COLUMNS)
 _FAMILY_COPIED = (
     "seed",
     "vehicles",

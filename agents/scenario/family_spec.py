@@ -8,7 +8,8 @@ parsed table (:class:`FamilySpec`) and its parser; :mod:`orchestrator.families` 
 
 The parser raises :class:`FamilySpecError` (a dotted key path and a reason); the scenario loader
 turns it into its :class:`~agents.scenario.ScenarioError`. This module imports nothing of
-the scenario loader, so the loader can import it.
+the scenario loader (only its "did you mean" hints, :mod:`agents.scenario.suggest`), so the
+loader can import it.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
+
+from agents.scenario.suggest import did_you_mean
 
 __all__ = [
     "FAMILIES",
@@ -130,6 +133,12 @@ def _key(key: Any) -> str:
     return text if re.fullmatch(r"[A-Za-z0-9_-]{1,60}", text) else _shown(text)
 
 
+def _hint(key: Any, known: Sequence[str]) -> str:
+    """``", did you mean 'fast'?"`` for a misspelt key, else ``""``."""
+    hint = did_you_mean(key, known)
+    return f", {hint}" if hint else ""
+
+
 def _describe(value: Any) -> str:
     return f"{type(value).__name__} {_shown(value)}"
 
@@ -186,7 +195,11 @@ def _weights(raw: Any, path: str) -> tuple[tuple[str, float], ...]:
         _fail(path, f"must be a table of family = weight (got {_describe(raw)})")
     for key in raw:
         if key not in FAMILIES:
-            _fail(f"{path}.{_key(key)}", f"unknown family (expected one of: {', '.join(FAMILIES)})")
+            hint = _hint(key, FAMILIES)
+            _fail(
+                f"{path}.{_key(key)}",
+                f"unknown family{hint} (expected one of: {', '.join(FAMILIES)})",
+            )
     weights = tuple(
         (f, _number(raw[f], f"{path}.{f}", 0.0, 1e6) if f in raw else 0.0) for f in FAMILIES
     )
@@ -215,8 +228,10 @@ def parse_family_spec(
         _fail(path, f"must be a table (got {_describe(raw)})")
     for key in raw:
         if key not in _KEYS:
+            hint = _hint(key, _KEYS)
             _fail(
-                f"{path}.{_key(key)}", f"unknown key (expected one of: {', '.join(sorted(_KEYS))})"
+                f"{path}.{_key(key)}",
+                f"unknown key{hint} (expected one of: {', '.join(sorted(_KEYS))})",
             )
     d = FamilySpec()
 

@@ -1,7 +1,8 @@
 """The scenario loader: :func:`load_scenario` reads a TOML file, :func:`parse_scenario` validates
 an already parsed mapping (TOML or JSON), and both return a
-:class:`~agents.scenario.schema.Scenario` or raise :class:`ScenarioError` naming the dotted key
-path of the first problem found (``<file>: <dotted.key>: <reason>``).
+:class:`~agents.scenario.schema.Scenario` or raise :class:`ScenarioError` with every problem
+found, each naming its dotted key path (``<file>: <dotted.key>: <reason>``, or ``N errors in
+<file>:`` and one line per error).
 
 ``scenarios/README.md`` (section "Scenario file reference") documents every key and rule. Units:
 s, m, m/s, m/s^2.
@@ -15,16 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from agents.algorithm import Algorithm
-from agents.scenario.limits import MAX_FILE_BYTES, MAX_SEED
-from agents.scenario.parse_campaign import parse_campaign
-from agents.scenario.parse_faults import parse_faults, parse_process_faults
-from agents.scenario.parse_fleet import (
-    check_linked_slots,
-    parse_formations,
-    parse_links,
-    parse_target,
-    parse_vehicles,
-)
+from agents.scenario.key_sets import key_set
+from agents.scenario.limits import MAX_FILE_BYTES
+from agents.scenario.parse_campaign import check_campaign_keys, parse_campaign
+from agents.scenario.parse_faults import parse_fault_script
+from agents.scenario.parse_fleet import parse_links, parse_target, parse_vehicles, vehicle_ids
+from agents.scenario.parse_formations import check_linked_slots, parse_formations
 from agents.scenario.parse_parameters import (
     parse_channels,
     parse_reconfiguration,
@@ -33,28 +30,46 @@ from agents.scenario.parse_parameters import (
     parse_vehicle_params,
     parse_weights,
 )
-from agents.scenario.readers import Invalid, Table, read_enum, read_int, read_name, read_str
+from agents.scenario.readers import Invalid, read_enum, read_name, read_str
 from agents.scenario.schema import Scenario
+from agents.scenario.table import Table, known
 
-__all__ = ["ScenarioError", "load_scenario", "parse_scenario"]
+__all__ = ["MAX_ERRORS_SHOWN", "ScenarioError", "load_scenario", "parse_scenario"]
+
+MAX_ERRORS_SHOWN = 50
+"""Errors listed in one message at most (the rest are counted); ``errors`` holds them all."""
 
 
 class ScenarioError(Exception):
     """A scenario that cannot be read or is invalid.
 
-    ``source`` is the file (or ``"<scenario>"``), ``path`` the dotted key path of the offending
-    value (``timing.dt``, ``vehicles[2].id``, ``formations[1].slots.3``; ``<file>`` when the file
-    cannot be read, ``<toml>`` when it is not valid TOML) and ``reason`` what is wrong.
+    ``source`` is the file (or ``"<scenario>"``), ``errors`` every problem found as
+    ``(path, reason)``: the dotted key path of the offending value (``timing.dt``,
+    ``vehicles[2].id``, ``formations[1].slots.3``; ``<file>`` when the file cannot be read,
+    ``<toml>`` when it is not valid TOML) and what is wrong; ``path`` and ``reason`` are the
+    first. The message is ``<source>: <path>: <reason>`` for one error and ``N errors in
+    <source>:`` followed by one ``  <path>: <reason>`` line per error for several.
     """
 
-    def __init__(self, source: str, path: str, reason: str) -> None:
-        super().__init__(f"{source}: {path}: {reason}")
+    def __init__(self, source: str, path: str, reason: str, *more: tuple[str, str]) -> None:
         self.source = source
         self.path = path
         self.reason = reason
+        self.errors: tuple[tuple[str, str], ...] = ((path, reason), *more)
+        super().__init__(_message(source, self.errors))
 
-    def __reduce__(self) -> tuple[type[ScenarioError], tuple[str, str, str]]:
-        return (type(self), (self.source, self.path, self.reason))
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.source, *self.errors[0], *self.errors[1:]))
+
+
+def _message(source: str, errors: tuple[tuple[str, str], ...]) -> str:
+    if len(errors) == 1:
+        return f"{source}: {errors[0][0]}: {errors[0][1]}"
+    lines = [f"{len(errors)} errors in {source}:"]
+    lines += [f"  {path}: {reason}" for path, reason in errors[:MAX_ERRORS_SHOWN]]
+    if len(errors) > MAX_ERRORS_SHOWN:
+        lines.append(f"  ... and {len(errors) - MAX_ERRORS_SHOWN} more")
+    return "\n".join(lines)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -82,78 +97,71 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def parse_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Validate an already parsed scenario (TOML tables or the JSON of :meth:`Scenario.to_dict`)
-    and build the :class:`Scenario`. Raises :class:`ScenarioError` for the first problem."""
+    and build the :class:`Scenario`. Raises :class:`ScenarioError` with every problem found."""
     try:
         return _parse(data)
     except Invalid as exc:
-        raise ScenarioError(source, exc.path, exc.reason) from None
+        raise ScenarioError(source, *exc.errors[0], *exc.errors[1:]) from None
 
 
 def _parse(data: Mapping[str, Any]) -> Scenario:
-    top = Table(
-        data,
-        "",
-        required=(
-            "name",
-            "timing",
-            "vehicle",
-            "weights",
-            "safety",
-            "reconfiguration",
-            "channels",
-            "target",
-            "vehicles",
-            "links",
-            "formations",
-        ),
-        optional=("description", "seed", "algorithm", "faults", "campaign"),
-    )
+    """Every table checked, each against those it depends on when they are valid (a check
+    against an invalid one is skipped: its own errors are reported)."""
+    top = Table(data, "", key_set(""))
+    name = top.read("name", read_name)
+    description = top.read("description", read_str) if top.has("description") else ""
+    seed = top.integer("seed")
+    algorithm = top.read("algorithm", read_enum, Algorithm) if top.has("algorithm") else None
 
-    name = read_name(top["name"], "name")
-    description = read_str(top["description"], "description") if top.has("description") else ""
-    seed = read_int(top["seed"], "seed", ge=0, le=MAX_SEED) if top.has("seed") else 0
-    algorithm = (
-        read_enum(top["algorithm"], "algorithm", Algorithm)
-        if top.has("algorithm")
-        else Algorithm.RECONFIGURABLE
-    )
-
-    timing = parse_timing(top["timing"])
-    vehicle = parse_vehicle_params(top["vehicle"])
-    weights = parse_weights(top["weights"])
-    safety = parse_safety(top["safety"])
-    channels = parse_channels(top["channels"], timing)
-    reconfiguration = parse_reconfiguration(top["reconfiguration"], channels)
-    target = parse_target(top["target"], vehicle)
-    vehicles = parse_vehicles(top["vehicles"], safety, vehicle, timing)
-    ids = {v.id for v in vehicles}
-    links = parse_links(top["links"], ids, timing)
-    formations = parse_formations(top["formations"], ids)
-    check_linked_slots(formations, links, safety)
-    faults = parse_faults(top["faults"], ids, timing) if top.has("faults") else ()
-    process_faults = parse_process_faults(top["faults"], ids, timing) if top.has("faults") else ()
-    campaign = (
-        parse_campaign(top["campaign"], ids, timing, vehicle, safety, reconfiguration, formations)
-        if top.has("campaign")
-        else None
-    )
+    timing = top.read("timing", parse_timing)
+    vehicle = top.read("vehicle", parse_vehicle_params)
+    weights = top.read("weights", parse_weights)
+    safety = top.read("safety", parse_safety)
+    channels = top.read("channels", parse_channels, timing)
+    reconfiguration = top.read("reconfiguration", parse_reconfiguration, channels)
+    target = top.read("target", parse_target, vehicle)
+    vehicles = top.read("vehicles", parse_vehicles, safety, vehicle, timing)
+    ids = vehicle_ids(top["vehicles"], "vehicles") if top.has("vehicles") else None
+    links = top.read("links", parse_links, ids, timing)
+    schedule = top.read("formations", parse_formations, ids)
+    formations = None if schedule is None else schedule[0]
+    if schedule is not None and links is not None and safety is not None and ids is not None:
+        top.check(check_linked_slots, *schedule, links, safety, "formations")
+    faults = top.read("faults", parse_fault_script, ids, timing) if top.has("faults") else ((), ())
+    campaign = None
+    if not top.has("campaign"):
+        pass
+    elif (
+        ids is None
+        or timing is None
+        or vehicle is None
+        or safety is None
+        or reconfiguration is None
+        or formations is None
+    ):
+        top.read("campaign", check_campaign_keys)
+    else:
+        campaign = top.read(
+            "campaign", parse_campaign, ids, timing, vehicle, safety, reconfiguration, formations
+        )
+    top.close()
 
     return Scenario(
-        name=name,
-        description=description,
-        seed=seed,
-        algorithm=algorithm,
-        timing=timing,
-        vehicle=vehicle,
-        weights=weights,
-        safety=safety,
-        reconfiguration=reconfiguration,
-        channels=channels,
-        target=target,
-        vehicles=vehicles,
-        links=links,
-        formations=formations,
-        faults=faults,
+        name=known(name),
+        description=known(description),
+        seed=known(seed),
+        algorithm=Algorithm.RECONFIGURABLE if algorithm is None else algorithm,
+        timing=known(timing),
+        vehicle=known(vehicle),
+        weights=known(weights),
+        safety=known(safety),
+        reconfiguration=known(reconfiguration),
+        channels=known(channels),
+        target=known(target),
+        vehicles=known(vehicles),
+        links=known(links),
+        formations=known(formations),
+        faults=known(faults)[0],
         campaign=campaign,
-        process_faults=process_faults,
+        process_faults=known(faults)[1],
     )

@@ -1,7 +1,8 @@
 """The scenario's optional ``[campaign]`` table: the ranges a Monte Carlo safety campaign draws
 from, checked against the rest of the scenario (``scenarios/README.md`` documents each key);
 ``[campaign.families]`` is parsed by :mod:`agents.scenario.family_spec`. Raises
-:class:`~agents.scenario.readers.Invalid` naming the dotted key. Units: s, m, degrees.
+:class:`~agents.scenario.readers.Invalid` with every error of the table, each naming its dotted
+key. Units: s, m, degrees.
 """
 
 from __future__ import annotations
@@ -10,9 +11,11 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from agents.scenario.family_spec import FamilySpecError, parse_family_spec
+from agents.scenario.family_spec import FamilySpec, FamilySpecError, parse_family_spec
+from agents.scenario.key_sets import key_set
 from agents.scenario.limits import MAX_COORD, SPACING_TOL
-from agents.scenario.readers import Table, describe, fail, fmt, read_float, read_int, shown
+from agents.scenario.readers import describe, fail, fmt, read_float, read_int, shown
+from agents.scenario.table import Table, known
 from agents.scenario.tables import (
     Campaign,
     Formation,
@@ -22,7 +25,7 @@ from agents.scenario.tables import (
     VehicleParams,
 )
 
-__all__ = ["parse_campaign"]
+__all__ = ["check_campaign_keys", "parse_campaign"]
 
 
 def _float_range(
@@ -44,7 +47,7 @@ def _float_range(
 
 
 def _int_range(
-    raw: Any, path: str, *, ge: int | None = None, le: int | None = None
+    raw: Any, path: str, *, ge: float | None = None, le: float | None = None
 ) -> tuple[int, int]:
     if isinstance(raw, str) or not isinstance(raw, Sequence) or len(raw) != 2:
         fail(path, f"must be a range [low, high] of two integers (got {describe(raw)})")
@@ -73,8 +76,14 @@ _TRIANGLE_ONLY = ("faulty", "faulty_count", "formation_scale", "formation_rotati
 """``[campaign]`` keys that a family campaign does not read (so they are rejected there)."""
 
 
+def check_campaign_keys(raw: Any, path: str) -> None:
+    """``[campaign]`` when a table it is checked against is invalid: its keys only."""
+    Table(raw, path, key_set("campaign")).close()
+
+
 def parse_campaign(
     raw: Any,
+    path: str,
     ids: set[int],
     timing: Timing,
     vehicle: VehicleParams,
@@ -85,118 +94,42 @@ def parse_campaign(
     """``[campaign]``: its ranges, each checked against the scenario it varies (fault times
     within the run, delays up to ``max_age``, scaled formations keeping ``d_min``), or with
     ``[campaign.families]`` the family table instead of the triangle-only keys."""
-    t = Table(
-        raw,
-        "campaign",
-        ("fault_time",),
-        ("faulty", "faulty_count", *Campaign.OPTIONAL_RANGES, "families"),
-    )
+    t = Table(raw, path, key_set("campaign"))
     families = None
     if t.has("families"):
         for key in _TRIANGLE_ONLY:
             if t.has(key):
-                fail(t.p(key), "not used with [campaign.families] (each family draws its own)")
-        try:
-            families = parse_family_spec(
-                t["families"],
-                t.p("families"),
-                duration=timing.duration,
-                d_min=safety.d_min,
-                v_max=vehicle.v_max,
-            )
-        except FamilySpecError as exc:
-            fail(exc.path, exc.reason)
-    fault_time = _float_range(t["fault_time"], t.p("fault_time"), ge=0, le=timing.duration)
-
-    faulty: tuple[int, ...] = tuple(sorted(ids))
-    if t.has("faulty"):
-        value = t["faulty"]
-        path = t.p("faulty")
-        if isinstance(value, str):
-            if value != "any":
-                fail(path, f'must be "any" or a list of vehicle ids (got {shown(value)})')
-        elif isinstance(value, Sequence) and value:
-            chosen: list[int] = []
-            for index, item in enumerate(value):
-                vid = read_int(item, f"{path}[{index}]")
-                if vid not in ids:
-                    fail(f"{path}[{index}]", f"vehicle {shown(vid)} is not defined")
-                if vid in chosen:
-                    fail(f"{path}[{index}]", f"duplicate vehicle id {vid}")
-                chosen.append(vid)
-            faulty = tuple(sorted(chosen))
-        else:
-            fail(path, f'must be "any" or a non-empty list of vehicle ids (got {describe(value)})')
-
-    faulty_count = (
-        _int_range(t["faulty_count"], t.p("faulty_count"), ge=0, le=len(faulty))
-        if t.has("faulty_count")
-        else (1, 1)
-    )
-
-    delay_steps = None
-    if t.has("delay_steps"):
-        delay_steps = _int_range(t["delay_steps"], t.p("delay_steps"), ge=1)
-        if delay_steps[1] > reconfiguration.max_age:
-            fail(
-                t.p("delay_steps") + "[1]",
-                f"must be <= reconfiguration.max_age = {reconfiguration.max_age}: a plan older"
-                " than max_age is never used, so the slow channel would carry nothing usable"
-                f" (got {shown(delay_steps[1])})",
-            )
-
-    def probability(key: str) -> tuple[float, float] | None:
-        return _float_range(t[key], t.p(key), ge=0, lt=1) if t.has(key) else None
-
-    fast_loss = probability("fast_loss")
-    slow_loss = probability("slow_loss")
-
-    formation_scale = None
-    if t.has("formation_scale"):
-        formation_scale = _float_range(t["formation_scale"], t.p("formation_scale"), gt=0)
-        _check_scaled_slots(formations[0], formation_scale[1], t.p("formation_scale") + "[1]")
-        slots = formations[0].slots
-        closest: tuple[float, int, int] | None = None
-        for a_index, (a, pa) in enumerate(slots):
-            for b, pb in slots[a_index + 1 :]:
-                d = math.hypot(pa[0] - pb[0], pa[1] - pb[1])
-                if closest is None or d < closest[0]:
-                    closest = (d, a, b)
-        if closest is not None:
-            spacing = closest[0] * formation_scale[0]
-            if spacing < safety.d_min - SPACING_TOL:
-                fail(
-                    t.p("formation_scale") + "[0]",
-                    f"commands vehicles {closest[1]} and {closest[2]} to {spacing:.6g} m apart"
-                    f" (formations[0] spacing {closest[0]:.6g} m times {fmt(formation_scale[0])}),"
-                    f" closer than safety.d_min = {fmt(safety.d_min)} m: such a formation cannot"
-                    " be flown safely",
+                t.errors.add(
+                    t.p(key), "not used with [campaign.families] (each family draws its own)"
                 )
-    formation_rotation = (
-        _float_range(t["formation_rotation"], t.p("formation_rotation"), ge=-180, le=180)
-        if t.has("formation_rotation")
-        else None
-    )
-    command_time = (
-        _float_range(t["command_time"], t.p("command_time"), gt=0, le=timing.duration)
-        if t.has("command_time")
-        else None
-    )
-    changes = formation_scale is not None or formation_rotation is not None
-    if changes and command_time is None:
-        fail(
+        families = t.read("families", _families, timing, vehicle, safety)
+    fault_time = t.read("fault_time", _float_range, ge=0, le=timing.duration)
+    faulty = t.read("faulty", _faulty, ids) if t.has("faulty") else tuple(sorted(ids))
+    faulty_count: tuple[int, int] | None = (1, 1)
+    if t.has("faulty_count") and faulty is not None:
+        faulty_count = t.read("faulty_count", _int_range, ge=0, le=len(faulty))
+    delay_steps = t.read("delay_steps", _delays, reconfiguration)
+    fast_loss = t.read("fast_loss", _float_range, ge=0, lt=1)
+    slow_loss = t.read("slow_loss", _float_range, ge=0, lt=1)
+    formation_scale = t.read("formation_scale", _scales, formations[0], safety)
+    formation_rotation = t.read("formation_rotation", _float_range, ge=-180, le=180)
+    command_time = t.read("command_time", _float_range, gt=0, le=timing.duration)
+    changes = t.has("formation_scale") or t.has("formation_rotation")
+    if changes and not t.has("command_time"):
+        t.errors.add(
             t.p("command_time"),
             "missing: formation_scale and formation_rotation need a command time",
         )
-    if command_time is not None and not changes:
-        fail(
+    if t.has("command_time") and not changes:
+        t.errors.add(
             t.p("command_time"),
             "needs formation_scale and/or formation_rotation (the command would change nothing)",
         )
+    t.close()
     return Campaign(
-        fault_time=fault_time,
-        faulty=faulty,
-        faulty_count=faulty_count,
+        fault_time=known(fault_time),
+        faulty=known(faulty),
+        faulty_count=known(faulty_count),
         delay_steps=delay_steps,
         fast_loss=fast_loss,
         slow_loss=slow_loss,
@@ -205,3 +138,71 @@ def parse_campaign(
         command_time=command_time,
         families=families,
     )
+
+
+def _families(
+    raw: Any, path: str, timing: Timing, vehicle: VehicleParams, safety: Safety
+) -> FamilySpec:
+    try:
+        return parse_family_spec(
+            raw, path, duration=timing.duration, d_min=safety.d_min, v_max=vehicle.v_max
+        )
+    except FamilySpecError as exc:
+        fail(exc.path, exc.reason)
+
+
+def _faulty(value: Any, path: str, ids: set[int]) -> tuple[int, ...]:
+    """``"any"`` (every vehicle) or a non-empty list of distinct defined ids, sorted."""
+    if isinstance(value, str):
+        if value != "any":
+            fail(path, f'must be "any" or a list of vehicle ids (got {shown(value)})')
+        return tuple(sorted(ids))
+    if not isinstance(value, Sequence) or not value:
+        fail(path, f'must be "any" or a non-empty list of vehicle ids (got {describe(value)})')
+    chosen: list[int] = []
+    for index, item in enumerate(value):
+        vid = read_int(item, f"{path}[{index}]")
+        if vid not in ids:
+            fail(f"{path}[{index}]", f"vehicle {shown(vid)} is not defined")
+        if vid in chosen:
+            fail(f"{path}[{index}]", f"duplicate vehicle id {vid}")
+        chosen.append(vid)
+    return tuple(sorted(chosen))
+
+
+def _delays(raw: Any, path: str, reconfiguration: Reconfiguration) -> tuple[int, int]:
+    """Slow-channel delays (steps), 1 to ``max_age``."""
+    delay_steps = _int_range(raw, path, ge=1)
+    if delay_steps[1] > reconfiguration.max_age:
+        fail(
+            path + "[1]",
+            f"must be <= reconfiguration.max_age = {reconfiguration.max_age}: a plan older"
+            " than max_age is never used, so the slow channel would carry nothing usable"
+            f" (got {shown(delay_steps[1])})",
+        )
+    return delay_steps
+
+
+def _scales(raw: Any, path: str, first: Formation, safety: Safety) -> tuple[float, float]:
+    """Scales (> 0) of ``formations[0]`` that keep its slots within the coordinate limit and
+    its closest pair at least ``d_min`` apart."""
+    formation_scale = _float_range(raw, path, gt=0)
+    _check_scaled_slots(first, formation_scale[1], path + "[1]")
+    slots = first.slots
+    closest: tuple[float, int, int] | None = None
+    for a_index, (a, pa) in enumerate(slots):
+        for b, pb in slots[a_index + 1 :]:
+            d = math.hypot(pa[0] - pb[0], pa[1] - pb[1])
+            if closest is None or d < closest[0]:
+                closest = (d, a, b)
+    if closest is not None:
+        spacing = closest[0] * formation_scale[0]
+        if spacing < safety.d_min - SPACING_TOL:
+            fail(
+                path + "[0]",
+                f"commands vehicles {closest[1]} and {closest[2]} to {spacing:.6g} m apart"
+                f" (formations[0] spacing {closest[0]:.6g} m times {fmt(formation_scale[0])}),"
+                f" closer than safety.d_min = {fmt(safety.d_min)} m: such a formation cannot"
+                " be flown safely",
+            )
+    return formation_scale

@@ -2,24 +2,26 @@
 JSON) and its dotted key path, and returns the checked value or raises :class:`Invalid` naming
 the path.
 
-The section parsers (``agents/scenario/parse_*.py``) build the schema from these;
-:mod:`agents.scenario.loader` turns :class:`Invalid` into its public ``ScenarioError``. The
-bounds they pass the readers are in :mod:`agents.scenario.limits`.
+The section parsers (``agents/scenario/parse_*.py``) build the schema from these, through a
+:class:`~agents.scenario.table.Table` per table, which collects the errors of its keys
+(:class:`Errors`), so that a file's errors are reported together;
+:mod:`agents.scenario.loader` turns :class:`Invalid` into its public ``ScenarioError``.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from enum import StrEnum
 from typing import Any, NoReturn, TypeVar
 
 from agents.scenario.limits import MAX_NAME_LENGTH
 
 __all__ = [
+    "NAME_PATTERN",
+    "Errors",
     "Invalid",
-    "Table",
     "as_table",
     "check_range",
     "describe",
@@ -27,6 +29,7 @@ __all__ = [
     "fmt",
     "join",
     "key_name",
+    "read_bool",
     "read_enum",
     "read_float",
     "read_int",
@@ -38,16 +41,61 @@ __all__ = [
     "slot_key",
 ]
 
-_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+NAME_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.-]*"
+"""A scenario name (:func:`read_name`): one safe path component."""
+
+_NAME = re.compile(NAME_PATTERN)
 
 
 class Invalid(Exception):
-    """An invalid value: ``path`` (dotted key) and ``reason``."""
+    """Invalid values: ``errors`` holds ``(dotted key, reason)`` pairs, the first of them also as
+    ``path`` and ``reason``."""
 
-    def __init__(self, path: str, reason: str) -> None:
-        super().__init__(path, reason)
+    def __init__(self, path: str, reason: str, *more: tuple[str, str]) -> None:
+        super().__init__(path, reason, *more)
         self.path = path
         self.reason = reason
+        self.errors: tuple[tuple[str, str], ...] = ((path, reason), *more)
+
+    @classmethod
+    def of(cls, errors: Sequence[tuple[str, str]]) -> Invalid:
+        """One exception for several errors (at least one)."""
+        (path, reason), *more = errors
+        return cls(path, reason, *more)
+
+
+_T = TypeVar("_T")
+
+
+class Errors:
+    """The errors of independent checks, collected so that a file's errors are all reported at
+    once: :meth:`attempt` runs a check and keeps what it raised, :meth:`raise_any` raises them
+    together."""
+
+    def __init__(self) -> None:
+        self.found: list[tuple[str, str]] = []
+
+    def __len__(self) -> int:
+        return len(self.found)
+
+    def add(self, path: str, reason: str) -> None:
+        self.found.append((path, reason))
+
+    def extend(self, other: Errors) -> None:
+        self.found.extend(other.found)
+
+    def attempt(self, check: Callable[..., _T], /, *args: Any, **kwargs: Any) -> _T | None:
+        """``check(*args, **kwargs)``, or None when it raised :class:`Invalid` (kept)."""
+        try:
+            return check(*args, **kwargs)
+        except Invalid as exc:
+            self.found.extend(exc.errors)
+            return None
+
+    def raise_any(self) -> None:
+        """Raise every error collected, as one :class:`Invalid`, if there is one."""
+        if self.found:
+            raise Invalid.of(self.found)
 
 
 def fail(path: str, reason: str) -> NoReturn:
@@ -95,55 +143,6 @@ def as_table(value: Any, path: str) -> Mapping[Any, Any]:
     if not isinstance(value, Mapping):
         fail(path or "<root>", f"must be a table (got {describe(value)})")
     return value
-
-
-class Table:
-    """A table whose keys were checked against the schema."""
-
-    def __init__(
-        self, value: Any, path: str, required: Sequence[str], optional: Sequence[str] = ()
-    ) -> None:
-        self.path = path
-        self.data = as_table(value, path)
-        allowed = set(required) | set(optional)
-        for key in self.data:
-            if key not in allowed:
-                expected = ", ".join(sorted(allowed))
-                fail(join(path, key_name(key)), f"unknown key (expected one of: {expected})")
-        for key in required:
-            if key not in self.data:
-                fail(join(path, key), "missing required key" + _misplaced(self.data, path, key))
-
-    def p(self, key: str) -> str:
-        return join(self.path, key)
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def __getitem__(self, key: str) -> Any:
-        return self.data[key]
-
-
-def _misplaced(data: Mapping[Any, Any], path: str, key: str) -> str:
-    """A hint for a ``key`` missing from the table at ``path`` that one of its sub-tables (or an
-    entry of one of its arrays of tables) holds: in TOML, a key written below a ``[table]``
-    header belongs to that table."""
-    for name, value in data.items():
-        where = join(path, str(name))
-        if isinstance(value, Mapping):
-            entries = [(where, value)]
-        elif isinstance(value, list):
-            entries = [(f"{where}[{i}]", v) for i, v in enumerate(value) if isinstance(v, Mapping)]
-        else:
-            continue
-        for found, table in entries:
-            if key in table:
-                first = "; top-level keys go before the first header" if not path else ""
-                return (
-                    f" (but {found}.{key} = {shown(table[key])} is there: in TOML a key written"
-                    f" below a [table] header belongs to that table{first})"
-                )
-    return ""
 
 
 def check_range(
@@ -198,10 +197,16 @@ def read_float(
     return value
 
 
-def read_int(raw: Any, path: str, *, ge: int | None = None, le: int | None = None) -> int:
+def read_int(raw: Any, path: str, *, ge: float | None = None, le: float | None = None) -> int:
     if isinstance(raw, bool) or not isinstance(raw, int):
         fail(path, f"must be an integer (got {describe(raw)})")
     check_range(raw, raw, path, None, ge, None, le)
+    return raw
+
+
+def read_bool(raw: Any, path: str) -> bool:
+    if not isinstance(raw, bool):
+        fail(path, f"must be true or false (got {describe(raw)})")
     return raw
 
 

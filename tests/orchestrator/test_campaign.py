@@ -115,7 +115,12 @@ def test_scale_at_exactly_d_min_is_accepted(raw: dict[str, Any]) -> None:
 
 REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
     ("missing-fault-time", {"fault_time": None}, "campaign.fault_time", "missing required key"),
-    ("unknown-key", {"delay": [1, 2]}, "campaign.delay", "unknown key (expected one of:"),
+    (
+        "unknown-key",
+        {"delay": [1, 2]},
+        "campaign.delay",
+        "unknown key, did you mean 'delay_steps'? (expected one of:",
+    ),
     ("range-not-pair", {"fault_time": [1.0]}, "campaign.fault_time", "must be a range [low, high]"),
     ("range-string", {"fault_time": "1"}, "campaign.fault_time", "must be a range [low, high]"),
     ("range-reversed", {"fault_time": [2.0, 1.0]}, "campaign.fault_time", "low must be <= high"),

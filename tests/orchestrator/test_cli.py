@@ -102,10 +102,16 @@ def test_unknown_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert "unknown key" in line
 
 
-def test_vehicle_with_one_neighbour(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_vehicles_with_one_neighbour(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Dropping a link of the triangle leaves two vehicles with one neighbour: both are named,
+    one line each, under a count."""
     path = write(tmp_path, edit("[[links]]\nbetween = [1, 3]\n", ""))
-    line = check_rejects(path, "links", capsys)
-    assert "1 neighbour" in line
+    assert main(["check", str(path)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[0] == f"error: 2 errors in {path}:"
+    assert [line.split(";")[0] for line in lines[1:]] == [
+        f"  links: vehicle {vid} has 1 neighbour" for vid in (1, 3)
+    ]
 
 
 def test_negative_dt(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

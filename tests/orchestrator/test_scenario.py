@@ -330,7 +330,7 @@ REJECTIONS: list[tuple[str, dict[str, Any], str, str]] = [
         "unknown-timing-key",
         edited((("timing", "dtt"), 0.1)),
         "timing.dtt",
-        "unknown key (expected one of: dt, duration, horizon)",
+        "unknown key, did you mean 'dt'? (expected one of: dt, duration, horizon)",
     ),
     (
         "unknown-top-key",
@@ -871,7 +871,8 @@ def test_unknown_key_from_toml_file(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError) as info:
         load_scenario(path)
     assert str(info.value) == (
-        f"{path}: timing.dtt: unknown key (expected one of: dt, duration, horizon)"
+        f"{path}: timing.dtt: unknown key, did you mean 'dt'? (expected one of: dt, duration,"
+        " horizon)"
     )
 
 

@@ -1,7 +1,7 @@
 """Fuzzing the scenario loader from the shipped scenarios: replace any value with one of any type
 (huge, tiny, negative, nan and inf floats, huge integers, strings, lists, tables), delete keys,
-add unknown ones. Whatever comes out, the loader returns a Scenario or raises ScenarioError with a
-one-line message, never any other exception; a mutated scenario that loads flies a few steps.
+add unknown ones. Whatever comes out, the loader returns a Scenario or raises ScenarioError with
+one line per error, never any other exception; a mutated scenario that loads flies a few steps.
 
 ``FLEET_FUZZ_EXAMPLES`` sets the number of examples (default 300, e.g. 10000 for a long run).
 """
@@ -24,6 +24,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from agents.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+from agents.scenario.loader import MAX_ERRORS_SHOWN
 from orchestrator.sim import run_sim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -158,13 +159,28 @@ _TOP_KEY = re.compile(r"[.\[].*")
 TOP_KEYS = {"<root>", "<toml>", *(key for data in SHIPPED.values() for key in data)}
 
 
+def _check_message(exc: ScenarioError, source: str) -> None:
+    """One error on one line (``source: path: reason``); several as a count and one line per
+    error (up to MAX_ERRORS_SHOWN); no path or reason spans lines."""
+    lines = str(exc).splitlines()
+    for path, reason in exc.errors:
+        assert "\n" not in path + reason, (path, reason)
+    assert (exc.path, exc.reason) == exc.errors[0]
+    if len(exc.errors) == 1:
+        assert lines == [f"{source}: {exc.path}: {exc.reason}"]
+        return
+    assert lines[0] == f"{len(exc.errors)} errors in {source}:"
+    listed = exc.errors[:MAX_ERRORS_SHOWN]
+    assert lines[1 : 1 + len(listed)] == [f"  {path}: {reason}" for path, reason in listed]
+    assert len(lines) == 1 + len(listed) + (len(exc.errors) > MAX_ERRORS_SHOWN)
+
+
 def _load(name: str, data: Any) -> Scenario | None:
     """The mutant parsed, or None for a ScenarioError (any other exception fails the test)."""
     try:
         scenario = parse_scenario(data, name)
     except ScenarioError as exc:
-        assert str(exc).startswith(f"{name}: {exc.path}: ")
-        assert "\n" not in str(exc), str(exc)
+        _check_message(exc, name)
         top = _TOP_KEY.sub("", exc.path)
         event(f"rejected at {top if top in TOP_KEYS else 'an unknown top-level key'}")
         return None
@@ -215,4 +231,4 @@ def test_a_mangled_file_loads_or_is_a_scenario_error(
     try:
         load_scenario(path)
     except ScenarioError as exc:
-        assert "\n" not in str(exc), str(exc)
+        _check_message(exc, str(path))

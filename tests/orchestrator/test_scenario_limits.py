@@ -196,24 +196,18 @@ REJECTIONS: list[tuple[str, Edit | dict[str, Any], str, str]] = [
     ),
     (
         "all-slots-at-one-point",
-        all_slots_at([3.0, 3.0]),
+        ring(3)
+        | {"formations": [{"at": 0.0, "slots": {"1": [3.0, 3.0], "2": [3, 3], "3": [3, 3]}}]},
         "formations[0].slots",
         "vehicles 1 and 2 are linked but their slots are 0.00 m apart, below safety.d_min = 4.00",
     ),
     # empty or misplaced lists
     ("vehicles-empty", replaced(vehicles=[]), "vehicles", "must define at least one vehicle"),
-    (
-        "vehicles-below-a-table-header",
-        misplaced_vehicles,
-        "vehicles",
-        "missing required key (but weights.vehicles = [] is there: in TOML a key written below"
-        " a [table] header belongs to that table",
-    ),
     # sizes
     ("too-many-vehicles", ring(65), "vehicles", "at most 64 vehicles (got 65)"),
     (
         "too-many-vehicle-steps",
-        edited(set_("timing", duration=3000.0)) | {"vehicles": ring(40)["vehicles"]},
+        ring(40) | {"timing": paper()["timing"] | {"duration": 3000.0}},
         "vehicles",
         "40 vehicles for 30000 steps are 1200000 vehicle-steps, more than the limit of 500000",
     ),
@@ -261,6 +255,44 @@ def test_rejected_naming_the_key(edit: Edit | dict[str, Any], path: str, reason:
     assert reason in info.value.reason, str(info.value)
     assert str(info.value) == f"x.toml: {info.value.path}: {info.value.reason}"
     assert "\n" not in str(info.value)
+
+
+MULTIPLE: list[tuple[str, Edit, list[tuple[str, str]]]] = [
+    (
+        "every-formation-at-one-point",
+        all_slots_at([3.0, 3.0]),
+        [
+            (f"formations[{k}].slots", "vehicles 1 and 2 are linked but their slots are 0.00 m")
+            for k in (0, 1)
+        ],
+    ),
+    (
+        "vehicles-below-a-table-header",
+        misplaced_vehicles,
+        [
+            (
+                "vehicles",
+                "missing required key (but weights.vehicles = [] is there: in TOML a key"
+                " written below a [table] header belongs to that table",
+            ),
+            ("weights.vehicles", "unknown key (expected one of: q_position, q_velocity, r,"),
+        ],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("edit", "expected"), [pytest.param(e, x, id=name) for name, e, x in MULTIPLE]
+)
+def test_every_error_is_named(edit: Edit, expected: list[tuple[str, str]]) -> None:
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(edited(edit), "x.toml")
+    assert [path for path, _ in info.value.errors] == [path for path, _ in expected]
+    for (_, reason), (_, part) in zip(info.value.errors, expected, strict=True):
+        assert part in reason, reason
+    lines = str(info.value).splitlines()
+    assert lines[0] == f"{len(expected)} errors in x.toml:"
+    assert lines[1:] == [f"  {path}: {reason}" for path, reason in info.value.errors]
 
 
 def test_the_base_of_every_rejection_loads() -> None:

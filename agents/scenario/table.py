@@ -75,7 +75,7 @@ class Table:
             first, *others = keys.one_of
             self.errors.add(join(path, first), f"missing required key (or {' or '.join(others)})")
         elif len(given) > 1:
-            self.errors.add(path or "<root>", f"give one of {' and '.join(given)}, not both")
+            self.errors.add(path or "<root>", f"give {' or '.join(given)}, not both")
 
     def p(self, key: str) -> str:
         return join(self.path, key)

@@ -1,5 +1,5 @@
-"""The ``fleet`` command line: ``sim``, ``compare``, ``check``, ``campaign``, ``live``,
-``router``, ``plot``, ``animate``.
+"""The ``fleet`` command line: ``sim``, ``compare``, ``check``, ``schema``, ``campaign``,
+``live``, ``router``, ``plot``, ``animate``.
 
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
 it) registered in :data:`COMMANDS`; ``live`` and ``router`` are in :mod:`orchestrator.cli_live`,
@@ -100,6 +100,24 @@ def _run_check(args: argparse.Namespace, console: Console) -> int:
     return status
 
 
+# ---- schema -----------------------------------------------------------------------------------
+
+
+def _configure_schema(p: argparse.ArgumentParser) -> None:
+    """No arguments: the schema goes to standard output."""
+
+
+def _run_schema(args: argparse.Namespace, console: Console) -> int:
+    """The JSON Schema of scenario files on standard output (``fleet schema > FILE``)."""
+    import json
+    import sys
+
+    from agents.scenario.json_schema import scenario_schema
+
+    sys.stdout.write(json.dumps(scenario_schema(), indent=2) + "\n")
+    return EXIT_OK
+
+
 # ---- campaign ---------------------------------------------------------------------------------
 
 
@@ -156,6 +174,12 @@ COMMANDS: dict[str, Command] = {
             _run_compare,
         ),
         Command("check", "validate scenario files", _configure_check, _run_check),
+        Command(
+            "schema",
+            "print the JSON Schema of scenario files (for editors and Taplo)",
+            _configure_schema,
+            _run_schema,
+        ),
         Command(
             "live",
             "fly the fleet in real time: one process per vehicle over Zenoh, live dashboard",

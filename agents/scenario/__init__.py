@@ -3,7 +3,9 @@ orchestrator and the result files all read (``scenarios/README.md`` documents ev
 
 Everything a user needs is imported from here: the schema (:mod:`agents.scenario.schema`, its
 tables in :mod:`agents.scenario.tables`) and its loader (:mod:`agents.scenario.loader`),
-:func:`load_scenario` / :func:`parse_scenario`, which raise :class:`ScenarioError`. The words the
+:func:`load_scenario` / :func:`parse_scenario`, which raise :class:`ScenarioError` with every
+error of a file. The keys of every table are in :mod:`agents.scenario.key_sets`, from which
+:mod:`agents.scenario.json_schema` builds ``fleet schema`` (not imported here). The words the
 schema shares with the bus (:class:`Channel`, :class:`FaultAction`) and the vehicles
 (:class:`Algorithm`) are re-exported from where they live.
 """

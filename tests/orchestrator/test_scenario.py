@@ -24,6 +24,7 @@ from agents.scenario import (
     load_scenario,
     parse_scenario,
 )
+from agents.scenario.key_sets import KEY_SETS
 from bus.messages import Channel, FaultAction
 
 # Four vehicles; links 1-2, 1-3, 2-3, 1-4, 2-4 (degrees 3, 3, 2, 2).
@@ -1212,15 +1213,44 @@ def test_random_formations_are_accepted_iff_linked_slots_keep_d_min(
 README = Path(__file__).resolve().parents[2] / "scenarios" / "README.md"
 
 
+def readme_example(heading: str) -> str:
+    """The first TOML block of the README after ``heading``."""
+    text = README.read_text(encoding="utf-8").split(heading, 1)[1]
+    return text.split("```toml\n", 1)[1].split("```", 1)[0]
+
+
 def test_readme_example_loads(tmp_path: Path) -> None:
-    text = README.read_text()
-    reference = text.split("## Scenario file reference", 1)[1]
-    example = reference.split("```toml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "example.toml"
-    path.write_text(example)
+    path.write_text(readme_example("### Complete example"))
     sc = load_scenario(path)
     assert sc.name == "paper_triangle"
     assert sc.slow_delay_steps == 5
+
+
+def test_readme_relative_formations_load(tmp_path: Path) -> None:
+    complete = readme_example("### Complete example")
+    head, tail = complete.split("[[formations]]", 1)
+    tail = tail.split("\n\n", 1)[1]  # the example's one formation replaced by the relative ones
+    path = tmp_path / "relative.toml"
+    path.write_text(head + readme_example("**Relative formations.**") + "\n" + tail)
+    first, half, swapped = load_scenario(path).formations
+    assert (half.at, swapped.at) == (2.0, 6.0)
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    centre = (5.0, 8.660254 / 3)
+    x, y = first.offset(2)[0] - centre[0], first.offset(2)[1] - centre[1]
+    expected = (centre[0] + 0.5 * (c * x - s * y), centre[1] + 0.5 * (s * x + c * y))
+    assert half.offset(2) == pytest.approx(expected, abs=1e-9)
+    assert swapped.offset(1) == pytest.approx((expected[0] + 3.0, expected[1]), abs=1e-9)
+    assert swapped.offset(3)[0] == pytest.approx(half.offset(3)[0] + 3.0, abs=1e-9)
+
+
+def test_readme_documents_every_key_of_the_key_sets() -> None:
+    reference = README.read_text(encoding="utf-8").split("## Scenario file reference", 1)[1]
+    for keys in KEY_SETS:
+        for key in keys.keys:
+            if key.kind in ("table", "tables"):
+                continue  # a section of its own (test_readme_documents_every_key)
+            assert f"| `{key.name}` |" in reference, f"{keys.name}.{key.name}"
 
 
 def test_readme_documents_every_key() -> None:

@@ -1,5 +1,5 @@
 """The keys of ``[campaign]`` and ``[campaign.families]`` (:mod:`agents.scenario.keys`), part of
-:data:`agents.scenario.key_sets.KEY_SETS`; the defaults of ``[campaign.families]`` are those of
+:func:`agents.scenario.key_sets.all_key_sets` (imported on demand: only ``fleet campaign`` reads them); the defaults of ``[campaign.families]`` are those of
 :class:`~agents.scenario.family_spec.FamilySpec`. Units: s, m, m/s, degrees.
 """
 

@@ -20,8 +20,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
 
-from agents.scenario.suggest import did_you_mean
-
 __all__ = [
     "FAMILIES",
     "TOPOLOGIES",
@@ -135,6 +133,8 @@ def _key(key: Any) -> str:
 
 def _hint(key: Any, known: Sequence[str]) -> str:
     """``", did you mean 'fast'?"`` for a misspelt key, else ``""``."""
+    from agents.scenario.suggest import did_you_mean  # an unknown key only
+
     hint = did_you_mean(key, known)
     return f", {hint}" if hint else ""
 

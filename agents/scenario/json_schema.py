@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.scenario.key_sets import KEY_SETS
+from agents.scenario.key_sets import all_key_sets
 from agents.scenario.keys import Key, KeySet
 from agents.scenario.limits import MAX_NAME_LENGTH
 from agents.scenario.readers import NAME_PATTERN
@@ -137,7 +137,7 @@ def _action_in(actions: list[str], but: str = "") -> dict[str, Any]:
 
 def scenario_schema() -> dict[str, Any]:
     """The JSON Schema of a scenario file (a plain, JSON-serialisable dict)."""
-    top, *tables = KEY_SETS
+    top, *tables = all_key_sets()
     defs = {_def(keys.name): _object(keys) for keys in tables}
     defs["faults"] |= _fault_rules()
     return {"$schema": DRAFT, "title": "drhc-fleet scenario", **_object(top), "$defs": defs}

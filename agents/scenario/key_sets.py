@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Any
 
 from agents.algorithm import Algorithm
-from agents.scenario.campaign_keys import CAMPAIGN_KEY_SETS
 from agents.scenario.keys import Key, KeySet, number, optional
 from agents.scenario.limits import (
     MAX_ACCEL,
@@ -34,7 +33,7 @@ from agents.scenario.limits import (
 from agents.scenario.tables import ProcessAction
 from bus.messages import Channel, FaultAction
 
-__all__ = ["KEY_SETS", "key_set"]
+__all__ = ["RUN_KEY_SETS", "all_key_sets", "key_set"]
 
 _WEIGHT: dict[str, Any] = {"ge": 0.0, "le": MAX_WEIGHT}
 _PROBABILITY: dict[str, Any] = {"ge": 0.0, "lt": 1.0}
@@ -43,7 +42,7 @@ _COORD: dict[str, Any] = {"ge": -MAX_COORD, "le": MAX_COORD}
 _VELOCITY: dict[str, Any] = {"ge": -MAX_VELOCITY, "le": MAX_VELOCITY}
 _FAULT_ACTIONS = tuple(a.value for a in (*FaultAction, *ProcessAction))
 
-KEY_SETS: tuple[KeySet, ...] = (
+RUN_KEY_SETS: tuple[KeySet, ...] = (
     KeySet(
         "",
         "A scenario: one run of the fleet (scenarios/README.md).",
@@ -281,14 +280,25 @@ KEY_SETS: tuple[KeySet, ...] = (
             optional("reorder", "number", "", "degrade only.", None, ge=0.0, le=1.0),
         ),
     ),
-    *CAMPAIGN_KEY_SETS,
 )
-"""Every table's keys, the top level (``""``) first; an entry of an array of tables is
-``name[]``."""
+"""The keys of every table a run reads, the top level (``""``) first; an entry of an array of
+tables is ``name[]``. ``[campaign]`` and its families are in :mod:`agents.scenario.campaign_keys`,
+imported on demand (:func:`all_key_sets`): only ``fleet campaign`` reads them, and the vehicles
+import this module at start-up."""
 
-_BY_NAME = {keys.name: keys for keys in KEY_SETS}
+_BY_NAME = {keys.name: keys for keys in RUN_KEY_SETS}
+
+
+def all_key_sets() -> tuple[KeySet, ...]:
+    """The keys of every table: :data:`RUN_KEY_SETS`, then ``[campaign]`` and
+    ``[campaign.families]``."""
+    from agents.scenario.campaign_keys import CAMPAIGN_KEY_SETS
+
+    return (*RUN_KEY_SETS, *CAMPAIGN_KEY_SETS)
 
 
 def key_set(name: str) -> KeySet:
     """The keys of table ``name`` (``""``, ``"timing"``, ``"vehicles[]"``, ``"campaign.families"``)."""
+    if name not in _BY_NAME:
+        _BY_NAME.update((keys.name, keys) for keys in all_key_sets())
     return _BY_NAME[name]

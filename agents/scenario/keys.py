@@ -8,8 +8,7 @@ by the parsers and only described in a key's ``doc``. Units: s, m, m/s, m/s^2, d
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 __all__ = ["Key", "KeySet", "Kind", "number", "optional"]
 
@@ -34,9 +33,8 @@ Kind = Literal[
 ]
 
 
-@dataclass(frozen=True, slots=True)
-class Key:
-    """One key of a table. ``unit`` is ``""`` when it has none; ``required`` keys must be
+class Key(NamedTuple):
+    """One key of a table (a named tuple: cheap to build at import, the vehicles load it). ``unit`` is ``""`` when it has none; ``required`` keys must be
     given, an optional one takes ``default`` (``None``: absent means "not set"). ``gt``/``ge``
     and ``lt``/``le`` bound a number (each element of a pair or range), ``needs`` names a key
     it is only allowed with."""
@@ -61,8 +59,7 @@ class Key:
         return {"gt": self.gt, "ge": self.ge, "lt": self.lt, "le": self.le}
 
 
-@dataclass(frozen=True, slots=True)
-class KeySet:
+class KeySet(NamedTuple):
     """The keys of one table (``name`` is its dotted path, ``[]`` for an entry of an array of
     tables); ``one_of`` lists keys of which exactly one must be given."""
 
@@ -83,7 +80,7 @@ class KeySet:
     def optional(self) -> tuple[str, ...]:
         return tuple(key.name for key in self.keys if not key.required)
 
-    def __getitem__(self, name: str) -> Key:
+    def key(self, name: str) -> Key:
         for key in self.keys:
             if key.name == name:
                 return key

@@ -18,7 +18,6 @@ from typing import Any
 from agents.algorithm import Algorithm
 from agents.scenario.key_sets import key_set
 from agents.scenario.limits import MAX_FILE_BYTES
-from agents.scenario.parse_campaign import check_campaign_keys, parse_campaign
 from agents.scenario.parse_faults import parse_fault_script
 from agents.scenario.parse_fleet import parse_links, parse_target, parse_vehicles, vehicle_ids
 from agents.scenario.parse_formations import check_linked_slots, parse_formations
@@ -129,21 +128,14 @@ def _parse(data: Mapping[str, Any]) -> Scenario:
         top.check(check_linked_slots, *schedule, links, safety, "formations")
     faults = top.read("faults", parse_fault_script, ids, timing) if top.has("faults") else ((), ())
     campaign = None
-    if not top.has("campaign"):
-        pass
-    elif (
-        ids is None
-        or timing is None
-        or vehicle is None
-        or safety is None
-        or reconfiguration is None
-        or formations is None
-    ):
-        top.read("campaign", check_campaign_keys)
-    else:
-        campaign = top.read(
-            "campaign", parse_campaign, ids, timing, vehicle, safety, reconfiguration, formations
-        )
+    if top.has("campaign"):  # only fleet campaign reads it: its parser is imported on demand
+        from agents.scenario.parse_campaign import check_campaign_keys, parse_campaign
+
+        needed = (ids, timing, vehicle, safety, reconfiguration, formations)
+        if any(value is None for value in needed):
+            top.read("campaign", check_campaign_keys)  # its keys: the rest needs those tables
+        else:
+            campaign = top.read("campaign", parse_campaign, *needed)
     top.close()
 
     return Scenario(

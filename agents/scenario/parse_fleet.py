@@ -80,7 +80,7 @@ def _entries(raw: Any, path: str) -> list[Mapping[Any, Any]]:
 def vehicle_ids(raw: Any, path: str) -> set[int] | None:
     """The ids of ``[[vehicles]]`` when every entry has a valid and unique one, else None (the
     checks against the ids are then skipped; :func:`parse_vehicles` reports the errors)."""
-    bounds = key_set("vehicles[]")["id"]
+    bounds = key_set("vehicles[]").key("id")
     try:
         ids = [read_int(e.get("id"), path, ge=bounds.ge, le=bounds.le) for e in _entries(raw, path)]
     except Invalid:

@@ -1,6 +1,6 @@
 """ "Did you mean" hints for unknown keys: the known keys of the table close to a misspelt one
-(:func:`difflib.get_close_matches`, imported only when a key is unknown, so loading a valid file
-costs nothing), fewest edits first (:func:`edits`: a slip of one letter ranks its key first).
+(:func:`difflib.get_close_matches`; this module and difflib are imported only when a key is
+unknown, so loading a valid file costs nothing), fewest edits first (:func:`edits`: a slip of one letter ranks its key first).
 
 Shared by the loader's tables (:mod:`agents.scenario.readers`) and the ``[campaign.families]``
 parser (:mod:`agents.scenario.family_spec`); ``tests/orchestrator/test_scenario_suggest.py``

@@ -21,7 +21,6 @@ from agents.scenario.readers import (
     read_vec2,
     shown,
 )
-from agents.scenario.suggest import close_keys, did_you_mean
 
 __all__ = ["Table", "known"]
 
@@ -55,6 +54,8 @@ class Table:
         for key in self.data:
             if key in names:
                 continue
+            from agents.scenario.suggest import close_keys, did_you_mean  # an unknown key only
+
             found = close_keys(key, names)
             hinted.update(found[:1])
             hint = f", {did_you_mean(key, names)}" if found else ""
@@ -98,7 +99,7 @@ class Table:
         return self.errors.attempt(check, *args, **kwargs)
 
     def _key(self, name: str, kind: str) -> Key:
-        key = self.keys[name]
+        key = self.keys.key(name)
         assert key.kind == kind, f"{self.keys.name}.{name} is a {key.kind}, not a {kind}"
         return key
 

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from agents.scenario.family_spec import FamilySpec
 from bus.messages import Channel, FaultAction
+
+if TYPE_CHECKING:  # the campaign's families are parsed (and imported) only with [campaign]
+    from agents.scenario.family_spec import FamilySpec
 
 __all__ = [
     "Campaign",

@@ -24,7 +24,7 @@ from agents.scenario import (
     load_scenario,
     parse_scenario,
 )
-from agents.scenario.key_sets import KEY_SETS
+from agents.scenario.key_sets import all_key_sets
 from bus.messages import Channel, FaultAction
 
 # Four vehicles; links 1-2, 1-3, 2-3, 1-4, 2-4 (degrees 3, 3, 2, 2).
@@ -1246,7 +1246,7 @@ def test_readme_relative_formations_load(tmp_path: Path) -> None:
 
 def test_readme_documents_every_key_of_the_key_sets() -> None:
     reference = README.read_text(encoding="utf-8").split("## Scenario file reference", 1)[1]
-    for keys in KEY_SETS:
+    for keys in all_key_sets():
         for key in keys.keys:
             if key.kind in ("table", "tables"):
                 continue  # a section of its own (test_readme_documents_every_key)

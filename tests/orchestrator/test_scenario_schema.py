@@ -32,7 +32,7 @@ from agents.scenario import (
 )
 from agents.scenario.family_spec import FamilySpec
 from agents.scenario.json_schema import scenario_schema
-from agents.scenario.key_sets import KEY_SETS, key_set
+from agents.scenario.key_sets import all_key_sets, key_set
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
 from tests.orchestrator.test_scenario_fuzz import mutants
@@ -112,7 +112,7 @@ def test_the_schema_describes_every_key_with_its_unit_and_default() -> None:
     assert schema["$defs"]["formations"]["properties"]["scale"]["exclusiveMinimum"] == 0.0
     families = schema["$defs"]["campaign.families"]["properties"]
     assert families["vehicles"]["default"] == [3, 8]
-    for keys in KEY_SETS:
+    for keys in all_key_sets():
         node = schema if not keys.name else schema["$defs"][keys.name.removesuffix("[]")]
         assert list(node["properties"]) == list(keys.names)
 
@@ -140,7 +140,7 @@ def test_the_key_sets_are_the_fields_of_the_tables(table: str, cls: type) -> Non
 
 DEFAULTED = [
     (keys.name, key.name, key.default)
-    for keys in KEY_SETS
+    for keys in all_key_sets()
     if keys.name in ("", "reconfiguration", "channels", "target", "vehicles[]")
     for key in keys.keys
     if not key.required and key.default is not None and key.kind != "tables"

@@ -16,12 +16,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.scenario import ScenarioError, parse_scenario
-from agents.scenario.key_sets import KEY_SETS, key_set
+from agents.scenario.key_sets import all_key_sets, key_set
 from agents.scenario.suggest import close_keys, did_you_mean, edits
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 LETTERS = string.ascii_lowercase + string.digits + "_-"
-KEYS = [(keys.name, key) for keys in KEY_SETS for key in keys.names]
+KEYS = [(keys.name, key) for keys in all_key_sets() for key in keys.names]
 
 
 def one_edit(key: str, kind: str, at: int, letter: str) -> str:
@@ -118,7 +118,7 @@ def base_with(table: str, key: str) -> tuple[dict[str, Any], dict[str, Any], str
     return data, data[name][index], f"{name}[{index}]"
 
 
-BASES = [(keys.name, keys.names[-1]) for keys in KEY_SETS] + [("formations[]", "slots")]
+BASES = [(keys.name, keys.names[-1]) for keys in all_key_sets()] + [("formations[]", "slots")]
 
 
 @pytest.mark.parametrize(("table", "key"), BASES)

@@ -115,12 +115,13 @@ def parse_campaign(
     formation_rotation = t.read("formation_rotation", _float_range, ge=-180, le=180)
     command_time = t.read("command_time", _float_range, gt=0, le=timing.duration)
     changes = t.has("formation_scale") or t.has("formation_rotation")
-    if changes and not t.has("command_time"):
+    misspelt = t.hinted & {"formation_scale", "formation_rotation", "command_time"}
+    if changes and not t.has("command_time") and not misspelt:
         t.errors.add(
             t.p("command_time"),
             "missing: formation_scale and formation_rotation need a command time",
         )
-    if t.has("command_time") and not changes:
+    elif t.has("command_time") and not changes and not misspelt:
         t.errors.add(
             t.p("command_time"),
             "needs formation_scale and/or formation_rotation (the command would change nothing)",

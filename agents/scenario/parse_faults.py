@@ -89,7 +89,7 @@ def _entry(
                 t.errors.add(
                     t.p(key), f'only allowed with action = "degrade" (got action "{action}")'
                 )
-    elif action is not None and not any(t.has(key) for key in _DEGRADE_KEYS):
+    elif action is not None and not any(t.has(k) or k in t.hinted for k in _DEGRADE_KEYS):
         t.errors.add(
             t.path,
             'action "degrade" needs at least one of latency, loss, duplicate, reorder (got none)',

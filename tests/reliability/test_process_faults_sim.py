@@ -111,7 +111,11 @@ def test_process_faults_parse_and_round_trip() -> None:
         ),
         ([{"at": 1.0, "vehicle": 7, "action": "kill"}], "faults[0].vehicle", "not defined"),
         ([{"at": 99.0, "vehicle": 2, "action": "kill"}], "faults[0].at", "timing.duration"),
-        ([{"at": 1.0, "vehicle": 2, "action": "kill", "loss": 0.1}], "faults[0].loss", "unknown"),
+        (
+            [{"at": 1.0, "vehicle": 2, "action": "kill", "loss": 0.1}],
+            "faults[0].loss",
+            'only allowed with action = "degrade" (got action "kill")',
+        ),
     ],
 )
 def test_process_faults_rejected(faults: list[dict[str, Any]], path: str, reason: str) -> None:

@@ -51,6 +51,7 @@ def test_every_subcommand_help_has_a_runnable_example_and_the_exit_codes(
     for example in command.examples:
         assert f"  {example}\n" in text
         words = shlex.split(example)
+        words = words[: next((n for n, w in enumerate(words) if w in (">", "|")), len(words))]
         assert words[:2] == ["fleet", name], example
         args = build_parser().parse_args(words[1:])  # parses (a usage error exits)
         assert args.command == name

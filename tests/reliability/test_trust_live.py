@@ -19,7 +19,16 @@ from pathlib import Path
 import pytest
 
 from bus.codec import decode, encode
-from bus.messages import Channel, FaultAction, FaultCmd, HangCmd, PlanMsg, StartMsg, StopMsg
+from bus.messages import (
+    Channel,
+    FaultAction,
+    FaultCmd,
+    HangCmd,
+    PlanMsg,
+    StartMsg,
+    StopMsg,
+    TelemetryMsg,
+)
 from tests.integration.procs import ProcessTracker, wait_for
 from tests.reliability.clean_runs import until_clean
 from tests.reliability.hostile_checks import check_completed, vehicle_counters
@@ -47,11 +56,26 @@ def test_forged_control_is_ignored_and_counted_live(
             (keys.fault(VICTIM), HangCmd(VICTIM, "forged")),
             (keys.ctl("start"), StartMsg(time.time() + 3600.0, "forged")),
         ]
+        seen: dict[int, int] = {}  # vehicle -> ctl_foreign of its latest row
+
+        def on_row(_key: str, payload: bytes) -> None:
+            row = decode(payload)
+            if isinstance(row, TelemetryMsg):
+                seen[row.sender] = max(seen.get(row.sender, 0), row.counters.get("ctl_foreign", 0))
+
+        want = ROUNDS * len(forged)
         try:
+            session.subscribe(keys.telemetry_all(), on_row)
             clock.sync(1.0)
             for _ in range(ROUNDS):
                 for key, msg in forged:
                     session.publish(key, encode(msg))
+            # closing a session drops what its queues still hold: close once all got there
+            wait_for(
+                lambda: len(seen) == 3 and min(seen.values()) >= want,
+                30.0,
+                f"every vehicle counts the {want} forged messages ({seen})",
+            )
         finally:
             session.close()
         summary = finish(fleet)

@@ -26,6 +26,8 @@ from agents.scenario import (
 )
 from agents.scenario.key_sets import all_key_sets
 from bus.messages import Channel, FaultAction
+from orchestrator.results import summarize
+from orchestrator.sim import run_sim
 
 # Four vehicles; links 1-2, 1-3, 2-3, 1-4, 2-4 (degrees 3, 3, 2, 2).
 FULL_TOML = """
@@ -1219,18 +1221,25 @@ def readme_example(heading: str) -> str:
     return text.split("```toml\n", 1)[1].split("```", 1)[0]
 
 
-def test_readme_example_loads(tmp_path: Path) -> None:
+def test_readme_example_loads_and_flies(tmp_path: Path) -> None:
+    """The complete example is a scenario of its own, valid with its defaults left out, and
+    Algorithm 2 flies it safely."""
     path = tmp_path / "example.toml"
     path.write_text(readme_example("### Complete example"))
     sc = load_scenario(path)
-    assert sc.name == "paper_triangle"
-    assert sc.slow_delay_steps == 5
+    shipped = {load_scenario(p).name for p in README.parent.glob("*.toml")}
+    assert sc.name == "example_triangle" and sc.name not in shipped
+    assert sc.slow_delay_steps == 5 and sc.channels.fast_loss == 0.0
+    assert [f.at for f in sc.formations] == [0.0, 2.0]
+    summary = summarize(run_sim(sc))
+    assert summary["min_distance_linked"] >= sc.safety.d_min
+    assert [d["suspect"] for d in summary["detections"]] == [2, 2, 2]
 
 
 def test_readme_relative_formations_load(tmp_path: Path) -> None:
     complete = readme_example("### Complete example")
     head, tail = complete.split("[[formations]]", 1)
-    tail = tail.split("\n\n", 1)[1]  # the example's one formation replaced by the relative ones
+    tail = "[[faults]]" + tail.split("[[faults]]", 1)[1]  # its formations replaced
     path = tmp_path / "relative.toml"
     path.write_text(head + readme_example("**Relative formations.**") + "\n" + tail)
     first, half, swapped = load_scenario(path).formations

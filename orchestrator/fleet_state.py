@@ -171,6 +171,17 @@ class FleetState:
                 counts[view.mode] = counts.get(view.mode, 0) + 1
         return counts
 
+    def figures_stale(self, vid: int) -> bool:
+        """Vehicle ``vid``'s telemetry figures no longer describe a flying vehicle: its process
+        was killed, exited before the scenario's last step, or is restarting (the new boot
+        not heard from yet). A vehicle that flew to the last step and exited is not stale."""
+        view = self.vehicles[vid]
+        if view.process in (ProcessState.KILLED, ProcessState.RESTARTING):
+            return True
+        if view.process == ProcessState.EXITED:
+            return view.last_step is None or view.last_step < self.scenario.steps - 1
+        return False
+
     @property
     def old_boot_dropped(self) -> int:
         return sum(v.old_boot_dropped for v in self.vehicles.values())

@@ -1,9 +1,10 @@
 """Keyboard control of the live run: a pure key mapper and a thin terminal reader.
 
 :class:`KeyMapper` turns characters into :class:`Action` values (a digit: fast channel; ``s``
-digit: slow channel; ``k`` digit: kill or restart; ``q``: quit; Esc: cancel), no I/O, no clock;
-:class:`KeyReader` reads a terminal in cbreak mode and always restores it. The key table:
-``docs/orchestrator.md``, "Keys".
+digit: slow channel; ``k`` digit: kill or restart; ``q``: quit; Esc: cancel) and describes the
+keys in legends of several lengths, no I/O, no clock; :func:`refusal` says when a fleet key
+does nothing (before step 0, after the run); :class:`KeyReader` reads a terminal in cbreak mode
+and always restores it. The key table: ``docs/orchestrator.md``, "Keys".
 """
 
 from __future__ import annotations
@@ -19,13 +20,15 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import IO, Any, Literal
 
-__all__ = ["ESC", "Action", "ActionKind", "KeyMapper", "KeyReader"]
+__all__ = ["ESC", "Action", "ActionKind", "KeyMapper", "KeyReader", "refusal"]
 
 ActionKind = Literal["toggle_fast", "toggle_slow", "kill_restart", "quit"]
 
 ESC = "\x1b"
 
 _PREFIXES: dict[str, ActionKind] = {"s": "toggle_slow", "k": "kill_restart"}
+_PREFIX_OF: dict[ActionKind, str] = {"toggle_fast": "", "toggle_slow": "s", "kill_restart": "k"}
+_PENDING_WHAT = {"s": "slow channel of vehicle", "k": "kill/restart vehicle"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +37,36 @@ class Action:
 
     kind: ActionKind
     vehicle: int | None = None
+
+    @property
+    def keys(self) -> str:
+        """The key sequence asking for this action: ``q``, ``2``, ``s2``, ``k2`` (``0``: 10)."""
+        if self.kind == "quit" or self.vehicle is None:
+            return "q"
+        return _PREFIX_OF[self.kind] + _digit_key(self.vehicle)
+
+
+def refusal(t: float, duration: float) -> str | None:
+    """Why a fleet key (a channel or process key, not ``q``) pressed at ``t`` (s on the shared
+    time axis) does nothing: before step 0 the fleet is not flying yet, from the scenario's
+    ``duration`` (s) on the run has ended. None: the key acts."""
+    if t < 0.0:
+        return "the fleet is not flying yet"
+    if t >= duration:
+        return "the run has ended"
+    return None
+
+
+def _digit_key(vid: int) -> str:
+    return "0" if vid == 10 else str(vid)
+
+
+def _key_range(keys: str) -> str:
+    """``[1-6]`` for the keys ``123456`` (``[1-9,0]`` with vehicle 10), else ``[keys]``."""
+    digits, ten = (keys[:-1], ",0") if keys.endswith("0") else (keys, "")
+    if len(digits) > 2 and digits in "123456789":
+        return f"[{digits[0]}-{digits[-1]}{ten}]"
+    return f"[{keys}]"
 
 
 def _digit_vehicle(ch: str) -> int | None:
@@ -88,18 +121,34 @@ class KeyMapper:
         return actions
 
     def footer_text(self) -> str:
-        """One line describing the keys (and the pending prefix, if any)."""
+        """The longest of :meth:`legends`."""
+        return self.legends()[0]
+
+    def legends(self, *, finished: bool = False) -> tuple[str, ...]:
+        """The key legend, one line starting ``keys:``, from the longest to the shortest (the
+        caller shows the longest that fits). A pending prefix shows as ``s…`` / ``k…`` with
+        the vehicle it waits for; ``finished``: only ``q`` is left."""
+        if finished:
+            return ("keys: q quit (the run has finished)", "keys: q quit")
         ids = sorted(self._ids)
-        keys = "".join("0" if v == 10 else str(v) for v in ids if 1 <= v <= 10)
-        digit = f"[{keys}]" if keys else "digit"
-        text = (
-            f"keys: {digit} toggle fast channel | s{digit} toggle slow channel"
-            f" | k{digit} kill/restart vehicle | Esc cancel | q quit"
-        )
+        keys = "".join(_digit_key(v) for v in ids if 1 <= v <= 10)
+        d = f"[{keys}]" if keys else "digit"
+        short = _key_range(keys) if keys else d
         if self._pending is not None:
-            what = "slow channel" if self._pending == "s" else "kill/restart"
-            text += f"   [{self._pending}: {what} of vehicle ... ?]"
-        return text
+            p, what = self._pending, _PENDING_WHAT[self._pending]
+            return (
+                f"keys: {p}… {what} {d}? | Esc cancel | q quit",
+                f"keys: {p}… vehicle {d}? | Esc cancel | q quit",
+                f"keys: {p}… {d}? | Esc | q",
+            )
+        return (
+            f"keys: {d} toggle fast channel | s{d} toggle slow channel"
+            f" | k{d} kill/restart vehicle | Esc cancel | q quit",
+            f"keys: {d} fast channel | s{d} slow channel | k{d} kill/restart | Esc cancel | q quit",
+            f"keys: {d} fast | s{d} slow | k{d} kill/restart | q quit",
+            f"keys: {short} fast | s{short} slow | k{short} kill/restart | q quit",
+            f"keys: {short} fast | s{short} slow | k{short} kill | q",
+        )
 
 
 class KeyReader:
@@ -121,10 +170,16 @@ class KeyReader:
         self._queue: queue.SimpleQueue[str] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._ended = threading.Event()  # the terminal gave EOF or an error: no more keys
 
     @property
     def active(self) -> bool:
         return self._thread is not None
+
+    @property
+    def ended(self) -> bool:
+        """The terminal has closed (EOF or a read error): no key will come any more."""
+        return self._ended.is_set()
 
     def __enter__(self) -> KeyReader:
         stream = self._stream if self._stream is not None else sys.stdin
@@ -197,8 +252,10 @@ class KeyReader:
                     continue
                 data = os.read(fd, 64)
             except (OSError, ValueError):
+                self._ended.set()
                 return
             if not data:  # EOF: nothing more will come
+                self._ended.set()
                 return
             for ch in decoder.decode(data):
                 self._queue.put(ch)

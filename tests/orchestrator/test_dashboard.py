@@ -6,15 +6,15 @@ import io
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
 from rich.console import Console, RenderableType
 
 from agents.scenario import Scenario, load_scenario
-from bus.messages import Channel, TelemetryMsg, VehicleMode
+from bus.messages import Channel, VehicleMode
 from orchestrator.dashboard import ascii_map, render, render_progress_line
 from orchestrator.fleet_state import FleetState, ProcessState
 from orchestrator.keyboard import KeyMapper
+from tests.orchestrator.fleet_states import tm
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -22,40 +22,6 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 @pytest.fixture(scope="module")
 def triangle() -> Scenario:
     return load_scenario(SCENARIOS / "paper_triangle.toml")
-
-
-def tm(
-    vid: int,
-    step: int,
-    pos: tuple[float, float],
-    *,
-    mode: VehicleMode = VehicleMode.NORMAL,
-    vf: tuple[int, ...] = (),
-    lost: tuple[int, ...] = (),
-    ages: dict[int, int] | None = None,
-    fast_ok: bool = True,
-    solve_ms: float = 0.5,
-    qp_failures: int = 0,
-    misses: int = 0,
-) -> TelemetryMsg:
-    return TelemetryMsg(
-        sender=vid,
-        boot=100 + vid,
-        step=step,
-        t=step * 0.1,
-        state=np.array([pos[0], pos[1], 1.0, 0.0]),
-        applied=np.zeros(2),
-        mode=mode,
-        faulty_neighbours=vf,
-        lost_neighbours=lost,
-        info_age=ages if ages is not None else {},
-        solve_ms=solve_ms,
-        qp_status="solved",
-        fast_ok=fast_ok,
-        slow_ok=True,
-        deadline_misses=misses,
-        qp_failures=qp_failures,
-    )
 
 
 def to_text(renderable: RenderableType, width: int = 140) -> str:
@@ -161,12 +127,12 @@ def test_render_before_any_telemetry(triangle: Scenario) -> None:
     assert "starting" in text
 
 
-def test_render_narrow_and_custom_footer(triangle: Scenario) -> None:
+def test_render_narrow_with_a_pending_prefix(triangle: Scenario) -> None:
     s = faulted_triangle(triangle)
     mapper = KeyMapper(triangle.vehicle_ids)
     mapper.feed("k")
-    text = to_text(render(s, triangle, width=90, footer=mapper.footer_text()), width=90)
-    assert "kill/restart of vehicle" in text
+    text = to_text(render(s, triangle, width=90, keys=mapper), width=90)
+    assert "keys: k… kill/restart vehicle [123]?" in text
     assert "vehicle 1 detects vehicle 2 faulty" in text
 
 

@@ -340,3 +340,20 @@ def test_event_log_bounded_and_mode_counts(triangle: Scenario) -> None:
         VehicleMode.FAULTY: 1,
         VehicleMode.NEIGHBOUR_FAULTY: 1,
     }
+
+
+def test_figures_stale_once_the_process_is_gone(triangle: Scenario) -> None:
+    s = FleetState.from_scenario(triangle)
+    last = triangle.steps - 1
+    for vid in triangle.vehicle_ids:
+        s.on_telemetry(tm(vid, 30 if vid == 1 else last, (float(vid), 0.0)))
+        s.set_process(vid, ProcessState.RUNNING, 0.0)
+    assert not any(s.figures_stale(v) for v in triangle.vehicle_ids)
+    s.set_process(1, ProcessState.EXITED, 3.0, "code 1")  # before the last step
+    s.set_process(2, ProcessState.KILLED, 3.0, "signal 9")
+    s.set_process(3, ProcessState.EXITED, 12.0, "code 0")  # flew to the end
+    assert [s.figures_stale(v) for v in (1, 2, 3)] == [True, True, False]
+    s.set_process(2, ProcessState.RESTARTING, 4.0)
+    assert s.figures_stale(2)  # the old boot's figures until the new boot reports
+    s.on_telemetry(tm(2, 41, (2.0, 0.0), boot=8))
+    assert s.vehicles[2].process == ProcessState.RUNNING and not s.figures_stale(2)

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from orchestrator.keyboard import ESC, Action, KeyMapper, KeyReader
+from orchestrator.keyboard import ESC, Action, KeyMapper, KeyReader, refusal
 
 
 def test_digit_toggles_fast_channel() -> None:
@@ -87,7 +87,7 @@ def test_footer_text() -> None:
         assert part in text
     assert "Esc" in text
     m.feed("s")
-    assert "[s: slow channel" in m.footer_text()
+    assert "keys: s… slow channel of vehicle [123]?" in m.footer_text()
     assert "[0123456789]" not in KeyMapper(list(range(1, 11))).footer_text()
     assert "[1234567890]" in KeyMapper(list(range(1, 11))).footer_text()
 
@@ -137,3 +137,27 @@ def test_key_reader_restores_the_terminal_on_exceptions() -> None:
     finally:
         stream.close()
         os.close(master)
+
+
+def test_legends_go_from_the_longest_to_the_shortest() -> None:
+    for ids in ([1, 2, 3], [1, 2, 3, 4, 5, 6], list(range(1, 11))):
+        m = KeyMapper(ids)
+        for prefix in ("", "s", "k"):
+            if prefix:
+                m.feed(prefix)
+            forms = m.legends()
+            assert all(f.startswith("keys: ") for f in forms)
+            assert [len(f) for f in forms] == sorted((len(f) for f in forms), reverse=True)
+            assert len(forms[-1]) <= 60, forms[-1]
+            if prefix:
+                assert all(f.startswith(f"keys: {prefix}… ") for f in forms)
+                m.feed(ESC)
+    assert KeyMapper([1, 2, 3]).legends(finished=True)[-1] == "keys: q quit"
+
+
+def test_action_keys_and_refusal() -> None:
+    m = KeyMapper(list(range(1, 11)))
+    assert [a.keys for a in m.feed_all("2s3k0q")] == ["2", "s3", "k0", "q"]
+    assert refusal(-0.5, 12.0) == "the fleet is not flying yet"
+    assert refusal(0.0, 12.0) is None and refusal(11.99, 12.0) is None
+    assert refusal(12.0, 12.0) == "the run has ended"

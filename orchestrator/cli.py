@@ -222,6 +222,7 @@ COMMANDS: dict[str, Command] = {
             cli_live.run_live,
             (
                 "fleet live scenarios/paper_triangle.toml",
+                "fleet live scenarios/paper_triangle.toml --exit-at-end",
                 "fleet live scenarios/hexagon_recovery.toml --headless --speed 2",
             ),
         ),

@@ -39,6 +39,9 @@ def configure_live(p: argparse.ArgumentParser) -> None:
     configure_run(p, kind="live")
     p.add_argument("--headless", action="store_true", help="no dashboard: a progress line")
     p.add_argument(
+        "--exit-at-end", action="store_true", help="leave the dashboard when the run ends, not at q"
+    )
+    p.add_argument(
         "--speed",
         type=cli_types.speed,
         default=1.0,
@@ -246,6 +249,7 @@ def run_live(args: argparse.Namespace, console: Console) -> int:
     opts = LiveOptions(
         scenario_path=args.scenario,
         headless=args.headless,
+        exit_at_end=args.exit_at_end,
         speed=args.speed,
         stagger=stagger,
         listen=tuple(args.listen),

@@ -70,8 +70,9 @@ __all__ = [
 
 
 class LiveRun:
-    """One live run. ``run()`` returns the record; the UI hooks are injected. ``out``: the
-    folder where ``telemetry.jsonl`` and ``events.jsonl`` are streamed during the run."""
+    """One live run. ``run()`` returns the record; the UI hook ``on_tick`` is called every
+    round of the main loop and of the wait for the vehicles (``epoch`` None until the start).
+    ``out``: the folder where ``telemetry.jsonl`` and ``events.jsonl`` are streamed."""
 
     def __init__(
         self,
@@ -202,7 +203,7 @@ class LiveRun:
             launcher = VehicleLauncher(self.ctx, connection)
             self._faults = FaultInjector(self.ctx, transport, launcher, self._intake, self.script)
             launcher.spawn_fleet(lambda: self.stop_requested)
-            launcher.wait_ready(self._intake, lambda: self.stop_requested)
+            launcher.wait_ready(self._intake, self._waiting)
             if not self.stop_requested:
                 flight = Flight(self.ctx, transport, self._intake, self._faults, self._ends)
                 flight.start()
@@ -228,6 +229,11 @@ class LiveRun:
     def _tick(self) -> None:
         if self.on_tick is not None:
             self.on_tick(self)
+
+    def _waiting(self) -> bool:
+        """The start-up's poll: the UI's tick (its keys and redraw), then whether to stop."""
+        self._tick()
+        return self.stop_requested
 
     # ------------------------------------------------------------------ result
     def result(self) -> RunRecord:

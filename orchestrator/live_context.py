@@ -27,6 +27,7 @@ DEFAULT_STAGGER = 0.5  # fraction of dt (agents.runtime.control_phase)
 class LiveOptions:
     scenario_path: Path
     headless: bool = False
+    exit_at_end: bool = False  # the dashboard ends with the run (default: it stays until q)
     speed: float = 1.0
     stagger: float = DEFAULT_STAGGER  # vehicles spread their computations over this much of dt
     listen: tuple[str, ...] = ()  # router endpoints to host (default: a free loopback port)

@@ -53,9 +53,8 @@ class Flight:
         self._start_msg = encode(StartMsg(ctx.clock.epoch, ctx.run_id))
         self.transport.publish(ctx.keys.ctl("start"), self._start_msg)
         self._last_start_pub = time.monotonic()
-        ctx.state.log(
-            0.0, "start", f"start epoch broadcast to {len(ctx.scenario.vehicle_ids)} vehicles"
-        )
+        n = len(ctx.scenario.vehicle_ids)
+        ctx.state.log(ctx.now(), "start", f"start epoch broadcast to {n} vehicles: step 0 at t=0")
 
     def fly(self, stopping: Callable[[], bool], tick: Callable[[], None]) -> None:
         """The main loop, until the scenario ends or ``stopping()``; ``tick`` after each round."""

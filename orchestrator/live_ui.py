@@ -1,87 +1,76 @@
 """The terminal side of ``fleet live``: the rich dashboard, the keys, the headless line.
 
-Thin: the picture is :func:`orchestrator.dashboard.render` (pure), the key meaning is
-:class:`orchestrator.keyboard.KeyMapper` (pure); this module wires them to a terminal and adds
-the live-only sections of the summary (listed in ``docs/orchestrator.md``, "Result files").
+Thin: the interactive terminal is :class:`orchestrator.live_screen.LiveScreen` (the picture is
+:func:`orchestrator.dashboard.render`, pure; the key meaning
+:class:`orchestrator.keyboard.KeyMapper`, pure); headless runs print a progress line. This
+module wires them to the run and adds the live-only sections of the summary (listed in
+``docs/orchestrator.md``, "Result files").
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.live import Live
 
 from agents.scenario import Scenario
-from bus.messages import Channel
-from orchestrator.dashboard import render, render_progress_line
+from orchestrator.dashboard import render_progress_line
 from orchestrator.fleet_state import Event
-from orchestrator.keyboard import KeyMapper, KeyReader
 from orchestrator.live import LiveRun, install_signal_handlers
 from orchestrator.live_context import LiveOptions
+from orchestrator.live_screen import LiveScreen
 from orchestrator.results import SUMMARY_FILE, TIMING_FILE, write_json, write_run
 from orchestrator.sim import RunRecord
 
-REFRESH_HZ = 4.0
+PROGRESS_S = 1.0  # s between two headless progress lines
 
 
 def run_live(
-    scenario: Scenario, opts: LiveOptions, out: Path, *, faults: bool, console: Console
+    scenario: Scenario,
+    opts: LiveOptions,
+    out: Path,
+    *,
+    faults: bool,
+    console: Console,
 ) -> tuple[LiveRun, dict[str, Any]]:
-    """Run the fleet live with the dashboard (or the headless line) and write the results."""
+    """Run the fleet live with the dashboard (or the headless line) and write the results.
+    With the dashboard, a run that flew to its end stays on screen with a banner until ``q``
+    (not with ``opts.exit_at_end``); the summary is on disk by then."""
     interactive = not opts.headless and sys.stdin.isatty() and console.is_terminal
-    mapper = KeyMapper(scenario.vehicle_ids)
-    last_draw = [0.0]
+    last_line = [0.0]
     printed: list[Event | None] = [None]  # the newest event line printed (headless)
-    live: Live | None = None
-    reader: KeyReader | None = None
+    screen: LiveScreen | None = None
 
     def on_tick(run: LiveRun) -> None:
-        if reader is not None:
-            for ch in reader.get_nowait():
-                action = mapper.feed(ch)
-                if action is None:
-                    continue
-                if action.kind == "quit":
-                    run.request_stop("quit key")
-                elif action.vehicle is not None and action.kind == "toggle_fast":
-                    run.toggle_channel(action.vehicle, Channel.FAST)
-                elif action.vehicle is not None and action.kind == "toggle_slow":
-                    run.toggle_channel(action.vehicle, Channel.SLOW)
-                elif action.vehicle is not None and action.kind == "kill_restart":
-                    run.kill_or_restart(action.vehicle)
-        if live is None:
-            _print_new_events(run, printed)
-        now = time.monotonic()
-        if now - last_draw[0] < (1.0 / REFRESH_HZ if live is not None else 1.0):
+        if screen is not None:
+            screen.tick(run)
             return
-        last_draw[0] = now
-        if live is not None:
-            live.update(render(run.state, scenario, width=console.width))
-        else:
+        if run.epoch is None:  # the start-up: the first line comes with the flight
+            return
+        _print_new_events(run, printed)
+        now = time.monotonic()
+        if now - last_line[0] >= PROGRESS_S:
+            last_line[0] = now
             print(render_progress_line(run.state, scenario), flush=True)
 
     run = LiveRun(scenario, opts, out=out, fault_script=faults, on_tick=on_tick)
     _placeholder(run, out)
+    summary: dict[str, Any] | None = None  # computed before the wait at the end, if any
     restore = install_signal_handlers(run)
     try:
         if interactive:
-            with (
-                KeyReader() as reader_ctx,
-                Live(
-                    render(run.state, scenario, width=console.width),
-                    console=console,
-                    refresh_per_second=REFRESH_HZ,
-                    screen=False,
-                    transient=False,
-                ) as live_ctx,
-            ):
-                reader, live = reader_ctx, live_ctx
+            with LiveScreen(scenario, run.state, console) as screen_ctx:
+                screen = screen_ctx
                 record = run.run()
+                if not opts.exit_at_end and not run.stop_requested:  # flew to its end
+                    summary = _summary(run, out, record)
+                    write_json(out / SUMMARY_FILE, summary)  # on disk while the end is shown
+                    screen.wait_for_quit(run, _banner(summary, out))
         else:
             record = run.run()
     except Exception:
@@ -90,7 +79,16 @@ def run_live(
         raise
     finally:
         restore()
-    return run, _summary(run, out, record)
+    return run, summary if summary is not None else _summary(run, out, record)
+
+
+def _banner(summary: dict[str, Any], out: Path) -> str:
+    """The line over the final dashboard: how the run ended, its verdict, where the results
+    are (the legend under it says how to leave)."""
+    low = summary.get("min_distance")
+    verdict = summary.get("verdict") or "no verdict"
+    low_text = "" if low is None or not math.isfinite(low) else f", min distance {low:.2f} m"
+    return f"run finished ({summary['stop_reason']}): {verdict}{low_text}; results in {out}"
 
 
 def _placeholder(run: LiveRun, out: Path) -> None:

@@ -72,12 +72,14 @@ def fleet_pids(out: Path) -> tuple[int | None, dict[int, int]]:
     return (int(orch) if orch is not None else None), vehicles
 
 
-def short_scenario(folder: Path, duration: float) -> Path:
-    """paper_triangle cut to ``duration`` s (its fault still at 1 s), written into ``folder``."""
-    text = (REPO / SCENARIO).read_text()
-    assert "duration = 12.0" in text
-    path = folder / f"paper_triangle_{duration:g}s.toml"
-    path.write_text(text.replace("duration = 12.0", f"duration = {duration!r}"))
+def short_scenario(folder: Path, duration: float, scenario: str = SCENARIO) -> Path:
+    """``scenario`` (default paper_triangle, its fault still at 1 s) cut to ``duration`` s,
+    written into ``folder``."""
+    text = (REPO / scenario).read_text()
+    found = re.findall(r"^duration = .*$", text, re.M)
+    assert len(found) == 1, found
+    path = folder / f"{Path(scenario).stem}_{duration:g}s.toml"
+    path.write_text(text.replace(found[0], f"duration = {duration!r}"))
     return path
 
 

@@ -144,6 +144,9 @@ def print_summary(console: Console, summary: dict[str, Any], out: Path) -> None:
     d_min = summary["d_min"]
     min_distance = summary["min_distance"]
     safe = min_distance is not None and min_distance >= d_min
+    verdict = (
+        "no verdict: nothing flown" if min_distance is None else ("safe" if safe else "VIOLATED")
+    )
     faults = "with faults" if summary["faults"] else "no faults"
     cut = summary.get("interrupted")
     steps = f"{cut['steps_flown']} of {cut['of_steps']}" if cut else f"{summary['steps']}"
@@ -158,7 +161,7 @@ def print_summary(console: Console, summary: dict[str, Any], out: Path) -> None:
         Text.assemble(
             "min distance ",
             (_fmt(min_distance), "bold green" if safe else "bold red"),
-            f" (d_min {d_min:g} m, {'safe' if safe else 'VIOLATED'}), ",
+            f" (d_min {d_min:g} m, {verdict}), ",
             f"steps below d_min: {summary['steps_below_d_min']}",
         )
     )

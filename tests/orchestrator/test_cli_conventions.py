@@ -128,3 +128,25 @@ def test_fail_on_violation_fails_a_campaign_with_an_unsafe_claimed_draw(
     assert "algorithm 2 draws" in capsys.readouterr().err
     report = json.loads((tmp_path / "unsafe" / "campaign.json").read_text())
     assert report["not_collision_free"]["algorithm 2"] == [1]
+
+
+def test_a_run_without_telemetry_has_no_verdict_rather_than_a_violation() -> None:
+    """A live run stopped before any row arrived has no minimum distance: the printout says
+    so, and it never says VIOLATED without a distance."""
+    from rich.console import Console
+
+    from orchestrator.cli_output import print_summary
+
+    summary = {
+        "scenario": "s", "algorithm": "reconfigurable", "faults": False, "seed": 0, "steps": 120,
+        "dt": 0.1, "d_min": 4.0, "min_distance": None, "steps_below_d_min": 0,
+        "formation_error_rms": None, "formation_error_final": None, "detections": [],
+        "qp_failures": 0, "fallback_steps": 0,
+    }  # fmt: skip
+    console = Console(record=True, width=120)
+    print_summary(console, summary, Path("out"))
+    text = console.export_text()
+    assert "no verdict: nothing flown" in text and "VIOLATED" not in text
+    console = Console(record=True, width=120)
+    print_summary(console, {**summary, "min_distance": 3.9}, Path("out"))
+    assert "VIOLATED" in console.export_text()

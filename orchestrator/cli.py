@@ -209,6 +209,32 @@ def _run_campaign(args: argparse.Namespace, console: Console) -> int:
     return campaign_command(args, console)
 
 
+# ---- replay -----------------------------------------------------------------------------------
+
+
+def _configure_replay(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "run_dir", type=Path, metavar="RUN_DIR", help="a run folder of fleet sim / live / compare"
+    )
+    p.add_argument(
+        "--speed",
+        type=cli_types.speed,
+        default=1.0,
+        help=f"run s per wall s, {cli_types.MIN_SPEED:g} to {cli_types.MAX_SPEED:g} (default 1)",
+    )
+
+
+def _run_replay(args: argparse.Namespace, console: Console) -> int:
+    from orchestrator.replay_screen import run_replay
+    from orchestrator.run_folder import RunFolderError
+
+    try:
+        return run_replay(args.run_dir, args.speed, console)
+    except RunFolderError as exc:
+        error(str(exc))
+        return EXIT_INVALID
+
+
 # ---- registry ---------------------------------------------------------------------------------
 
 COMMANDS: dict[str, Command] = {
@@ -279,6 +305,13 @@ COMMANDS: dict[str, Command] = {
             cli_pictures.configure_plot,
             cli_pictures.run_plot,
             ("fleet plot runs/sim/paper_triangle/latest",),
+        ),
+        Command(
+            "replay",
+            "play a recorded run folder again in the live dashboard (pause, seek)",
+            _configure_replay,
+            _run_replay,
+            ("fleet replay runs/live/paper_triangle/latest --speed 2",),
         ),
         Command(
             "animate",

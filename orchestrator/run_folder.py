@@ -26,7 +26,7 @@ from orchestrator.run_result import RunResult, TelemetryFields, result_of_rows
 from orchestrator.scenario_toml import write_scenario
 from orchestrator.sim import RunRecord
 
-__all__ = ["SCENARIO_FILE", "RunFolderError", "load_run", "write_run_inputs"]
+__all__ = ["SCENARIO_FILE", "RunFolderError", "load_run", "read_jsonl", "write_run_inputs"]
 
 SCENARIO_FILE = "scenario.toml"
 
@@ -47,7 +47,8 @@ def write_run_inputs(record: RunRecord, out_dir: Path, scenario: Scenario | None
                 fh.write(json.dumps(event, sort_keys=True, allow_nan=False) + "\n")
 
 
-def _jsonl(path: Path) -> list[dict[str, Any]]:
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The JSON objects of a JSONL file, one per line; :class:`RunFolderError` names a bad line."""
     rows = []
     with path.open(encoding="utf-8") as fh:
         for n, line in enumerate(fh, 1):
@@ -88,10 +89,10 @@ def load_run(folder: Path) -> RunResult:
     if (folder / SUMMARY_FILE).is_file():
         summary = json.loads((folder / SUMMARY_FILE).read_text(encoding="utf-8"))
     try:
-        rows = [_fields(row) for row in _jsonl(folder / TELEMETRY_FILE)]
+        rows = [_fields(row) for row in read_jsonl(folder / TELEMETRY_FILE)]
     except (KeyError, TypeError, ValueError) as exc:
         raise RunFolderError(f"{folder / TELEMETRY_FILE}: a row lacks {exc}") from None
-    events = _jsonl(folder / EVENTS_FILE) if (folder / EVENTS_FILE).is_file() else []
+    events = read_jsonl(folder / EVENTS_FILE) if (folder / EVENTS_FILE).is_file() else []
     ids = scenario.vehicle_ids
     steps = 1 + max((r.step for r in rows if 0 <= r.step < scenario.steps), default=0)
     reported = {

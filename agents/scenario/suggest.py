@@ -3,7 +3,7 @@
 unknown, so loading a valid file costs nothing), fewest edits first (:func:`edits`: a slip of one letter ranks its key first).
 
 Shared by the loader's tables (:mod:`agents.scenario.readers`) and the ``[campaign.families]``
-parser (:mod:`agents.scenario.family_spec`); ``tests/orchestrator/test_scenario_suggest.py``
+parser (:mod:`agents.scenario.family_spec`); ``tests/agents/scenario/test_scenario_suggest.py``
 checks that every known key of every table, misspelt by one edit, is suggested.
 """
 

@@ -35,9 +35,9 @@ from agents.scenario.json_schema import scenario_schema
 from agents.scenario.key_sets import all_key_sets, key_set
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
-from tests.orchestrator.test_scenario_fuzz import mutants
+from tests.agents.scenario.test_scenario_fuzz import mutants
 
-SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml"))
+SCENARIOS = sorted((Path(__file__).resolve().parents[3] / "scenarios").glob("*.toml"))
 VALIDATOR = jsonschema.Draft202012Validator(scenario_schema())
 
 

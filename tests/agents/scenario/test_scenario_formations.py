@@ -19,7 +19,7 @@ from agents.scenario.limits import SPACING_TOL
 from agents.scenario.parse_formations import RESOLUTION, resolve
 from orchestrator.scenario_toml import write_scenario
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
 SQUARE = {"1": [0.0, 0.0], "2": [12.0, 0.0], "3": [12.0, 12.0], "4": [0.0, 12.0]}
 """The 12 m square of square_shrink_rotate.toml (links 1-2, 2-3, 3-4, 4-1, 1-3; d_min 4 m)."""
 

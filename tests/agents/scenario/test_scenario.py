@@ -1212,7 +1212,7 @@ def test_random_formations_are_accepted_iff_linked_slots_keep_d_min(
 
 # ---- documentation ----------------------------------------------------------------------------
 
-README = Path(__file__).resolve().parents[2] / "scenarios" / "README.md"
+README = Path(__file__).resolve().parents[3] / "scenarios" / "README.md"
 
 
 def readme_example(heading: str) -> str:

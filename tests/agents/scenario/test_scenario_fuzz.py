@@ -27,7 +27,7 @@ from agents.scenario import Scenario, ScenarioError, load_scenario, parse_scenar
 from agents.scenario.loader import MAX_ERRORS_SHOWN
 from orchestrator.sim import run_sim
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
 SHIPPED: dict[str, dict[str, Any]] = {
     p.name: tomllib.loads(p.read_text(encoding="utf-8")) for p in sorted(SCENARIOS.glob("*.toml"))
 }

@@ -19,7 +19,7 @@ from agents.scenario import limits as lim
 from orchestrator.cli import main
 from orchestrator.sim import run_sim
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER = ROOT / "scenarios" / "paper_triangle.toml"  # dt 0.1, v_max 6, d_min 4, 5 m 2nd formation
 
 Edit = Callable[[dict[str, Any]], object]

@@ -19,7 +19,7 @@ from agents.scenario import ScenarioError, parse_scenario
 from agents.scenario.key_sets import all_key_sets, key_set
 from agents.scenario.suggest import close_keys, did_you_mean, edits
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
 LETTERS = string.ascii_lowercase + string.digits + "_-"
 KEYS = [(keys.name, key) for keys in all_key_sets() for key in keys.names]
 

@@ -14,7 +14,7 @@ import pytest
 from agents.scenario import ScenarioError, load_scenario, parse_scenario
 from agents.scenario.loader import MAX_ERRORS_SHOWN
 
-PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
+PAPER = Path(__file__).resolve().parents[3] / "scenarios" / "paper_triangle.toml"
 
 
 def paper() -> dict[str, Any]:

@@ -31,9 +31,9 @@ import multiprocessing
 import os
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from typing import Any
+from typing import Any, Protocol
 
 from agents.scenario import Scenario, parse_scenario
 from orchestrator.campaign_draws import DRAW_DECIMALS, Draw, campaign_of, draw_run, draw_scenario
@@ -64,7 +64,9 @@ __all__ = [
     "DRAW_DECIMALS",
     "TIMING_FILE",
     "CampaignResult",
+    "ClusterError",
     "Draw",
+    "DrawRunner",
     "aggregate",
     "all_algorithms_first",
     "campaign_of",
@@ -92,6 +94,25 @@ def default_jobs() -> int:
 
 
 # ---- running ----------------------------------------------------------------------------------
+
+OnResult = Callable[[dict[str, Any], float], None]
+"""Called with each flown draw's result and its wall time (s), in completion order."""
+
+
+class ClusterError(RuntimeError):
+    """A cluster that cannot fly the campaign's draws: unreachable, without workers, running
+    other code, or losing a draw on every worker it was given to."""
+
+
+class DrawRunner(Protocol):
+    """Flies draws ``todo`` somewhere other than this machine's pool (``--scheduler``:
+    :class:`orchestrator.campaign_dask.DaskRunner`), handing each result to ``collect`` as
+    it arrives; returns how many draws it flew at once (the cluster's worker threads)."""
+
+    def __call__(
+        self, scenario: Scenario, seed: int, first: int, todo: Sequence[int], collect: OnResult
+    ) -> int: ...
+
 
 _WORKER: tuple[Scenario, int, int] | None = None
 ORPHAN_POLL_S = 0.5  # s between two checks of a worker's parent pid
@@ -129,14 +150,16 @@ def run_campaign(
     runs: int,
     seed: int,
     jobs: int | None = None,
-    on_result: Callable[[dict[str, Any], float], None] | None = None,
+    on_result: OnResult | None = None,
     first: int | None = None,
     done: Mapping[int, LoggedDraw] | None = None,
+    runner: DrawRunner | None = None,
 ) -> CampaignResult:
     """Run draws ``0 .. runs-1`` on ``jobs`` spawn-started worker processes (``jobs = 1``: in
-    this process), except those in ``done`` (a resumed log's, taken as they are).
-    ``on_result(result, wall_s)`` is called for each draw flown, in completion order; the
-    result is sorted. ``first`` overrides a family campaign's ``all_algorithms_first``."""
+    this process; ``runner``: on it instead), except those in ``done`` (a resumed log's,
+    taken as they are). ``on_result(result, wall_s)`` is called for each draw flown, in
+    completion order; the result is sorted. ``first`` overrides a family campaign's
+    ``all_algorithms_first``."""
     campaign_of(scenario)
     if runs < 1:
         raise ValueError(f"runs must be >= 1 (got {runs})")
@@ -155,7 +178,9 @@ def run_campaign(
         if on_result is not None:
             on_result(result, wall)
 
-    if jobs == 1:
+    if runner is not None:
+        jobs = runner(scenario, seed, k, todo, collect) if todo else 1
+    elif jobs == 1:
         for index in todo:
             start = time.perf_counter()
             collect(run_index(scenario, seed, index, k), time.perf_counter() - start)

@@ -3,7 +3,9 @@ draw (``--index I``).
 
 A full campaign writes ``campaign.json``, ``campaign_timing.json``, ``campaign.csv`` (one row
 per draw and algorithm) and ``campaign.png`` (with matplotlib) into ``--out``, besides the draw
-log ``draws.jsonl``; ``--index I`` flies draw ``I`` again with the same
+log ``draws.jsonl``; its draws fly on local worker processes (``--jobs``) or on a Dask cluster
+(``--scheduler``, :mod:`orchestrator.campaign_dask`, imported only then); ``--index I`` flies
+draw ``I`` again in this process with the same
 ``--seed`` and writes every case's run files, ``compare.json``, ``distances.png``,
 ``draw.json`` and the draw's ``scenario.json`` into ``OUT/run-I``.
 
@@ -29,10 +31,10 @@ from rich.progress import (
 )
 
 from agents.scenario import Scenario, load_scenario
-from orchestrator.campaign import default_jobs, run_campaign
+from orchestrator.campaign import ClusterError, DrawRunner, default_jobs, run_campaign
 from orchestrator.campaign_csv import write_campaign_csv
 from orchestrator.campaign_draws import campaign_of, draw_run, draw_scenario
-from orchestrator.campaign_log import DrawLog, log_header
+from orchestrator.campaign_log import LOG_FILE, DrawLog, log_header
 from orchestrator.campaign_report import (
     ALGORITHMS,
     CAMPAIGN_FILE,
@@ -46,7 +48,7 @@ from orchestrator.campaign_runs import (
     run_draw_records,
 )
 from orchestrator.campaign_tables import render_campaign_table, render_family_table
-from orchestrator.cli_output import violation_exit
+from orchestrator.cli_output import EXIT_INVALID, EXIT_IO, error, violation_exit
 from orchestrator.families import draw_family, family_scenario
 from orchestrator.family_report import FAMILY_CASES, family_labels, family_report
 from orchestrator.pictures import write_campaign_picture
@@ -67,8 +69,9 @@ def run_with_progress(
     console: Console,
     first: int | None = None,
     log: DrawLog | None = None,
+    runner: DrawRunner | None = None,
 ) -> CampaignResult:
-    """:func:`run_campaign` with a progress bar (counting the runs where each algorithm was
+    """:func:`run_campaign` (on ``runner``, if given) with a progress bar (counting the runs where each algorithm was
     not collision-free so far), appending every draw to ``log`` as it arrives and skipping
     the draws it already holds. Off a terminal the progress is a line per ``PROGRESS_LINES``th
     of the campaign."""
@@ -113,7 +116,7 @@ def run_with_progress(
                     f"{count}/{runs} draws, {minutes:.1f} min, {status()}", soft_wrap=True
                 )
 
-        return run_campaign(scenario, runs, seed, jobs, on_result, first, done)
+        return run_campaign(scenario, runs, seed, jobs, on_result, first, done, runner)
 
 
 def _count_unsafe(result: dict[str, Any], labels: list[str], unsafe: dict[str, int]) -> None:
@@ -148,6 +151,23 @@ def _replay(
     console.print(f"results: {run_dir}", soft_wrap=True)
 
 
+def _cluster_runner(args: Any) -> DrawRunner | None:
+    """The Dask runner of ``--scheduler`` (None without it, or, with an error line, when
+    dask.distributed is not installed)."""
+    if args.scheduler is None:
+        return None
+    try:
+        from orchestrator.campaign_dask import DaskRunner, TlsFiles
+    except ImportError as exc:
+        if exc.name is None or exc.name.split(".")[0] not in ("dask", "distributed"):
+            raise
+        error("--scheduler needs dask.distributed: pip install 'drhc-fleet[cluster]'")
+        return None
+    files = (args.tls_ca_file, args.tls_cert, args.tls_key)
+    tls = TlsFiles(*files) if all(f is not None for f in files) else None
+    return DaskRunner(args.scheduler, tls)
+
+
 def _default_folder(name: str, resume: bool) -> Path:
     """A new campaign folder, or with ``--resume`` the latest one (a new one if none)."""
     latest = latest_run_dir("campaign", name) if resume else None
@@ -165,19 +185,29 @@ def campaign_command(args: Any, console: Console) -> int:
         _replay(scenario, seed, args.index, first, out, console)
         return 0
     jobs = args.jobs if args.jobs is not None else default_jobs()
+    runner = _cluster_runner(args)
+    if runner is None and args.scheduler is not None:
+        return EXIT_INVALID
     what = (
         f"family draws (fault-free and algorithm 2; algorithm 1 and paper on the first {first})"
         if c.families is not None
         else "runs x 2 algorithms"
     )
+    where = (
+        f"on the Dask cluster of {args.scheduler}"
+        if runner is not None
+        else f"{min(jobs, args.runs)} worker process(es)"
+    )
     console.print(
-        f"campaign {scenario.name}: {args.runs} {what}, seed {seed},"
-        f" {min(jobs, args.runs)} worker process(es)",
-        soft_wrap=True,
+        f"campaign {scenario.name}: {args.runs} {what}, seed {seed}, {where}", soft_wrap=True
     )
     header = log_header(scenario.to_dict(), seed, first)
-    with DrawLog(out, header, resume=args.resume) as log:
-        result = run_with_progress(scenario, args.runs, seed, jobs, console, first, log)
+    try:
+        with DrawLog(out, header, resume=args.resume) as log:
+            result = run_with_progress(scenario, args.runs, seed, jobs, console, first, log, runner)
+    except ClusterError as exc:
+        error(f"{exc} (draws so far: {out / LOG_FILE})")
+        return EXIT_IO
     if c.families is not None:
         report = family_report(scenario, seed, first, result.runs)
         table = render_family_table(report)

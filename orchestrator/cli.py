@@ -146,11 +146,30 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--seed", type=cli_types.seed, help="campaign seed (default: the scenario's seed)"
     )
-    p.add_argument(
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
         "--jobs",
         type=cli_types.jobs,
         help="worker processes (default: one per CPU; 1 = in-process)",
     )
+    where.add_argument(
+        "--scheduler",
+        type=cli_types.scheduler_address,
+        metavar="ADDRESS",
+        help="fly the draws on the Dask cluster of this scheduler (tcp://HOST:PORT or"
+        " tls://HOST:PORT; needs the cluster extra, the same code on every worker)",
+    )
+    for option, what in (
+        ("--tls-ca-file", "CA certificate that signed the cluster's certificates"),
+        ("--tls-cert", "this client's certificate"),
+        ("--tls-key", "this client's private key"),
+    ):
+        p.add_argument(
+            option,
+            type=cli_types.existing_file,
+            metavar="PEM",
+            help=f"with --scheduler tls://...: the {what} (all three, or none: Dask's config)",
+        )
     p.add_argument(
         "--out",
         type=Path,
@@ -178,6 +197,21 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
 
 
 DEFAULT_RUNS = 1000  # draws of a campaign without --runs
+TLS_OPTIONS = ("tls_ca_file", "tls_cert", "tls_key")
+
+
+def _cluster_problem(args: argparse.Namespace) -> str | None:
+    """Why ``--scheduler`` and the ``--tls-*`` files do not go together, or None."""
+    given = [name for name in TLS_OPTIONS if getattr(args, name) is not None]
+    if args.scheduler is None:
+        return "--tls-* go with --scheduler tls://..." if given else None
+    if args.index is not None:
+        return "--index replays one draw in this process: drop --scheduler"
+    if given and len(given) < len(TLS_OPTIONS):
+        return "--tls-ca-file, --tls-cert and --tls-key go together"
+    if given and not args.scheduler.startswith("tls://"):
+        return "--tls-* need a tls:// scheduler address"
+    return None
 
 
 def _run_campaign(args: argparse.Namespace, console: Console) -> int:
@@ -185,6 +219,10 @@ def _run_campaign(args: argparse.Namespace, console: Console) -> int:
 
     if args.index is not None and args.runs is not None and args.index >= args.runs:
         error(f"--index {args.index} is not a draw of a campaign of --runs {args.runs}")
+        return EXIT_INVALID
+    problem = _cluster_problem(args)
+    if problem is not None:
+        error(problem)
         return EXIT_INVALID
     if args.runs is None:
         args.runs = DEFAULT_RUNS
@@ -245,6 +283,7 @@ COMMANDS: dict[str, Command] = {
             (
                 "fleet campaign scenarios/campaign_triangle.toml --runs 200 --seed 1",
                 "fleet campaign scenarios/campaign_families.toml --runs 20 --index 7",
+                "fleet campaign scenarios/campaign_families.toml --scheduler tcp://127.0.0.1:8786",
             ),
         ),
         Command(

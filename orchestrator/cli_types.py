@@ -4,7 +4,8 @@ argparse's one-line ``fleet <command>: error: argument --x: <reason>`` and exit 
 
 Endpoints are ``tcp/<host>:<port>`` or ``tls/<host>:<port>`` with an explicit host (an IPv4
 address, an ``[IPv6]`` address or a host name), never a wildcard (``0.0.0.0``, ``[::]``) or
-multicast address.
+multicast address; a Dask scheduler's address (``fleet campaign --scheduler``) is the same
+written the Dask way, ``tcp://<host>:<port>`` or ``tls://<host>:<port>``.
 Whether a host other than this machine is allowed depends on ``--allow-remote``, which a type
 cannot see: :func:`endpoint_problem` checks that once all options are parsed.
 """
@@ -33,6 +34,7 @@ __all__ = [
     "jobs",
     "namespace",
     "runs",
+    "scheduler_address",
     "seed",
     "speed",
     "vehicle_ids",
@@ -54,6 +56,7 @@ MAX_NAMESPACE_LENGTH = 64
 """Longest ``fleet live --namespace``."""
 
 _ENDPOINT = re.compile(r"([A-Za-z0-9]+)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})")
+_SCHEDULER = re.compile(r"([A-Za-z0-9]+)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})")
 _LABEL = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?")
 
 
@@ -144,24 +147,36 @@ def _host_problem(host: str) -> str | None:
     return None
 
 
-def endpoint(text: str) -> str:
-    """One endpoint ``tcp/<host>:<port>`` or ``tls/<host>:<port>`` (returned as given)."""
-    match = _ENDPOINT.fullmatch(text)
+def _address(text: str, match: re.Match[str] | None, what: str, form: str) -> str:
+    """``text`` if ``match`` (of :data:`_ENDPOINT` or :data:`_SCHEDULER`) found a tcp or tls
+    address on a valid port and an explicit host; else why not."""
     if match is None:
-        raise argparse.ArgumentTypeError(f"endpoint {_shown(text)} is not tcp/<host>:<port>")
+        raise argparse.ArgumentTypeError(f"{what} {_shown(text)} is not {form}")
     protocol, host, port = match.groups()
     if protocol not in ("tcp", "tls"):
         raise argparse.ArgumentTypeError(
-            f"endpoint {_shown(text)}: only tcp and tls are supported (got {protocol})"
+            f"{what} {_shown(text)}: only tcp and tls are supported (got {protocol})"
         )
     if not 1 <= int(port) <= 65535:
         raise argparse.ArgumentTypeError(
-            f"endpoint {_shown(text)}: port must be in [1, 65535] (got {int(port)})"
+            f"{what} {_shown(text)}: port must be in [1, 65535] (got {int(port)})"
         )
     problem = _host_problem(host)
     if problem is not None:
-        raise argparse.ArgumentTypeError(f"endpoint {_shown(text)}: {host} is {problem}")
+        raise argparse.ArgumentTypeError(f"{what} {_shown(text)}: {host} is {problem}")
     return text
+
+
+def endpoint(text: str) -> str:
+    """One endpoint ``tcp/<host>:<port>`` or ``tls/<host>:<port>`` (returned as given)."""
+    return _address(text, _ENDPOINT.fullmatch(text), "endpoint", "tcp/<host>:<port>")
+
+
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler's address ``tcp://<host>:<port>`` or ``tls://<host>:<port>``
+    (returned as given)."""
+    match = _SCHEDULER.fullmatch(text)
+    return _address(text, match, "scheduler address", "tcp://<host>:<port>")
 
 
 def endpoint_list(text: str) -> list[str]:

@@ -32,11 +32,15 @@ def wait_until(
         time.sleep(interval)
 
 
-def make_tls_files(folder: Path, hosts: tuple[str, ...] = ("127.0.0.1",)) -> TlsFiles | None:
+def make_tls_files(
+    folder: Path, hosts: tuple[str, ...] = ("127.0.0.1",), usage: str = "serverAuth"
+) -> TlsFiles | None:
     """A fresh certificate authority and a router certificate for ``hosts`` (IP addresses,
     in its subjectAltName) signed by it, made with the ``openssl`` command in ``folder``:
     ``ca.pem``, ``router.pem``, ``router.key`` (and ``other-ca.pem``, a second authority that
-    signed nothing). None when ``openssl`` is missing or fails (callers skip)."""
+    signed nothing). ``usage``: the certificate's extendedKeyUsage (``serverAuth,clientAuth``
+    for a peer that is both, as in mutual TLS). None when ``openssl`` is missing or fails
+    (callers skip)."""
     if shutil.which("openssl") is None:
         return None
     folder.mkdir(parents=True, exist_ok=True)
@@ -44,7 +48,7 @@ def make_tls_files(folder: Path, hosts: tuple[str, ...] = ("127.0.0.1",)) -> Tls
     ext = folder / "router.ext"
     ext.write_text(
         "subjectAltName=" + ",".join(f"IP:{h}" for h in hosts) + "\n"
-        "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth\n"
+        f"basicConstraints=CA:FALSE\nextendedKeyUsage={usage}\n"
     )
     steps = [
         ["req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 from collections.abc import Sequence
@@ -34,8 +35,9 @@ def machine_table() -> Table:
     return table
 
 
-SECTIONS = ("controller", "solvers", "sim", "campaign", "scale")
-"""The five tables, in the order they print; ``--only`` picks some."""
+SECTIONS = ("controller", "solvers", "sim", "campaign", "scale", "cluster")
+"""The six tables, in the order they print; ``--only`` picks some (``cluster`` needs the
+cluster extra, dask.distributed)."""
 
 
 def _sections(text: str) -> tuple[str, ...]:
@@ -56,6 +58,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--campaign-runs", type=int, default=None, help="campaign draws (default 100, quick 12)"
+    )
+    parser.add_argument(
+        "--cluster-runs",
+        type=int,
+        default=None,
+        help="draws of the short family campaign per cluster size (default 40, quick 8)",
     )
     parser.add_argument(
         "--scale-sizes",
@@ -106,6 +114,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         sizes = [int(x) for x in text.split(",")]
         duration = args.scale_duration or (15.0 if args.quick else 60.0)
         console.print(scale_table(run_scale_bench(sizes, duration)))
+
+    if "cluster" in args.only:
+        if importlib.util.find_spec("distributed") is None:
+            console.print("6. campaign on a Dask cluster: skipped (needs the cluster extra)")
+        else:
+            from bench.campaign_cluster import cluster_table, run_cluster_bench
+
+            runs = args.cluster_runs if args.cluster_runs is not None else (8 if args.quick else 40)
+            console.print(cluster_table(run_cluster_bench(runs)))
     console.print(f"\ntotal benchmark wall time: {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -71,10 +71,10 @@ def run_with_progress(
     log: DrawLog | None = None,
     runner: DrawRunner | None = None,
 ) -> CampaignResult:
-    """:func:`run_campaign` (on ``runner``, if given) with a progress bar (counting the runs where each algorithm was
-    not collision-free so far), appending every draw to ``log`` as it arrives and skipping
-    the draws it already holds. Off a terminal the progress is a line per ``PROGRESS_LINES``th
-    of the campaign."""
+    """:func:`run_campaign` (on ``runner``, if given) with a progress bar (counting the runs
+    where each algorithm was not collision-free so far), appending every draw to ``log`` as it
+    arrives and skipping the draws it already holds. Off a terminal the progress is a line per
+    ``PROGRESS_LINES``th of the campaign."""
     families = campaign_of(scenario).families is not None
     labels = list(FAMILY_CASES) if families else list(ALGORITHMS)
     unsafe = dict.fromkeys(labels, 0)

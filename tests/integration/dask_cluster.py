@@ -1,7 +1,7 @@
 """A Dask cluster of real processes for the tests: ``dask scheduler`` and ``dask worker``s on
 127.0.0.1 only (``--host``, dashboard off and its HTTP server on 127.0.0.1, port 0: no fixed
-port), started through a :class:`ProcessTracker` (so cleanup proves them gone) and ended by
-SIGTERM. The test's own client watches the scheduler (workers registered, draws processing)."""
+port), started through a :class:`ProcessTracker` (so cleanup proves them gone), each worker's
+scratch folder in the test's, and ended by SIGTERM. The test's own client watches the scheduler (workers registered, draws processing)."""
 
 from __future__ import annotations
 
@@ -45,6 +45,7 @@ class DaskCluster:
         from distributed.security import Security
 
         self.tracker = tracker
+        self.folder = folder
         self.tls_options: list[str] = []
         security = None
         if tls is not None:
@@ -72,7 +73,7 @@ class DaskCluster:
         """Start worker ``name`` (``env`` added to its environment) and wait until it is
         registered."""
         argv = [str(DASK), "worker", self.address, *LOOPBACK_ONLY, *self.tls_options]
-        argv += ["--nthreads", "1"]
+        argv += ["--nthreads", "1", "--local-directory", str(self.folder / name)]
         proc = self.tracker.spawn([*argv, "--no-nanny", "--name", name], env=env or {})
         self.workers[name] = proc
         wait_for(lambda: name in self.addresses(), START_TIMEOUT, f"worker {name} registered")

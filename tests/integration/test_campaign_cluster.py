@@ -36,6 +36,7 @@ from tests.orchestrator.short_families import short_families_toml
 
 pytestmark = [
     pytest.mark.integration,
+    pytest.mark.long,  # 3-5 min on this machine: make test-long (the unit tests stay in make test)
     pytest.mark.timeout(600),  # a local and a cluster campaign of 50 draws in the first test
     pytest.mark.skipif(
         importlib.util.find_spec("distributed") is None, reason="needs the cluster extra"

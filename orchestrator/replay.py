@@ -10,6 +10,7 @@ events, not from a new boot.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -111,10 +112,9 @@ class Replay:
     def advance(self, state: FleetState, done: int, k: int) -> None:
         """Play steps ``done + 1 .. k`` into ``state`` (which has played ``0 .. done``)."""
         dt = self.scenario.timing.dt
-        t_done, t_to = done * dt, k * dt
+        t_done = done * dt if done >= 0 else -math.inf  # events before step 0 come with it
+        t_to = k * dt
         pending = [e for e in self.events if t_done < float(e.get("t", 0.0)) <= t_to + 1e-9]
-        if done < 0:
-            pending = [e for e in self.events if float(e.get("t", 0.0)) <= t_to + 1e-9]
         for step in range(done + 1, k + 1):
             t = step * dt
             while pending and float(pending[0].get("t", 0.0)) <= t + 1e-9:

@@ -31,6 +31,7 @@ from orchestrator.cli_output import (
     EXIT_IO,
     EXIT_OK,
     add_fail_on_violation,
+    add_no_pictures,
     configure_run,
     error,
     linked_violation,
@@ -72,7 +73,7 @@ def _run_sim(args: argparse.Namespace, console: Console) -> int:
         from orchestrator.sim_recording import write_sim_recording
 
         write_sim_recording(record, out / RECORDING_FILE)
-    save_run_pictures(record, out, summary=summary)
+    save_run_pictures(record, out, summary=summary, draw=not args.no_pictures)
     print_summary(console, summary, out)
     return violation_exit(args, ["the run"] if linked_violation(summary) else [])
 
@@ -85,6 +86,7 @@ def _configure_compare(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out", type=Path, help=f"output folder (default: {DEFAULT_FOLDER % 'compare'})"
     )
+    add_no_pictures(p)
     add_fail_on_violation(p, "the cases that claim safety (fault-free, algorithm 2)")
 
 
@@ -93,7 +95,7 @@ def _run_compare(args: argparse.Namespace, console: Console) -> int:
 
     scenario = load_scenario(args.scenario)
     out = args.out if args.out is not None else new_run_dir("compare", scenario.name)
-    result = compare(scenario, out)
+    result = compare(scenario, out, pictures=not args.no_pictures)
     console.print(render_compare_table(result))
     console.print(f"results: {out}")
     violated = [

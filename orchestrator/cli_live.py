@@ -297,7 +297,8 @@ def _live_results(
         console.print(f"interrupted ({by}) before the fleet flew: no safety verdict")
         console.print(f"results: {out}")
         return 128 + signal.Signals[by].value
-    save_run_pictures(run.record, out, scenario=run.scenario, summary=summary)
+    draw = not args.no_pictures
+    save_run_pictures(run.record, out, scenario=run.scenario, summary=summary, draw=draw)
     print_summary(console, summary, out)
     if not summary["complete"]:
         console.print(f"incomplete run: {summary['stop_reason']}")

@@ -101,7 +101,18 @@ def configure_run(p: argparse.ArgumentParser, *, kind: str = "sim") -> None:
         help="also write recording.mcap in the run folder (Foxglove, PlotJuggler; needs the"
         " mcap package: pip install '.[record]'; docs/recording.md)",
     )
+    add_no_pictures(p)
     add_fail_on_violation(p, "the run")
+
+
+def add_no_pictures(p: argparse.ArgumentParser) -> None:
+    """``--no-pictures``: skip ``paths.png`` and ``distances.png`` (``fleet plot`` draws them
+    later from the folder); for scripts that only read the result files."""
+    p.add_argument(
+        "--no-pictures",
+        action="store_true",
+        help="do not draw paths.png and distances.png (fleet plot RUN_DIR draws them later)",
+    )
 
 
 def add_fail_on_violation(p: argparse.ArgumentParser, what: str) -> None:

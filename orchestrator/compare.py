@@ -75,9 +75,12 @@ def run_cases(scenario: Scenario) -> dict[str, RunRecord]:
     return {label: run_sim(case) for label, case in case_scenarios(scenario).items()}
 
 
-def compare_records(records: Mapping[str, RunRecord], out_dir: Path) -> dict[str, Any]:
+def compare_records(
+    records: Mapping[str, RunRecord], out_dir: Path, *, pictures: bool = True
+) -> dict[str, Any]:
     """Write the run files of already simulated cases, ``compare.json`` and the plot into
-    ``out_dir``; return the comparison (the content of ``compare.json``)."""
+    ``out_dir`` (each case's pictures unless ``pictures`` is false); return the comparison
+    (the content of ``compare.json``)."""
     if not records:
         raise ValueError("compare_records needs at least one case")
     out_dir = Path(out_dir)
@@ -88,7 +91,7 @@ def compare_records(records: Mapping[str, RunRecord], out_dir: Path) -> dict[str
     verdicts: dict[str, bool] = {}
     for label, record in records.items():
         summary = write_run(record, out_dir / slug(label))
-        save_run_pictures(record, out_dir / slug(label), summary=summary)
+        save_run_pictures(record, out_dir / slug(label), summary=summary, draw=pictures)
         entry = {key: summary[key] for key in COMPARED_KEYS}
         entry["algorithm"] = summary["algorithm"]
         entry["faults"] = summary["faults"]
@@ -96,7 +99,7 @@ def compare_records(records: Mapping[str, RunRecord], out_dir: Path) -> dict[str
         cases[label] = entry
         min_distance = summary["min_distance"]
         verdicts[label] = min_distance is not None and min_distance >= d_min
-    plotted = plot_distances(records, out_dir / PLOT_FILE)
+    plotted = pictures and plot_distances(records, out_dir / PLOT_FILE)
     result: dict[str, Any] = {
         "scenario": first.name,
         "seed": first.seed,
@@ -110,9 +113,10 @@ def compare_records(records: Mapping[str, RunRecord], out_dir: Path) -> dict[str
     return result
 
 
-def compare(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
-    """Run the paper's three cases of ``scenario`` and write their results into ``out_dir``."""
-    return compare_records(run_cases(scenario), out_dir)
+def compare(scenario: Scenario, out_dir: Path, *, pictures: bool = True) -> dict[str, Any]:
+    """Run the paper's three cases of ``scenario`` and write their results into ``out_dir``
+    (each case's pictures unless ``pictures`` is false)."""
+    return compare_records(run_cases(scenario), out_dir, pictures=pictures)
 
 
 def detection_latency_max(detections: list[dict[str, Any]]) -> tuple[float | None, int]:

@@ -82,11 +82,15 @@ def save_run_pictures(
     *,
     scenario: Scenario | None = None,
     summary: Mapping[str, Any] | None = None,
+    draw: bool = True,
 ) -> list[Path]:
     """After a run's result files: write ``scenario.toml`` (``scenario``, default the
     record's) and a simulated run's ``events.jsonl`` (:func:`write_run_inputs`), then the
-    pictures; ``summary`` is the one written (default: summarised again)."""
+    pictures unless ``draw`` is false (``--no-pictures``: ``fleet plot`` draws them later);
+    ``summary`` is the one written (default: summarised again)."""
     write_run_inputs(record, out_dir, scenario)
+    if not draw:
+        return []
     return write_pictures(result_of_record(record, summary), out_dir)
 
 

@@ -212,14 +212,22 @@ class ProcessTracker:
         return proc
 
     def live(
-        self, out: Path, *args: str, headless: bool = True, scenario: str | Path = SCENARIO
+        self,
+        out: Path,
+        *args: str,
+        headless: bool = True,
+        pictures: bool = False,
+        scenario: str | Path = SCENARIO,
     ) -> Proc:
         """Start ``fleet live <scenario> ... --out out`` (``args`` appended; the scenario is
-        paper_triangle unless given)."""
+        paper_triangle unless given; ``--no-pictures`` unless ``pictures``: the pictures cost
+        the orchestrator about 2 s of CPU and only their own tests look at them)."""
         self.watch(out)
         argv = [sys.executable, "-m", "orchestrator", "live", str(scenario), "--out", str(out)]
         if headless:
             argv.append("--headless")
+        if not pictures:
+            argv.append("--no-pictures")
         return self.spawn([*argv, *args])
 
     def router(self, *args: str, prefix: Sequence[str] = ()) -> Proc:

@@ -141,7 +141,7 @@ def test_dashboard_key_fails_fast_channel_and_q_quits(
     tracker.watch(out)
     child = pexpect.spawn(
         sys.executable,
-        ["-m", "orchestrator", "live", SCENARIO, "--no-faults", "--out", str(out)],
+        ["-m", "orchestrator", "live", SCENARIO, "--no-faults", "--no-pictures", "--out", str(out)],
         cwd=str(REPO),
         env={
             **{k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")},

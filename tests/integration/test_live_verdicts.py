@@ -43,7 +43,7 @@ def runs(
     results: dict[str, LiveResult] = {}
     for name, args in CASES.items():
         out = tmp_path_factory.mktemp(f"live-{name}")
-        proc = module_tracker.live(out, *args)
+        proc = module_tracker.live(out, *args, pictures=True)
         rc = proc.wait_exit(RUN_TIMEOUT)
         path = out / "summary.json"
         summary = json.loads(path.read_text()) if path.exists() else None

@@ -37,7 +37,9 @@ def test_replay_plays_pauses_seeks_and_quits(
     tracker: ProcessTracker, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     run = tmp_path / "run"
-    assert main(["sim", str(short_scenario(tmp_path, 6.0)), "--out", str(run)]) == 0
+    assert (
+        main(["sim", str(short_scenario(tmp_path, 6.0)), "--no-pictures", "--out", str(run)]) == 0
+    )
     capsys.readouterr()
     env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
     child = pexpect.spawn(

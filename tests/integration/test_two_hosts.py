@@ -70,7 +70,7 @@ def test_two_hosts_fly_the_paper_triangle_authenticated(
     out = tmp_path / "host-a" / "run"
     tracker.watch(out)
     orch = tracker.spawn(
-        [*hosts.on_a, *python("-m", "orchestrator", "live", SCENARIO, "--headless"),
+        [*hosts.on_a, *python("-m", "orchestrator", "live", SCENARIO, "--headless", "--no-pictures"),
          "--out", str(out), "--connect", ENDPOINT, "--allow-remote",
          "--credentials", str(creds), "--external-vehicles", "2,3"]
     )  # fmt: skip

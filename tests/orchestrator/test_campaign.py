@@ -354,12 +354,10 @@ def test_six_run_campaign_is_deterministic_and_prints_the_table(
     args = [str(short_toml), "--runs", "6", "--seed", "3", "--jobs", "2"]
     assert main(["campaign", *args, "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
-    assert main(["campaign", *args, "--out", str(tmp_path / "b")]) == 0
-    capsys.readouterr()
     first = (tmp_path / "a" / CAMPAIGN_FILE).read_bytes()
-    assert first == (tmp_path / "b" / CAMPAIGN_FILE).read_bytes()
 
-    # in-process (--jobs 1) gives the same file: results do not depend on the workers
+    # in-process (--jobs 1) gives the same file: results depend neither on the workers nor on
+    # the order in which their draws arrive
     assert main(["campaign", *args[:-1], "1", "--out", str(tmp_path / "c")]) == 0
     capsys.readouterr()
     assert first == (tmp_path / "c" / CAMPAIGN_FILE).read_bytes()
@@ -412,7 +410,7 @@ def test_six_run_campaign_is_deterministic_and_prints_the_table(
         assert int(row["delay_steps"]) == run["draw"]["delay_steps"]
         assert float(row["min_distance"]) == run[row["algorithm"]]["min_distance"]
         assert row["collision_free"] == str(run[row["algorithm"]]["collision_free"])
-    assert (tmp_path / "b" / CSV_FILE).read_bytes() == (tmp_path / "a" / CSV_FILE).read_bytes()
+    assert (tmp_path / "c" / CSV_FILE).read_bytes() == (tmp_path / "a" / CSV_FILE).read_bytes()
 
 
 def test_replaying_one_run_gives_its_campaign_figures(

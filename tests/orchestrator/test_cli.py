@@ -43,7 +43,7 @@ def test_registry_has_the_subcommands() -> None:
 
 def test_sim(tmp_path: Path, tiny: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
-    assert main(["sim", str(tiny), "--out", str(out)]) == 0
+    assert main(["sim", str(tiny), "--no-pictures", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "min distance" in printed
     assert "formation error" in printed
@@ -59,7 +59,7 @@ def test_sim_options_and_default_folder(
     tmp_path: Path, tiny: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    argv = ["sim", str(tiny), "--algorithm", "naive", "--no-faults", "--seed", "5"]
+    argv = ["sim", str(tiny), "--algorithm", "naive", "--no-faults", "--seed", "5", "--no-pictures"]
     assert main(argv) == 0
     summary = json.loads((tmp_path / "runs/sim/paper_triangle/latest/summary.json").read_text())
     assert summary["algorithm"] == "naive"
@@ -72,7 +72,15 @@ def test_sim_exits_zero_whatever_the_verdict(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     # The paper's Algorithm 1 under the fault breaks d_min; the run still completes.
-    argv = ["sim", str(PAPER), "--algorithm", "naive", "--out", str(tmp_path / "run")]
+    argv = [
+        "sim",
+        str(PAPER),
+        "--algorithm",
+        "naive",
+        "--no-pictures",
+        "--out",
+        str(tmp_path / "run"),
+    ]
     assert main(argv) == 0
     assert "VIOLATED" in capsys.readouterr().out
 

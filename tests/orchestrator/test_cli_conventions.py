@@ -88,17 +88,25 @@ def test_fail_on_violation_fails_a_violating_run_only(
 ) -> None:
     """The paper's Algorithm 1 under its fault breaks d_min between linked vehicles, Algorithm
     2 does not: with the flag only the first exits 1, after writing its results."""
-    naive = ["sim", str(PAPER), "--algorithm", "naive", "--fail-on-violation"]
+    naive = ["sim", str(PAPER), "--algorithm", "naive", "--no-pictures", "--fail-on-violation"]
     assert main([*naive, "--out", str(tmp_path / "naive")]) == EXIT_VIOLATION
     assert "--fail-on-violation" in capsys.readouterr().err
     summary = json.loads((tmp_path / "naive" / "summary.json").read_text())
     assert summary["min_distance_linked"] < summary["d_min"]
     assert main([*naive[:-1], "--out", str(tmp_path / "naive-0")]) == 0
-    safe = ["sim", str(PAPER), "--fail-on-violation", "--out", str(tmp_path / "safe")]
+    safe = [
+        "sim",
+        str(PAPER),
+        "--no-pictures",
+        "--fail-on-violation",
+        "--out",
+        str(tmp_path / "safe"),
+    ]
     assert main(safe) == 0
     capsys.readouterr()
     # compare: only the cases that claim safety count (algorithm 1 violates here)
-    compare = ["compare", str(PAPER), "--fail-on-violation", "--out", str(tmp_path / "cmp")]
+    compare = ["compare", str(PAPER), "--no-pictures", "--fail-on-violation"]
+    compare += ["--out", str(tmp_path / "cmp")]
     assert main(compare) == 0
     result = json.loads((tmp_path / "cmp" / "compare.json").read_text())
     assert result["verdicts"] == {"fault-free": True, "algorithm 1": False, "algorithm 2": True}

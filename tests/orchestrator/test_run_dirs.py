@@ -36,8 +36,8 @@ def test_two_runs_of_one_scenario_leave_two_complete_folders(
     scenario = tmp_path / "short.toml"
     scenario.write_text(text, encoding="utf-8")
     monkeypatch.chdir(tmp_path)
-    assert main(["sim", str(scenario), "--algorithm", "naive"]) == 0
-    assert main(["sim", str(scenario)]) == 0
+    assert main(["sim", str(scenario), "--algorithm", "naive", "--no-pictures"]) == 0
+    assert main(["sim", str(scenario), "--no-pictures"]) == 0
     capsys.readouterr()
     parent = tmp_path / "runs" / "sim" / "paper_triangle"
     folders = sorted(p for p in parent.iterdir() if not p.is_symlink())

@@ -29,7 +29,9 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("sim-record")
     scenario = folder / "tiny.toml"
     scenario.write_text(PAPER.read_text().replace("duration = 12.0", "duration = 3.0"))
-    assert main(["sim", str(scenario), "--out", str(folder / "run"), "--record"]) == 0
+    assert (
+        main(["sim", str(scenario), "--out", str(folder / "run"), "--record", "--no-pictures"]) == 0
+    )
     return folder / "run"
 
 
@@ -85,7 +87,7 @@ def test_events_hold_the_injected_faults_and_the_detections(run: Path, rec: Reco
 def test_no_recording_without_the_option(tmp_path: Path) -> None:
     scenario = tmp_path / "tiny.toml"
     scenario.write_text(PAPER.read_text().replace("duration = 12.0", "duration = 1.5"))
-    assert main(["sim", str(scenario), "--out", str(tmp_path / "run")]) == 0
+    assert main(["sim", str(scenario), "--no-pictures", "--out", str(tmp_path / "run")]) == 0
     assert not (tmp_path / "run" / RECORDING_FILE).exists()
     assert (tmp_path / "run" / "telemetry.csv").is_file()
 

@@ -85,7 +85,7 @@ def start_fleet(
     tracker.watch(out)
     argv = [
         sys.executable, "-m", "orchestrator", "live", str(scenario_path), "--out", str(out),
-        "--headless", "--no-faults", "--listen", endpoint, "--namespace", ns, *extra,
+        "--headless", "--no-faults", "--no-pictures", "--listen", endpoint, "--namespace", ns, *extra,
         *(["--insecure"] if insecure else []),
     ]  # fmt: skip
     proc = tracker.spawn(argv)

@@ -31,7 +31,7 @@ def start_live(
     """``fleet live tests/reliability/scenarios/<scenario> --out out [--headless] args...``."""
     tracker.watch(out)
     argv = [sys.executable, "-m", "orchestrator", "live", str(SCENARIOS / scenario)]
-    argv += ["--out", str(out), *(["--headless"] if headless else []), *args]
+    argv += ["--out", str(out), "--no-pictures", *(["--headless"] if headless else []), *args]
     return tracker.spawn(argv, env=env or {})
 
 

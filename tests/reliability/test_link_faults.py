@@ -698,7 +698,9 @@ def test_cli_seed_flag_is_reproducible(tmp_path: Path, capsys: pytest.CaptureFix
     outs = []
     for n, seed in enumerate(("5", "5", "6")):
         out = tmp_path / f"run{n}"
-        assert fleet_main(["sim", str(lossy), "--seed", seed, "--out", str(out)]) == 0
+        assert (
+            fleet_main(["sim", str(lossy), "--seed", seed, "--no-pictures", "--out", str(out)]) == 0
+        )
         outs.append((out / "summary.json").read_bytes())
     capsys.readouterr()
     assert outs[0] == outs[1]

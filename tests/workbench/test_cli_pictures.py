@@ -83,3 +83,21 @@ def test_compare_cases_get_pictures_and_plot_redraws_each(tiny: Path, tmp_path: 
     assert main(["plot", str(out)]) == 0
     assert all((out / case / "paths.png").is_file() for case in cases)
     assert (out / "distances.png").is_file()  # the three cases in one figure
+
+
+@pytest.mark.parametrize("command", ["sim", "compare"])
+def test_no_pictures_writes_every_result_file_but_the_pictures(
+    command: str, tiny: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    assert main([command, str(tiny), "--no-pictures", "--out", str(out)]) == 0
+    assert not list(out.rglob("*.png"))
+    runs = [out] if command == "sim" else [out / c for c in ("fault-free", "algorithm-2")]
+    for run in runs:
+        assert {"summary.json", "telemetry.jsonl", "scenario.toml"} <= {
+            p.name for p in run.iterdir()
+        }
+    if command == "compare":
+        assert json.loads((out / "compare.json").read_text())["plot"] is None
+    assert main(["plot", str(runs[0])]) == 0  # fleet plot draws them later from the folder
+    assert (runs[0] / "paths.png").read_bytes()[:4] == PNG

@@ -1,7 +1,8 @@
 """The dashboard in emulated terminals of 80x24, 120x40 and 200x50 (a pty driven by pexpect, its
 screen kept by pyte): at every size, during the run, the header, every vehicle, the latest
 events and the key legend are on screen; it follows a resize mid-run; a key before the start
-epoch is refused; ``k`` then an id kills a vehicle, whose row is blanked; at the end the final
+epoch is refused; ``k`` then an id kills a vehicle, whose row is blanked and drawn faint (the
+dashboard's grey) while a running vehicle's is not; at the end the final
 dashboard stays under a banner until ``q`` (or ends by itself with ``--exit-at-end``).
 
 Two flights: the 6-vehicle hexagon (9 s) and the 3-vehicle triangle (5 s)."""
@@ -23,7 +24,7 @@ from tests.integration.procs import REPO, ProcessTracker, short_scenario
 pexpect = pytest.importorskip("pexpect")
 pytest.importorskip("pyte")
 
-from tests.integration.virtual_terminal import VirtualTerminal  # noqa: E402
+from tests.integration.virtual_terminal import Cell, VirtualTerminal  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -98,6 +99,27 @@ def row_of(rows: list[str], vid: int) -> str | None:
     return next((r for r in rows if re.match(rf"\s*{vid}\s+({PROCESS_WORDS})\b", r)), None)
 
 
+def drawn_row(vt: VirtualTerminal, rows: list[str], vid: int) -> list[Cell] | None:
+    """The characters (blanks left out) of vehicle ``vid``'s row as drawn now; None when the
+    screen changed since ``rows`` were read."""
+    y = next(
+        (k for k, r in enumerate(rows) if re.match(rf"\s*{vid}\s+({PROCESS_WORDS})\b", r)), None
+    )
+    if y is None:
+        return None
+    cells = vt.styles(y)
+    if "".join(c.data for c in cells).rstrip() != rows[y]:
+        return None
+    return [c for c in cells if c.data.strip()]
+
+
+def greyed(cells: list[Cell], process: str) -> bool:
+    """Every character faint, in the default colour but the ``process`` word's (a stale row)."""
+    word = "".join(c.data for c in cells).find(process)
+    colours = {c.fg for k, c in enumerate(cells) if not word <= k < word + len(process)}
+    return word >= 0 and all(c.faint for c in cells) and colours == {"default"}
+
+
 def wait_exit(child, vt: VirtualTerminal, timeout: float) -> int:
     if not vt.eof.wait(timeout):
         raise AssertionError(f"no EOF within {timeout:g} s:\n{vt.dump()}")
@@ -144,6 +166,14 @@ def test_hexagon_dashboard_at_three_sizes_kill_and_the_end(
         return row is not None and row.split()[1] == "killed" and set(row.split()[2:]) == {"–"}
 
     vt.wait(lambda rows: killed_and_blank(rows) and at_80(rows), 10.0, "vehicle 2 killed, blanked")
+
+    def killed_greyed_running_not(rows: list[str]) -> bool:
+        killed, running = drawn_row(vt, rows, 2), drawn_row(vt, rows, 1)
+        if not (killed_and_blank(rows) and killed and running):
+            return False
+        return greyed(killed, "killed") and not any(c.faint for c in running)
+
+    vt.wait(killed_greyed_running_not, 10.0, "vehicle 2's row faint, vehicle 1's not")
 
     # 200x50: a larger map, more events
     vt.resize(50, 200)

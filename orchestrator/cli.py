@@ -2,7 +2,8 @@
 ``live``, ``router``, ``plot``, ``animate``.
 
 Each subcommand is one :class:`Command` (a function adding its arguments and a function running
-it) registered in :data:`COMMANDS`; ``live`` and ``router`` are in :mod:`orchestrator.cli_live`,
+it) registered in :data:`COMMANDS`; ``live`` is in :mod:`orchestrator.cli_live`, ``router`` in
+:mod:`orchestrator.cli_router` (the options of both in :mod:`orchestrator.cli_live_args`),
 ``plot`` and ``animate`` in :mod:`orchestrator.cli_pictures`. Exit codes
 (:mod:`orchestrator.cli_output`): 0 when the run completed, whatever its verdict; 2 for an
 invalid scenario or usage; 1 when a result cannot be written or a live run cannot start, or
@@ -23,7 +24,7 @@ from typing import Any
 from rich.console import Console
 
 from agents.scenario import ScenarioError, load_scenario
-from orchestrator import cli_live, cli_pictures, cli_types
+from orchestrator import cli_live, cli_live_args, cli_pictures, cli_router, cli_types
 from orchestrator.cli_output import (
     DEFAULT_FOLDER,
     EXIT_CODES_HELP,
@@ -312,7 +313,7 @@ COMMANDS: dict[str, Command] = {
         Command(
             "live",
             "fly the fleet in real time: one process per vehicle over Zenoh, live dashboard",
-            cli_live.configure_live,
+            cli_live_args.configure_live,
             cli_live.run_live,
             (
                 "fleet live scenarios/paper_triangle.toml",
@@ -323,8 +324,8 @@ COMMANDS: dict[str, Command] = {
         Command(
             "router",
             "host a standalone Zenoh router",
-            cli_live.configure_router,
-            cli_live.run_router,
+            cli_live_args.configure_router,
+            cli_router.run_router,
             ("fleet router --listen tcp/127.0.0.1:7447 --credentials secrets --vehicles 1,2,3",),
         ),
         Command(

@@ -4,8 +4,10 @@ refreshes it), plus a one-line progress string for headless runs.
 
 Nothing here reads a clock or does I/O: the same state and size render to the same text. The
 layout (``docs/orchestrator.md``, "The dashboard"): the header line, the vehicle table (every
-vehicle; as many columns as fit), the pairs (closest first) beside or above the map, the latest
-events, the key legend; the parts shrink in that order of importance to fit ``height`` rows.
+vehicle; as many columns as fit), the pairs (closest first) beside or above the map (while the
+fleet waits for vehicles started by hand, the waiting panel of
+:mod:`orchestrator.dashboard_waiting` in their place), the latest events, the key legend; the
+parts shrink in that order of importance to fit ``height`` rows.
 Distances are metres, times seconds on the fleet's shared time axis.
 """
 
@@ -38,6 +40,7 @@ from orchestrator.dashboard_parts import (
     pair_table,
     vehicle_table,
 )
+from orchestrator.dashboard_waiting import Waiting, waiting_part
 from orchestrator.fleet_state import FleetState
 from orchestrator.keyboard import KeyMapper
 
@@ -125,11 +128,13 @@ def render(
     height: int | None = None,
     keys: KeyMapper | None = None,
     finished: str | None = None,
+    waiting: Waiting | None = None,
 ) -> RenderableType:
     """The whole dashboard for ``state`` in ``width`` columns and ``height`` rows (None: no
     limit): exactly ``height`` lines when the essentials fit. ``keys`` gives the key legend
     and its pending prefix (default: a fresh :class:`KeyMapper`); ``finished``: the banner of
-    a run that has ended (the legend then offers only ``q``)."""
+    a run that has ended (the legend then offers only ``q``); ``waiting``: the vehicles started
+    by hand that the fleet waits for, shown instead of the pairs and the map."""
     keys = keys if keys is not None else KeyMapper(scenario.vehicle_ids)
     top: list[RenderableType] = [header_line(state, scenario, width)]
     if finished is not None:
@@ -139,7 +144,10 @@ def render(
     legend = _legend(keys, width, finished is not None)
     title = Rule("events", align="left", style="dim")
     if height is None:
-        middle = _unlimited_middle(state, scenario, width)
+        if waiting is not None:
+            middle = waiting_part(waiting, width, None)
+        else:
+            middle = _unlimited_middle(state, scenario, width)
         lines = event_lines(state.events, width, EVENTS_SHOWN)
         shown = lines or [Text("no events yet", style="dim")]
         return Group(*top, Text(""), middle.renderable, title, *shown, legend)
@@ -151,6 +159,9 @@ def render(
     if free < events_min + 1:
         events_rows = max(free, 0)
         middle = Part(Text(""), 0, 0)
+    elif waiting is not None:  # the commands first, the events in what they leave
+        middle = waiting_part(waiting, width or NARROW, free - events_min)
+        events_rows = min(free - middle.rows, wanted + 1)
     else:
         events_rows = min(max(events_min, free // 3), wanted + 1)
         middle = _middle(state, scenario, width or NARROW, free - events_rows)

@@ -10,7 +10,8 @@ stop command first, then SIGTERM, then SIGKILL. It writes the same result files 
   hosted router authenticates every session and enforces the fleet's access-control list;
   ``secure=False`` is the unsafe ``--insecure``);
 * spawn and ready: :mod:`orchestrator.live_spawn` (external vehicles, ``external``, are not
-  spawned: their command lines are printed, their liveliness tokens awaited like the others';
+  spawned: their command lines are printed and written to ``external_vehicles.txt``
+  (:mod:`orchestrator.live_external`), their liveliness tokens awaited like the others';
   process faults other than ``hang`` are skipped on them);
 * the flight: :mod:`orchestrator.live_loop` (start broadcast and main loop), with the intake of
   telemetry and liveliness (:mod:`orchestrator.live_intake`) and the fault injection, scripted
@@ -50,6 +51,7 @@ from orchestrator.live_context import (
     RunContext,
 )
 from orchestrator.live_end import LiveEnds
+from orchestrator.live_external import EXTERNAL_FILE, ExternalVehicles
 from orchestrator.live_faults import FaultInjector
 from orchestrator.live_intake import LiveIntake
 from orchestrator.live_loop import Flight
@@ -122,6 +124,7 @@ class LiveRun:
             self._intake.recording = self.recording
             self.ctx.events.tap = self.recording.event
         self._ends = LiveEnds(self.ctx)
+        self.external = ExternalVehicles(out / EXTERNAL_FILE)  # their commands, once announced
         self._transport: ZenohTransport | None = None
         self._faults: FaultInjector | None = None  # once the session is open
 
@@ -210,7 +213,7 @@ class LiveRun:
             self._intake.subscribe(transport)
             if self.recording is not None:
                 self.recording.subscribe(transport)
-            launcher = VehicleLauncher(self.ctx, connection)
+            launcher = VehicleLauncher(self.ctx, connection, self.external)
             self._faults = FaultInjector(self.ctx, transport, launcher, self._intake, self.script)
             launcher.spawn_fleet(lambda: self.stop_requested)
             launcher.wait_ready(self._intake, self._waiting)

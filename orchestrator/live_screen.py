@@ -4,7 +4,9 @@ size, the keys acted on, and the end of the run shown until ``q``.
 The dashboard is :func:`orchestrator.dashboard.render` (pure) in a ``rich`` ``Live`` that only
 the main thread refreshes (:data:`REFRESH_HZ`, and at once after a key), so the state is never
 read while it changes; each refresh asks the console for its size, which follows a resize.
-Keys (:class:`orchestrator.keyboard.KeyMapper`): a fleet key before step 0 or after the
+Until step 0 the dashboard lists the commands of the vehicles started by hand that the fleet
+waits for (:mod:`orchestrator.dashboard_waiting`). Keys
+(:class:`orchestrator.keyboard.KeyMapper`): a fleet key before step 0 or after the
 scenario's duration is refused with an event line; ``q`` stops the run, or, once the duration
 is over, only skips the wait at the end. The wait at the end: the final dashboard with a
 banner until ``q`` (or Ctrl-C, SIGTERM, the terminal closing). ``docs/orchestrator.md``,
@@ -24,6 +26,7 @@ from rich.live import Live
 from agents.scenario import Scenario
 from bus.messages import Channel
 from orchestrator.dashboard import render
+from orchestrator.dashboard_waiting import Waiting
 from orchestrator.fleet_state import FleetState
 from orchestrator.keyboard import Action, KeyMapper, KeyReader, refusal
 
@@ -51,6 +54,7 @@ class LiveScreen:
         self._live: Live | None = None
         self._last_draw = 0.0  # monotonic s
         self._banner: str | None = None
+        self._waiting: Waiting | None = None  # the vehicles started by hand, until step 0
 
     def __enter__(self) -> LiveScreen:
         self._reader.__enter__()
@@ -89,6 +93,7 @@ class LiveScreen:
             height=height,
             keys=self.mapper,
             finished=self._banner,
+            waiting=self._waiting,
         )
 
     def _refresh(self, *, now: bool = False) -> None:
@@ -100,6 +105,7 @@ class LiveScreen:
 
     def tick(self, run: LiveRun) -> None:
         """Act on the keys typed since the last tick, then redraw when it is time."""
+        self._waiting = run.external.waiting() if run.epoch is None else None
         typed = self._reader.get_nowait()
         self.typed(run, typed)
         self._refresh(now=bool(typed))

@@ -1,7 +1,8 @@
 """The spawn and ready phase of a live run: each vehicle's command line, its process (exec
 through :class:`orchestrator.supervisor.Supervisor`, never fork after the session exists), the
-command lines of external vehicles printed to be run by hand, and the wait until every
-vehicle's liveliness token is up.
+command lines of external vehicles announced to be run by hand
+(:class:`orchestrator.live_external.ExternalVehicles`), and the wait until every vehicle's
+liveliness token is up.
 
 A restarted vehicle gets ``--epoch`` (a start long past: not awaited, not judged) and
 ``--initial-state`` / ``--initial-step`` from its last telemetry row. ``FLEET_TEST_IGNORE_SIGTERM``
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
 import sys
 import time
 from collections.abc import Callable
@@ -21,6 +21,7 @@ from collections.abc import Callable
 from bus.credentials import vehicle_file
 from orchestrator.fleet_state import ProcessState
 from orchestrator.live_context import LiveError, RunContext
+from orchestrator.live_external import ExternalVehicles
 from orchestrator.live_intake import LiveIntake
 from orchestrator.live_security import Connection
 from orchestrator.supervisor import ProcessSpec
@@ -34,9 +35,10 @@ Resume = tuple[int, tuple[float, ...]]  # (step, state) a restarted vehicle star
 class VehicleLauncher:
     """Starts the vehicles of one run and waits for them (see the module docstring)."""
 
-    def __init__(self, ctx: RunContext, connection: Connection) -> None:
+    def __init__(self, ctx: RunContext, connection: Connection, external: ExternalVehicles) -> None:
         self.ctx = ctx
         self.connection = connection
+        self.external = external
         self._stubborn = {
             int(v) for v in os.environ.get(STUBBORN_ENV, "").split(",") if v.strip().isdigit()
         }
@@ -100,7 +102,7 @@ class VehicleLauncher:
 
     def spawn_fleet(self, stopping: Callable[[], bool]) -> None:
         """Spawn every vehicle that is not external, in id order, until ``stopping()``; then
-        print the external vehicles' command lines."""
+        announce the external vehicles' command lines."""
         ctx = self.ctx
         for vid in ctx.scenario.vehicle_ids:
             if stopping():
@@ -112,10 +114,13 @@ class VehicleLauncher:
             self._announce_external()
 
     def _announce_external(self) -> None:
-        """Print the command line of each external vehicle (to be run by hand, elsewhere)."""
+        """Announce the command line of each external vehicle (to be run by hand, elsewhere):
+        printed and written to the run folder."""
+        if not self.ctx.external:
+            return
+        self.external.announce({vid: self.argv(vid) for vid in self.ctx.external})
         for vid in sorted(self.ctx.external):
             self.ctx.state.log(-1.0, "process", f"vehicle {vid}: external, waiting for it")
-            print(f"external vehicle {vid}: {shlex.join(self.argv(vid))}", flush=True)
 
     def wait_ready(self, intake: LiveIntake, stopping: Callable[[], bool]) -> None:
         """Return once every vehicle's liveliness token is up (or ``stopping()``); LiveError
@@ -143,5 +148,7 @@ class VehicleLauncher:
             for vid, alive in changes:
                 if alive and vid in want:
                     ready.add(vid)
+                    if vid in ctx.external:
+                        self.external.join(vid)
                     ctx.state.set_process(vid, ProcessState.RUNNING, -1.0)
             intake.note_foreign()

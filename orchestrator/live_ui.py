@@ -23,6 +23,7 @@ from orchestrator.dashboard import render_progress_line
 from orchestrator.fleet_state import Event
 from orchestrator.live import LiveRun, install_signal_handlers
 from orchestrator.live_context import LiveOptions
+from orchestrator.live_external import EXTERNAL_FILE
 from orchestrator.live_screen import LiveScreen
 from orchestrator.results import SUMMARY_FILE, TIMING_FILE, write_json, write_run
 from orchestrator.sim import RunRecord
@@ -39,8 +40,9 @@ def run_live(
     console: Console,
 ) -> tuple[LiveRun, dict[str, Any]]:
     """Run the fleet live with the dashboard (or the headless line) and write the results.
-    With the dashboard, a run that flew to its end stays on screen with a banner until ``q``
-    (not with ``opts.exit_at_end``); the summary is on disk by then."""
+        With the dashboard, a run that flew to its end stays on screen with a banner until ``q``
+        (not with ``opts.exit_at_end``); the summary is on disk by then. After the dashboard, the
+    commands of the vehicles started by hand that never joined are printed again."""
     interactive = not opts.headless and sys.stdin.isatty() and console.is_terminal
     last_line = [0.0]
     printed: list[Event | None] = [None]  # the newest event line printed (headless)
@@ -64,13 +66,16 @@ def run_live(
     restore = install_signal_handlers(run)
     try:
         if interactive:
-            with LiveScreen(scenario, run.state, console) as screen_ctx:
-                screen = screen_ctx
-                record = run.run()
-                if not opts.exit_at_end and not run.stop_requested:  # flew to its end
-                    summary = _summary(run, out, record)
-                    write_json(out / SUMMARY_FILE, summary)  # on disk while the end is shown
-                    screen.wait_for_quit(run, _banner(summary, out))
+            try:
+                with LiveScreen(scenario, run.state, console) as screen_ctx:
+                    screen = screen_ctx
+                    record = run.run()
+                    if not opts.exit_at_end and not run.stop_requested:  # flew to its end
+                        summary = _summary(run, out, record)
+                        write_json(out / SUMMARY_FILE, summary)  # on disk while it is shown
+                        screen.wait_for_quit(run, _banner(summary, out))
+            finally:
+                run.external.print_missing()  # the dashboard has covered the first print
         else:
             record = run.run()
     except Exception:
@@ -92,8 +97,8 @@ def _banner(summary: dict[str, Any], out: Path) -> str:
 
 
 def _placeholder(run: LiveRun, out: Path) -> None:
-    """An incomplete summary for the time of the run; no stale timing or plot."""
-    for name in (TIMING_FILE, "distances.png", "paths.png"):
+    """An incomplete summary for the time of the run; no stale timing, plot or commands."""
+    for name in (TIMING_FILE, EXTERNAL_FILE, "distances.png", "paths.png"):
         (out / name).unlink(missing_ok=True)
     write_json(
         out / SUMMARY_FILE,

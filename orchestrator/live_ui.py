@@ -40,8 +40,8 @@ def run_live(
     console: Console,
 ) -> tuple[LiveRun, dict[str, Any]]:
     """Run the fleet live with the dashboard (or the headless line) and write the results.
-        With the dashboard, a run that flew to its end stays on screen with a banner until ``q``
-        (not with ``opts.exit_at_end``); the summary is on disk by then. After the dashboard, the
+    With the dashboard, a run that flew to its end stays on screen with a banner until ``q``
+    (not with ``opts.exit_at_end``); the summary is on disk by then. After the dashboard, the
     commands of the vehicles started by hand that never joined are printed again."""
     interactive = not opts.headless and sys.stdin.isatty() and console.is_terminal
     last_line = [0.0]

@@ -41,7 +41,7 @@ def spawn(tracker: ProcessTracker, scenario: Path, out: Path, rows: int, cols: i
     env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
     child = pexpect.spawn(
         sys.executable,
-        ["-m", "orchestrator", "live", str(scenario), "--out", str(out), *args],
+        ["-m", "orchestrator", "live", str(scenario), "--out", str(out), "--no-pictures", *args],
         cwd=str(REPO),
         env={**env, "TERM": "xterm-256color"},
         dimensions=(rows, cols),

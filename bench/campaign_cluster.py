@@ -2,7 +2,7 @@
 pool, with 1, 2 and 4 worker processes.
 
 The workload is the shipped family campaign cut to 4 s of flight with 3-5 vehicles and early
-events (:func:`short_family_scenario`, the tests' short campaign), so that a draw takes a
+events (:mod:`bench.short_campaign`, the tests' short campaign too), so that a draw takes a
 fraction of a second and the per-draw cost of the cluster shows. For each worker count the same
 draws fly on the local pool (``--jobs N``; one: in this process) and on a ``LocalCluster`` of N
 worker processes with one thread each, on 127.0.0.1 without a dashboard; the cluster's start
@@ -16,46 +16,22 @@ from __future__ import annotations
 
 import sys
 import time
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 from distributed import Client, LocalCluster
 from rich.console import Console
 from rich.table import Table
 
-from agents.scenario import Scenario, parse_scenario
+from agents.scenario import Scenario
+from bench.short_campaign import short_family_scenario
 from bench.stats import median
 from orchestrator.campaign import CampaignResult, run_campaign
 from orchestrator.campaign_dask import DaskRunner
 
-FAMILIES_TOML = Path(__file__).resolve().parent.parent / "scenarios" / "campaign_families.toml"
 HOST = "127.0.0.1"
 FIRST = 1  # draws flown with all four algorithms
 NOOP_TASKS = 50  # no-op round trips measured
-
-SHORT_FAMILIES = {
-    "vehicles": [3, 5],
-    "command_time": [0.5, 1.0],
-    "command_gap": [0.3, 1.0],
-    "commands": [1, 2],
-    "fault_duration": [0.5, 1.2],
-    "restore_after_command": [0.1, 0.5],
-    "flap_down": [0.2, 0.4],
-    "flap_up": [0.2, 0.4],
-}
-"""``[campaign.families]`` keys of the short campaign (all times within its 4 s)."""
-
-
-def short_family_scenario() -> Scenario:
-    """``scenarios/campaign_families.toml`` with 4 s of flight, faults at 0.3-0.8 s and the
-    keys of :data:`SHORT_FAMILIES`."""
-    data = tomllib.loads(FAMILIES_TOML.read_text(encoding="utf-8"))
-    data["timing"]["duration"] = 4.0
-    data["campaign"]["fault_time"] = [0.3, 0.8]
-    data["campaign"]["families"].update(SHORT_FAMILIES)
-    return parse_scenario(data, str(FAMILIES_TOML))
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,6 +1,5 @@
-"""The cluster benchmark (bench/campaign_cluster.py): its workload is the tests' short family
-campaign, and ``python -m bench --only cluster`` on one worker fills its table with identical
-results. Never a timing."""
+"""The cluster benchmark (bench/campaign_cluster.py): ``python -m bench --only cluster`` on one
+worker fills its table with identical results. Never a timing."""
 
 from __future__ import annotations
 
@@ -8,19 +7,9 @@ import importlib.util
 
 import pytest
 
-from agents.scenario import parse_scenario
-from tests.orchestrator.short_families import FAMILIES_TOML, short_families_raw
-
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("distributed") is None, reason="needs the cluster extra"
 )
-
-
-def test_the_bench_flies_the_short_family_campaign_of_the_tests() -> None:
-    from bench.campaign_cluster import short_family_scenario
-
-    tests = parse_scenario(short_families_raw(), str(FAMILIES_TOML))
-    assert short_family_scenario().to_dict() == tests.to_dict()
 
 
 def test_the_cluster_section_flies_the_pool_results_on_a_cluster(

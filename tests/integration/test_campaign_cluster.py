@@ -2,7 +2,7 @@
 dask_cluster.py): a ``dask scheduler`` and two ``dask worker``s on 127.0.0.1, started and ended
 by this module and proven gone (``module_tracker``).
 
-On 50 draws of the short family campaign (tests/orchestrator/short_families.py), each run of
+On 50 draws of the short family campaign (bench/short_campaign.py), each run of
 ``fleet campaign`` in its own process, ``campaign.json`` and ``campaign.csv`` are byte for byte
 those of the local pool:
 
@@ -27,12 +27,12 @@ from pathlib import Path
 
 import pytest
 
+from bench.short_campaign import short_families_toml
 from orchestrator.cli import main
 from tests.helpers import make_tls_files
 from tests.integration.dask_cluster import DaskCluster
 from tests.integration.procs import REPO, Proc, ProcessTracker, wait_for
 from tests.integration.sockets import LOOPBACK, sockets_of
-from tests.orchestrator.short_families import short_families_toml
 
 pytestmark = [
     pytest.mark.integration,

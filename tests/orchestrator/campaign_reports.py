@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from agents.scenario import load_scenario
+from bench.short_campaign import FAMILIES_TOML
 from orchestrator.campaign_draws import draw_run
 from orchestrator.campaign_report import campaign_report
 from orchestrator.families import draw_family
 from orchestrator.family_report import family_labels, family_report
-from tests.orchestrator.short_families import FAMILIES_TOML
 
 TRIANGLE_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "campaign_triangle.toml"
 

@@ -27,6 +27,7 @@ from agents.scenario import (
     parse_scenario,
 )
 from agents.scenario.family_spec import FAMILIES
+from bench.short_campaign import short_families_raw
 from orchestrator.campaign import (
     CAMPAIGN_FILE,
     count_false_alarms,
@@ -38,7 +39,6 @@ from orchestrator.campaign import (
 from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import COMMANDS, main
 from orchestrator.families import draw_family
-from tests.orchestrator.short_families import short_families_raw
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 CAMPAIGN_TOML = SCENARIOS / "campaign_triangle.toml"

@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 
 from agents.scenario import load_scenario, parse_scenario
+from bench.short_campaign import FAMILIES_TOML, short_families_toml
 from orchestrator.campaign import run_campaign
 from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
-from tests.orchestrator.short_families import FAMILIES_TOML, short_families_toml
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 

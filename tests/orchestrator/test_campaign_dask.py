@@ -14,9 +14,9 @@ from typing import Any
 
 import pytest
 
+from bench.short_campaign import short_families_toml
 from orchestrator.campaign import ClusterError
 from orchestrator.cli import main
-from tests.orchestrator.short_families import short_families_toml
 
 HAVE_DASK = importlib.util.find_spec("distributed") is not None
 needs_dask = pytest.mark.skipif(not HAVE_DASK, reason="needs the cluster extra")

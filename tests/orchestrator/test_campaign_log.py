@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.short_campaign import short_families_toml
 from orchestrator.campaign_log import (
     LOG_FILE,
     CampaignLogError,
@@ -16,7 +17,6 @@ from orchestrator.campaign_log import (
     log_header,
 )
 from orchestrator.cli import main
-from tests.orchestrator.short_families import short_families_toml
 
 HEADER = log_header({"name": "x", "dt": 0.1}, seed=3, first=1, code="a")
 

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from bench.short_campaign import short_families_toml
 from orchestrator.cli import COMMANDS, build_parser, main
 from orchestrator.cli_output import EXIT_CODES_HELP, EXIT_VIOLATION
-from tests.orchestrator.short_families import short_families_toml
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "scenarios" / "paper_triangle.toml"

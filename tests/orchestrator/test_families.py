@@ -22,8 +22,8 @@ from agents.scenario import (
     parse_scenario,
 )
 from agents.scenario.family_spec import FAMILIES, FamilySpec
+from bench.short_campaign import FAMILIES_TOML, families_raw
 from orchestrator.families import FamilyDraw, draw_family, family_scenario
-from tests.orchestrator.short_families import FAMILIES_TOML, families_raw
 
 SEEDS = st.integers(0, 2**32)
 INDICES = st.integers(0, 10**6)

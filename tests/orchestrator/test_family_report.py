@@ -9,6 +9,7 @@ import pytest
 from rich.console import Console
 
 from agents.scenario import load_scenario
+from bench.short_campaign import FAMILIES_TOML
 from orchestrator.campaign_tables import render_family_table
 from orchestrator.family_report import (
     FAMILY_CASES,
@@ -16,7 +17,6 @@ from orchestrator.family_report import (
     family_labels,
     family_report,
 )
-from tests.orchestrator.short_families import FAMILIES_TOML
 
 
 def figures(min_linked: float, *, qp: int = 0, final: float = 0.1) -> dict[str, Any]:

@@ -12,7 +12,7 @@ import pytest
 
 from agents.scenario import ScenarioError, load_scenario, parse_scenario
 from agents.scenario.family_spec import FAMILIES, TOPOLOGIES, FamilySpec
-from tests.orchestrator.short_families import FAMILIES_TOML, families_raw
+from bench.short_campaign import FAMILIES_TOML, families_raw
 
 
 def with_families(**changes: Any) -> dict[str, Any]:

@@ -1,5 +1,8 @@
-"""The shipped family campaign (``scenarios/campaign_families.toml``) on a 4 s run with small
-fleets and early events, so that end-to-end tests fly each family in a fraction of a second."""
+"""The short family campaign: the shipped ``scenarios/campaign_families.toml`` cut to 4 s of
+flight, with 3-5 vehicles, faults at 0.3-0.8 s and early commands, so that a draw flies in a
+fraction of a second. It is the cluster benchmark's workload (:mod:`bench.campaign_cluster`) and
+the tests' end-to-end campaign (they import it from here; ``bench`` imports nothing of
+``tests``)."""
 
 from __future__ import annotations
 
@@ -8,9 +11,23 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-FAMILIES_TOML = Path(__file__).resolve().parents[2] / "scenarios" / "campaign_families.toml"
+from agents.scenario import Scenario, parse_scenario
 
-SHORT_DURATION = 4.0  # s
+__all__ = [
+    "FAMILIES_TOML",
+    "SHORT_DURATION",
+    "SHORT_FAMILIES",
+    "SHORT_FAULT_TIME",
+    "families_raw",
+    "short_families_raw",
+    "short_families_toml",
+    "short_family_scenario",
+]
+
+FAMILIES_TOML = Path(__file__).resolve().parents[1] / "scenarios" / "campaign_families.toml"
+
+SHORT_DURATION = 4.0  # s of flight
+SHORT_FAULT_TIME = [0.3, 0.8]  # s, the range of ``[campaign] fault_time``
 
 SHORT_FAMILIES: dict[str, Any] = {
     "vehicles": [3, 5],
@@ -34,20 +51,26 @@ def short_families_raw(**families: Any) -> dict[str, Any]:
     """The shipped campaign shortened; ``families`` replaces keys of ``[campaign.families]``."""
     data = copy.deepcopy(families_raw())
     data["timing"]["duration"] = SHORT_DURATION
-    data["campaign"]["fault_time"] = [0.3, 0.8]
+    data["campaign"]["fault_time"] = list(SHORT_FAULT_TIME)
     data["campaign"]["families"].update(SHORT_FAMILIES, **families)
     return data
 
 
+def short_family_scenario() -> Scenario:
+    """The short campaign as a scenario (its source: the shipped file)."""
+    return parse_scenario(short_families_raw(), str(FAMILIES_TOML))
+
+
 def short_families_toml(path: Path) -> Path:
-    """Write the short campaign as a TOML file (the shipped text, its lines replaced)."""
+    """Write the short campaign as a TOML file at ``path`` (the shipped text, its lines of the
+    shortened keys replaced), for ``fleet campaign`` run as a command."""
     lines = []
     for line in FAMILIES_TOML.read_text(encoding="utf-8").splitlines():
         key = line.split("=", 1)[0].strip()
         if key == "duration":
             line = f"duration = {SHORT_DURATION}"
         elif key == "fault_time":
-            line = "fault_time = [0.3, 0.8]"
+            line = f"fault_time = {SHORT_FAULT_TIME!r}"
         elif key in SHORT_FAMILIES:
             line = f"{key} = {SHORT_FAMILIES[key]!r}"
         lines.append(line)

@@ -27,11 +27,13 @@ processes (:func:`run_campaign`) and names the campaign's public functions.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
+import signal
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Protocol
 
@@ -116,6 +118,7 @@ class DrawRunner(Protocol):
 
 _WORKER: tuple[Scenario, int, int] | None = None
 ORPHAN_POLL_S = 0.5  # s between two checks of a worker's parent pid
+WORKER_END_S = 5.0  # s for a worker to end after SIGTERM
 
 
 def _init_worker(
@@ -134,6 +137,34 @@ def _exit_when_orphaned(parent_pid: int) -> None:
     while os.getppid() == parent_pid:
         time.sleep(ORPHAN_POLL_S)
     os._exit(1)
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """While the pool spawns its workers: SIGINT ignored, a disposition they inherit and keep
+    (Python installs no KeyboardInterrupt handler then), so that a Ctrl-C at the terminal,
+    which reaches the whole process group, stops the campaign process alone and it ends them
+    (:func:`_end_workers`). A SIGINT in these few milliseconds is lost. Outside the main
+    thread (which alone sets handlers) nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _end_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool at once: the queued draws cancelled, the workers' draws cut (SIGTERM),
+    instead of waiting for the draws they fly."""
+    processes = list((pool._processes or {}).values())  # no public way before Python 3.14
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(WORKER_END_S)
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _work(index: int) -> tuple[dict[str, Any], float]:
@@ -159,7 +190,8 @@ def run_campaign(
     this process; ``runner``: on it instead), except those in ``done`` (a resumed log's,
     taken as they are). ``on_result(result, wall_s)`` is called for each draw flown, in
     completion order; the result is sorted. ``first`` overrides a family campaign's
-    ``all_algorithms_first``."""
+    ``all_algorithms_first``. An exception out of the loop (``on_result``'s, or a signal's:
+    :mod:`orchestrator.campaign_signals`) ends the workers at once, their draws cut."""
     campaign_of(scenario)
     if runs < 1:
         raise ValueError(f"runs must be >= 1 (got {runs})")
@@ -192,18 +224,16 @@ def run_campaign(
             initializer=_init_worker,
             initargs=(scenario.to_dict(), scenario.name, seed, k, os.getpid()),
         ) as pool:
-            pending: set[Future[tuple[dict[str, Any], float]]] = {
-                pool.submit(_work, index) for index in todo
-            }
             try:
+                pending: set[Future[tuple[dict[str, Any], float]]]
+                with _workers_ignore_sigint():  # the pool starts its workers on submit
+                    pending = {pool.submit(_work, index) for index in todo}
                 while pending:
                     finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for future in finished:
                         collect(*future.result())
             except BaseException:
-                for future in pending:
-                    future.cancel()
-                pool.shutdown(wait=True, cancel_futures=True)
+                _end_workers(pool)
                 raise
     order = sorted(results)
     return CampaignResult(

@@ -16,6 +16,8 @@ lines are printed whole (``soft_wrap``), so that a log holds one line per messag
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -47,6 +49,7 @@ from orchestrator.campaign_runs import (
     family_case_scenarios,
     run_draw_records,
 )
+from orchestrator.campaign_signals import CampaignInterrupted, StopOnSignal
 from orchestrator.campaign_tables import render_campaign_table, render_family_table
 from orchestrator.cli_output import EXIT_INVALID, EXIT_IO, error, violation_exit
 from orchestrator.families import draw_family, family_scenario
@@ -70,11 +73,12 @@ def run_with_progress(
     first: int | None = None,
     log: DrawLog | None = None,
     runner: DrawRunner | None = None,
+    stop: StopOnSignal | None = None,
 ) -> CampaignResult:
     """:func:`run_campaign` (on ``runner``, if given) with a progress bar (counting the runs
     where each algorithm was not collision-free so far), appending every draw to ``log`` as it
     arrives and skipping the draws it already holds. Off a terminal the progress is a line per
-    ``PROGRESS_LINES``th of the campaign."""
+    ``PROGRESS_LINES``th of the campaign. ``stop``: a signal does not cut a draw's logging."""
     families = campaign_of(scenario).families is not None
     labels = list(FAMILY_CASES) if families else list(ALGORITHMS)
     unsafe = dict.fromkeys(labels, 0)
@@ -105,6 +109,10 @@ def run_with_progress(
         t0 = time.monotonic()
 
         def on_result(result: dict[str, Any], wall_s: float) -> None:
+            with stop.held() if stop is not None else contextlib.nullcontext():
+                record(result, wall_s)
+
+        def record(result: dict[str, Any], wall_s: float) -> None:
             if log is not None:
                 log.append(result, wall_s)
             _count_unsafe(result, labels, unsafe)
@@ -202,13 +210,35 @@ def campaign_command(args: Any, console: Console) -> int:
         f"campaign {scenario.name}: {args.runs} {what}, seed {seed}, {where}", soft_wrap=True
     )
     header = log_header(scenario.to_dict(), seed, first)
-    try:
-        with DrawLog(out, header, resume=args.resume) as log:
-            result = run_with_progress(scenario, args.runs, seed, jobs, console, first, log, runner)
-    except ClusterError as exc:
-        error(f"{exc} (draws so far: {out / LOG_FILE})")
-        return EXIT_IO
-    if c.families is not None:
+    log: DrawLog | None = None
+    with StopOnSignal() as stop:
+        try:
+            with DrawLog(out, header, resume=args.resume) as log:
+                result = run_with_progress(
+                    scenario, args.runs, seed, jobs, console, first, log, runner, stop
+                )
+                report = _write_report(scenario, seed, first, result, out, console)
+        except ClusterError as exc:
+            error(f"{exc} (draws so far: {out / LOG_FILE})")
+            return EXIT_IO
+        except CampaignInterrupted as exc:
+            logged = sum(1 for i in log.indices if i < args.runs) if log is not None else 0
+            print(
+                f"interrupted ({exc.name}) after {logged} of {args.runs} draws, logged in"
+                f" {out / LOG_FILE}; resume with --resume",
+                file=sys.stderr,
+            )
+            return exc.exit_code
+    claimed = [label for label in SAFE_LABELS if report["not_collision_free"].get(label)]
+    return violation_exit(args, [f"{label} draws" for label in claimed])
+
+
+def _write_report(
+    scenario: Scenario, seed: int, first: int, result: CampaignResult, out: Path, console: Console
+) -> dict[str, Any]:
+    """Write the campaign's files into ``out``, print its table and lines; returns the
+    report."""
+    if campaign_of(scenario).families is not None:
         report = family_report(scenario, seed, first, result.runs)
         table = render_family_table(report)
     else:
@@ -230,8 +260,7 @@ def campaign_command(args: Any, console: Console) -> int:
     console.print(f"results: {out / CAMPAIGN_FILE}", soft_wrap=True)
     files = f"per draw: {per_draw}" + (f"; picture: {picture}" if picture else "")
     console.print(files, soft_wrap=True)
-    claimed = [label for label in SAFE_LABELS if report["not_collision_free"].get(label)]
-    return violation_exit(args, [f"{label} draws" for label in claimed])
+    return report
 
 
 SAFE_LABELS = ("fault-free", "algorithm 2")  # the campaign's cases that claim d_min

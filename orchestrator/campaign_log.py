@@ -127,6 +127,7 @@ class DrawLog:
         else:
             self._file = path.open("w", encoding="utf-8")
             self._write(header)
+        self.indices = set(self.done)  # the draws in the log: those resumed and appended
 
     def _write(self, line: Mapping[str, Any]) -> None:
         self._file.write(json.dumps(line, separators=(",", ":")) + "\n")
@@ -136,6 +137,7 @@ class DrawLog:
     def append(self, result: Mapping[str, Any], wall_s: float) -> None:
         """Log one finished draw (its ``index`` is in ``result``)."""
         self._write({"index": result["index"], "wall_s": wall_s, "result": result})
+        self.indices.add(result["index"])
 
     def close(self) -> None:
         """Close the file (every appended line is already on disk)."""

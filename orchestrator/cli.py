@@ -6,7 +6,8 @@ it) registered in :data:`COMMANDS`; ``live`` and ``router`` are in :mod:`orchest
 ``plot`` and ``animate`` in :mod:`orchestrator.cli_pictures`. Exit codes
 (:mod:`orchestrator.cli_output`): 0 when the run completed, whatever its verdict; 2 for an
 invalid scenario or usage; 1 when a result cannot be written or a live run cannot start, or
-with ``--fail-on-violation``; 128 + the signal for a live run stopped by a signal. See
+with ``--fail-on-violation``; 128 + the signal for a campaign or a live run stopped by a
+signal. See
 ``docs/orchestrator.md``.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import metadata
@@ -27,6 +29,7 @@ from orchestrator import cli_live, cli_pictures, cli_types
 from orchestrator.cli_output import (
     DEFAULT_FOLDER,
     EXIT_CODES_HELP,
+    EXIT_INTERRUPTED,
     EXIT_INVALID,
     EXIT_IO,
     EXIT_OK,
@@ -233,6 +236,14 @@ def _cluster_problem(args: argparse.Namespace) -> str | None:
 
 
 def _run_campaign(args: argparse.Namespace, console: Console) -> int:
+    try:
+        return _campaign(args, console)
+    except KeyboardInterrupt:  # before the campaign's own handlers: importing, a replay
+        print("interrupted (SIGINT)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _campaign(args: argparse.Namespace, console: Console) -> int:
     from orchestrator.campaign_cli import campaign_command
 
     if args.index is not None and args.runs is not None and args.index >= args.runs:

@@ -18,6 +18,8 @@ from orchestrator.campaign import run_campaign
 from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
+from orchestrator.supervisor import pid_alive
+from tests.orchestrator.campaign_processes import child_pids
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
@@ -119,30 +121,6 @@ def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture
     assert not (tmp_path / "campaign.json").exists()  # a replay flies one draw only
 
 
-def _children(pid: int) -> list[int]:
-    """The live child processes of ``pid`` (from /proc)."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat.rpartition(")")[2].split()
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.append(int(entry.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Path) -> None:
     """SIGKILL of the campaign process runs none of its cleanup: its spawn-started workers
     notice the orphaning themselves and end (no orphan keeps a core busy)."""
@@ -157,20 +135,20 @@ def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Pa
     workers: list[int] = []
     try:
         # the two pool workers (the resource tracker is a child too: three or more)
-        wait_until(lambda: len(_children(proc.pid)) >= 3, timeout=60.0, interval=0.05)
-        workers = _children(proc.pid)
+        wait_until(lambda: len(child_pids(proc.pid)) >= 3, timeout=60.0, interval=0.05)
+        workers = child_pids(proc.pid)
         proc.kill()
         proc.wait(timeout=30.0)
         wait_until(
-            lambda: not any(_alive(w) for w in workers),
+            lambda: not any(pid_alive(w) for w in workers),
             timeout=30.0,
             interval=0.05,
-            message=f"orphaned workers {[w for w in workers if _alive(w)]}",
+            message=f"orphaned workers {[w for w in workers if pid_alive(w)]}",
         )
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
         for w in workers:
-            if _alive(w):
+            if pid_alive(w):
                 os.kill(w, signal.SIGKILL)

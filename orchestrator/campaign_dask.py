@@ -10,6 +10,8 @@ and the code, so the report is the local one byte for byte.
 
 A worker that dies mid-draw loses nothing: the scheduler gives its draws to another worker
 (up to ``distributed.scheduler.allowed-failures`` times per draw, then :class:`ClusterError`).
+A lost scheduler loses the draws in flight: :class:`SchedulerLost`, one line naming it (the
+client's own log of its reconnection is held back), and the campaign goes on with ``--resume``.
 Every worker must run the code of this checkout: its :func:`code_digest` is checked before the
 first draw (``client.run``) and again by each draw on the worker that flies it (a worker that
 joins later), and a mismatch is a :class:`ClusterError` naming the worker. TLS: :class:`TlsFiles`
@@ -22,6 +24,7 @@ from __future__ import annotations
 import functools
 import itertools
 import json
+import logging
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -30,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from distributed import Client, Future, Worker, as_completed, get_worker
+from distributed.client import FutureCancelledError
 from distributed.scheduler import KilledWorker
 from distributed.security import Security
 
@@ -40,6 +44,7 @@ from orchestrator.campaign_runs import run_index
 
 __all__ = [
     "DaskRunner",
+    "SchedulerLost",
     "TlsFiles",
     "check_workers",
     "fly_draw",
@@ -51,6 +56,7 @@ CONNECT_TIMEOUT_S = 30.0  # s to reach the scheduler
 WORKER_WAIT_S = 60.0  # s for the first worker to join
 IN_FLIGHT_PER_THREAD = 3  # draws submitted per worker thread ahead of the results
 THREADS_REFRESH_S = 2.0  # s between two looks at the cluster's worker threads
+LOST_SCHEDULER = "scheduler-connection-lost"  # the client's reason for the draws it cancels
 
 
 @dataclass(frozen=True)
@@ -149,7 +155,18 @@ def check_workers(client: Client, code: str, wait_s: float = WORKER_WAIT_S) -> i
     return sum(client.nthreads().values())
 
 
-def _outcome(future: Future[Any], index: int) -> tuple[dict[str, Any], float]:
+class SchedulerLost(ClusterError):
+    """The client lost the scheduler mid-campaign (it died, or the network to it): the draws
+    in flight are gone with it, those received are logged."""
+
+    def __init__(self, address: str) -> None:
+        super().__init__(
+            f"lost the Dask scheduler {address}; the draws so far are logged: go on with"
+            " --resume against a running scheduler"
+        )
+
+
+def _outcome(future: Future[Any], index: int, address: str) -> tuple[dict[str, Any], float]:
     try:
         result: tuple[dict[str, Any], float] = future.result()
     except KilledWorker as exc:
@@ -157,7 +174,27 @@ def _outcome(future: Future[Any], index: int) -> tuple[dict[str, Any], float]:
             f"draw {index} was lost with every worker it was given to ({exc});"
             " the draws so far are logged: fix the workers and go on with --resume"
         ) from None
+    except FutureCancelledError as exc:
+        if exc.reason == LOST_SCHEDULER:
+            raise SchedulerLost(address) from None
+        raise ClusterError(
+            f"draw {index} was cancelled at the scheduler {address} ({exc.reason});"
+            " the draws so far are logged: go on with --resume"
+        ) from None
     return result
+
+
+class _ClientNotices(logging.Filter):
+    """What of the client's log reaches stderr: its "Failed to reconnect to scheduler" never,
+    and nothing once the scheduler is known lost (``lost``), while the client closes (the
+    traceback of its reconnection, cancelled): :class:`SchedulerLost` is the one line."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lost = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (self.lost or str(record.msg).startswith("Failed to reconnect to scheduler"))
 
 
 class DaskRunner:
@@ -203,6 +240,23 @@ class DaskRunner:
     ) -> int:
         """Fly draws ``todo`` on the cluster, each result to ``collect`` as it arrives;
         returns the worker threads found at the start."""
+        logger = logging.getLogger("distributed.client")
+        notices = _ClientNotices()
+        logger.addFilter(notices)
+        try:
+            return self._fly(scenario, seed, first, todo, collect, notices)
+        finally:
+            logger.removeFilter(notices)
+
+    def _fly(
+        self,
+        scenario: Scenario,
+        seed: int,
+        first: int,
+        todo: Sequence[int],
+        collect: OnResult,
+        notices: _ClientNotices,
+    ) -> int:
         code = code_digest()
         text = json.dumps(scenario.to_dict())
         token = uuid.uuid4().hex[:12]
@@ -224,13 +278,21 @@ class DaskRunner:
             top_up(IN_FLIGHT_PER_THREAD * current)
             try:
                 for future in running:
-                    result, wall = _outcome(future, pending.pop(future.key)[0])
+                    result, wall = _outcome(future, pending.pop(future.key)[0], self.address)
                     future.release()
                     collect(result, wall)
                     if time.monotonic() - looked >= THREADS_REFRESH_S:
                         current, looked = sum(client.nthreads().values()), time.monotonic()
                     top_up(IN_FLIGHT_PER_THREAD * max(1, current))
+            except SchedulerLost:
+                notices.lost = True
+                raise
+            except (OSError, TimeoutError) as exc:  # a call to a scheduler that went away
+                if client.status != "running":
+                    notices.lost = True
+                    raise SchedulerLost(self.address) from exc
+                raise
             finally:
-                if pending:
+                if pending and client.status == "running":
                     client.cancel([future for _, future in pending.values()])
         return threads

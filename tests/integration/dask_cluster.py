@@ -103,15 +103,21 @@ class DaskCluster:
         proc.wait_exit(STOP_TIMEOUT)
         wait_for(lambda: name not in self.addresses(), STOP_TIMEOUT, f"worker {name} gone")
 
+    def kill_scheduler(self) -> None:
+        """SIGKILL the scheduler; return when it is gone (its workers stay, orphaned)."""
+        self.scheduler.popen.kill()
+        self.scheduler.wait_exit(STOP_TIMEOUT)
+
     def pids(self) -> list[int]:
         return [self.scheduler.pid, *(p.pid for p in self.workers.values())]
 
     def close(self) -> None:
-        """End the workers, then the scheduler (SIGTERM, each waited for)."""
+        """End the workers, then the scheduler if it still runs (SIGTERM, each waited for)."""
         self.client.close()
         for name in list(self.workers):
             proc = self.workers.pop(name)
             proc.popen.send_signal(signal.SIGTERM)
             proc.wait_exit(STOP_TIMEOUT)
-        self.scheduler.popen.send_signal(signal.SIGTERM)
+        if self.scheduler.popen.poll() is None:
+            self.scheduler.popen.send_signal(signal.SIGTERM)
         self.scheduler.wait_exit(STOP_TIMEOUT)

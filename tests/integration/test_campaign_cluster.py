@@ -9,7 +9,10 @@ those of the local pool:
 * on the cluster as it is (every socket of the cluster listening on 127.0.0.1 only);
 * with a worker SIGKILLed while it holds a draw, after some draws arrived: each draw logged
   once, none lost;
-* interrupted (SIGINT) after some draws and run again with ``--resume``: only the others flown;
+* interrupted (SIGINT) after some draws (exit 130, one line) and run again with ``--resume``:
+  only the others flown;
+* with its scheduler SIGKILLed after some draws (exit 1, one line naming it) and run again with
+  ``--resume`` on another scheduler;
 
 a worker that runs other code is refused, by name, before any draw flies; and over mutual TLS
 (``tls://``, certificates made by ``openssl``) the campaign flies with ``--tls-*`` only.
@@ -176,16 +179,56 @@ def test_an_interrupted_campaign_resumes_on_the_cluster(
     first = _campaign(module_tracker, short_toml, tmp_path, cluster.address)
     _wait_logged(first, tmp_path, ARRIVED)
     first.popen.send_signal(signal.SIGINT)
-    assert first.wait_exit(CAMPAIGN_TIMEOUT) != 0
+    assert first.wait_exit(CAMPAIGN_TIMEOUT) == 130, first.output()
     done = _logged(tmp_path)
     assert ARRIVED <= len(done) < RUNS and len(set(done)) == len(done)
+    assert first.stderr == [
+        f"interrupted (SIGINT) after {len(done)} of {RUNS} draws, logged in"
+        f" {tmp_path / 'draws.jsonl'}; resume with --resume"
+    ]
     assert not (tmp_path / "campaign.json").exists()
+    wait_for(  # the client gone, its draws are dropped: the workers are free
+        lambda: not any(cluster.processing().values()), CAMPAIGN_TIMEOUT, "idle workers"
+    )
     again = _campaign(module_tracker, short_toml, tmp_path, cluster.address, "--resume")
     assert again.wait_exit(CAMPAIGN_TIMEOUT) == 0, again.output()
     assert f"resumed: {len(done)} of {RUNS} draws" in again.output()
     _assert_same_report(tmp_path, local_report)  # each draw once: none flown again
     timing = json.loads((tmp_path / "campaign_timing.json").read_text())
     assert timing["resumed"] == len(done)
+
+
+def test_a_lost_scheduler_ends_the_campaign_which_resumes_on_another(
+    cluster: DaskCluster,
+    tracker: ProcessTracker,
+    short_toml: Path,
+    local_report: Path,
+    tmp_path: Path,
+) -> None:
+    """The scheduler SIGKILLed mid-campaign: one error line naming it, exit 1, the draws
+    received logged; ``--resume`` on another scheduler (the module's) finishes the report."""
+    (tmp_path / "doomed").mkdir()
+    doomed = DaskCluster(tracker, tmp_path / "doomed")
+    try:
+        doomed.start_worker("worker-d")
+        out = tmp_path / "out"
+        proc = _campaign(tracker, short_toml, out, doomed.address)
+        _wait_logged(proc, out, ARRIVED)
+        doomed.kill_scheduler()
+        assert proc.wait_exit(CAMPAIGN_TIMEOUT) == 1, proc.output()
+    finally:
+        doomed.close()
+    done = _logged(out)
+    assert ARRIVED <= len(done) < RUNS and len(set(done)) == len(done)
+    assert proc.stderr == [
+        f"error: lost the Dask scheduler {doomed.address}; the draws so far are logged: go on"
+        f" with --resume against a running scheduler (draws so far: {out / 'draws.jsonl'})"
+    ]
+    assert not (out / "campaign.json").exists()
+    again = _campaign(tracker, short_toml, out, cluster.address, "--resume")
+    assert again.wait_exit(CAMPAIGN_TIMEOUT) == 0, again.output()
+    assert f"resumed: {len(done)} of {RUNS} draws" in again.output()
+    _assert_same_report(out, local_report)
 
 
 def test_a_worker_running_other_code_is_refused_by_name(

@@ -139,21 +139,32 @@ def _exit_when_orphaned(parent_pid: int) -> None:
     os._exit(1)
 
 
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""What a pool worker's environment has, unless this process's sets it otherwise: one BLAS
+(OpenMP) thread, since the pool is the parallelism (``--jobs`` workers each with a BLAS thread
+per core oversubscribe the CPUs). numpy reads it when it is imported, which a spawned worker
+does before any initializer runs, so it is the environment the worker starts with."""
+
+
 @contextlib.contextmanager
-def _workers_ignore_sigint() -> Iterator[None]:
-    """While the pool spawns its workers: SIGINT ignored, a disposition they inherit and keep
-    (Python installs no KeyboardInterrupt handler then), so that a Ctrl-C at the terminal,
-    which reaches the whole process group, stops the campaign process alone and it ends them
-    (:func:`_end_workers`). A SIGINT in these few milliseconds is lost. Outside the main
-    thread (which alone sets handlers) nothing changes."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+def _spawning_workers() -> Iterator[None]:
+    """While the pool spawns its workers (on submit): :data:`WORKER_ENV` in this process's
+    environment, and SIGINT ignored, a disposition they inherit and keep (Python installs no
+    KeyboardInterrupt handler then), so that a Ctrl-C at the terminal, which reaches the whole
+    process group, stops the campaign process alone and it ends them (:func:`_end_workers`).
+    A SIGINT in these few milliseconds is lost. Outside the main thread (which alone sets
+    handlers) SIGINT is left alone."""
+    added = {name: value for name, value in WORKER_ENV.items() if name not in os.environ}
+    os.environ.update(added)
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        if main:
+            signal.signal(signal.SIGINT, old)
+        for name in added:
+            os.environ.pop(name, None)
 
 
 def _end_workers(pool: ProcessPoolExecutor) -> None:
@@ -226,7 +237,7 @@ def run_campaign(
         ) as pool:
             try:
                 pending: set[Future[tuple[dict[str, Any], float]]]
-                with _workers_ignore_sigint():  # the pool starts its workers on submit
+                with _spawning_workers():
                     pending = {pool.submit(_work, index) for index in todo}
                 while pending:
                     finished, pending = wait(pending, return_when=FIRST_COMPLETED)

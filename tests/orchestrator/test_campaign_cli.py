@@ -33,7 +33,9 @@ def test_family_campaign_writes_json_csv_and_the_table(
     short_toml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args = ["campaign", str(short_toml), "--runs", "3", "--seed", "2", "--jobs", "2"]
+    environ = dict(os.environ)
     assert main([*args, "--all-algorithms-first", "1", "--out", str(tmp_path)]) == 0
+    assert dict(os.environ) == environ  # the workers' one BLAS thread is theirs alone
     out = capsys.readouterr().out
     report = json.loads((tmp_path / "campaign.json").read_text())
     assert report["run_count"] == 3 and report["all_algorithms_first"] == 1
@@ -152,3 +154,47 @@ def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Pa
         for w in workers:
             if pid_alive(w):
                 os.kill(w, signal.SIGKILL)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _environ(pid: int) -> dict[str, str]:
+    raw = Path(f"/proc/{pid}/environ").read_bytes()
+    return dict(item.split("=", 1) for item in raw.decode().split("\0") if "=" in item)
+
+
+def test_pool_workers_start_with_one_blas_thread(short_toml: Path, tmp_path: Path) -> None:
+    """Each spawned worker's environment, as it started (numpy reads it on import): one BLAS
+    and OpenMP thread, except where the campaign's own environment says otherwise."""
+    import signal
+    import subprocess
+
+    from orchestrator.campaign import WORKER_ENV
+    from tests.helpers import wait_until
+
+    env = {k: v for k, v in os.environ.items() if k not in WORKER_ENV}
+    env["OMP_NUM_THREADS"] = "3"  # the user's choice, kept
+    cmd = [sys.executable, "-m", "orchestrator", "campaign", str(short_toml)]
+    cmd += ["--runs", "4", "--jobs", "2", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def workers() -> list[int]:
+        return [c for c in child_pids(proc.pid) if b"spawn_main" in _cmdline(c)]
+
+    try:
+        wait_until(lambda: len(workers()) == 2, timeout=60.0, interval=0.05, message="2 workers")
+        for pid in workers():
+            found = _environ(pid)
+            assert {name: found.get(name) for name in WORKER_ENV} == {
+                "OPENBLAS_NUM_THREADS": "1",
+                "OMP_NUM_THREADS": "3",
+                "MKL_NUM_THREADS": "1",
+            }, pid
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30.0) == 128 + signal.SIGTERM

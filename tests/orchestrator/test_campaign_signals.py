@@ -6,6 +6,7 @@ on a Dask cluster: tests/integration/test_campaign_cluster.py."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -79,7 +80,7 @@ def test_a_signalled_campaign_ends_its_workers_and_resumes_to_the_same_report(
             proc.wait()
         for c in children:
             if pid_alive(c):
-                subprocess.run(["kill", "-KILL", str(c)], check=False)
+                os.kill(c, signal.SIGKILL)
     logged = logged_indices(tmp_path)
     assert 1 <= len(logged) < RUNS and len(set(logged)) == len(logged)
     assert err.splitlines() == [
@@ -103,8 +104,6 @@ def test_a_signal_while_a_draw_is_logged_waits_for_its_line(
 ) -> None:
     """In this process (``--jobs 1``): SIGINT raised inside the logging of draw 1 stops the
     campaign only once that draw's line is on disk, so the log and the count are whole."""
-    import os
-
     from orchestrator.campaign_log import DrawLog
 
     append = DrawLog.append
@@ -119,3 +118,21 @@ def test_a_signal_while_a_draw_is_logged_waits_for_its_line(
     assert logged_indices(tmp_path) == [0, 1]
     assert (tmp_path / "draws.jsonl").read_text().endswith("\n")  # no line cut
     assert "interrupted (SIGINT) after 2 of 3 draws" in capsys.readouterr().err
+
+
+def test_ctrl_c_before_the_campaign_starts_is_exit_130_without_traceback(
+    short_toml: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """A SIGINT while the command still imports or loads (its own handlers not installed yet):
+    KeyboardInterrupt, turned into the same exit code."""
+    import orchestrator.campaign_cli as campaign_cli
+
+    def interrupted(args: object, console: object) -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign_cli, "campaign_command", interrupted)
+    assert main(_args(short_toml, tmp_path)) == 130
+    assert capsys.readouterr().err == "interrupted (SIGINT)\n"

@@ -7,7 +7,8 @@ it) registered in :data:`COMMANDS`; ``live`` is in :mod:`orchestrator.cli_live`,
 ``plot`` and ``animate`` in :mod:`orchestrator.cli_pictures`. Exit codes
 (:mod:`orchestrator.cli_output`): 0 when the run completed, whatever its verdict; 2 for an
 invalid scenario or usage; 1 when a result cannot be written or a live run cannot start, or
-with ``--fail-on-violation``; 128 + the signal for a live run stopped by a signal. See
+with ``--fail-on-violation``; 128 + the signal for a campaign or a live run stopped by a
+signal. See
 ``docs/orchestrator.md``.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import metadata
@@ -28,6 +30,7 @@ from orchestrator import cli_live, cli_live_args, cli_pictures, cli_router, cli_
 from orchestrator.cli_output import (
     DEFAULT_FOLDER,
     EXIT_CODES_HELP,
+    EXIT_INTERRUPTED,
     EXIT_INVALID,
     EXIT_IO,
     EXIT_OK,
@@ -236,6 +239,14 @@ def _cluster_problem(args: argparse.Namespace) -> str | None:
 
 
 def _run_campaign(args: argparse.Namespace, console: Console) -> int:
+    try:
+        return _campaign(args, console)
+    except KeyboardInterrupt:  # before the campaign's own handlers: importing, a replay
+        print("interrupted (SIGINT)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _campaign(args: argparse.Namespace, console: Console) -> int:
     from orchestrator.campaign_cli import campaign_command
 
     if args.index is not None and args.runs is not None and args.index >= args.runs:

@@ -13,11 +13,13 @@ from pathlib import Path
 import pytest
 
 from agents.scenario import load_scenario, parse_scenario
+from bench.short_campaign import FAMILIES_TOML, short_families_toml
 from orchestrator.campaign import run_campaign
 from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
-from tests.orchestrator.short_families import FAMILIES_TOML, short_families_toml
+from orchestrator.supervisor import pid_alive
+from tests.orchestrator.campaign_processes import child_pids
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
@@ -31,7 +33,9 @@ def test_family_campaign_writes_json_csv_and_the_table(
     short_toml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args = ["campaign", str(short_toml), "--runs", "3", "--seed", "2", "--jobs", "2"]
+    environ = dict(os.environ)
     assert main([*args, "--all-algorithms-first", "1", "--out", str(tmp_path)]) == 0
+    assert dict(os.environ) == environ  # the workers' one BLAS thread is theirs alone
     out = capsys.readouterr().out
     report = json.loads((tmp_path / "campaign.json").read_text())
     assert report["run_count"] == 3 and report["all_algorithms_first"] == 1
@@ -119,30 +123,6 @@ def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture
     assert not (tmp_path / "campaign.json").exists()  # a replay flies one draw only
 
 
-def _children(pid: int) -> list[int]:
-    """The live child processes of ``pid`` (from /proc)."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat.rpartition(")")[2].split()
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.append(int(entry.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Path) -> None:
     """SIGKILL of the campaign process runs none of its cleanup: its spawn-started workers
     notice the orphaning themselves and end (no orphan keeps a core busy)."""
@@ -157,20 +137,64 @@ def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Pa
     workers: list[int] = []
     try:
         # the two pool workers (the resource tracker is a child too: three or more)
-        wait_until(lambda: len(_children(proc.pid)) >= 3, timeout=60.0, interval=0.05)
-        workers = _children(proc.pid)
+        wait_until(lambda: len(child_pids(proc.pid)) >= 3, timeout=60.0, interval=0.05)
+        workers = child_pids(proc.pid)
         proc.kill()
         proc.wait(timeout=30.0)
         wait_until(
-            lambda: not any(_alive(w) for w in workers),
+            lambda: not any(pid_alive(w) for w in workers),
             timeout=30.0,
             interval=0.05,
-            message=f"orphaned workers {[w for w in workers if _alive(w)]}",
+            message=f"orphaned workers {[w for w in workers if pid_alive(w)]}",
         )
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
         for w in workers:
-            if _alive(w):
+            if pid_alive(w):
                 os.kill(w, signal.SIGKILL)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _environ(pid: int) -> dict[str, str]:
+    raw = Path(f"/proc/{pid}/environ").read_bytes()
+    return dict(item.split("=", 1) for item in raw.decode().split("\0") if "=" in item)
+
+
+def test_pool_workers_start_with_one_blas_thread(short_toml: Path, tmp_path: Path) -> None:
+    """Each spawned worker's environment, as it started (numpy reads it on import): one BLAS
+    and OpenMP thread, except where the campaign's own environment says otherwise."""
+    import signal
+    import subprocess
+
+    from orchestrator.campaign import WORKER_ENV
+    from tests.helpers import wait_until
+
+    env = {k: v for k, v in os.environ.items() if k not in WORKER_ENV}
+    env["OMP_NUM_THREADS"] = "3"  # the user's choice, kept
+    cmd = [sys.executable, "-m", "orchestrator", "campaign", str(short_toml)]
+    cmd += ["--runs", "4", "--jobs", "2", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def workers() -> list[int]:
+        return [c for c in child_pids(proc.pid) if b"spawn_main" in _cmdline(c)]
+
+    try:
+        wait_until(lambda: len(workers()) == 2, timeout=60.0, interval=0.05, message="2 workers")
+        for pid in workers():
+            found = _environ(pid)
+            assert {name: found.get(name) for name in WORKER_ENV} == {
+                "OPENBLAS_NUM_THREADS": "1",
+                "OMP_NUM_THREADS": "3",
+                "MKL_NUM_THREADS": "1",
+            }, pid
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30.0) == 128 + signal.SIGTERM

@@ -424,6 +424,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     console = Console(highlight=False)
     try:
         return COMMANDS[args.command].run(args, console)
+    except KeyboardInterrupt:  # a command without handlers of its own (sim, compare, plot...)
+        print("interrupted (SIGINT)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except ScenarioError as exc:
         error(str(exc))
         return EXIT_INVALID

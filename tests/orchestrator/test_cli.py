@@ -68,6 +68,28 @@ def test_sim_options_and_default_folder(
     assert summary["detections"] == []
 
 
+@pytest.mark.parametrize("command", ["sim", "compare"])
+def test_ctrl_c_in_a_simulated_run_exits_130_with_one_line(
+    command: str,
+    tmp_path: Path,
+    tiny: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import orchestrator.compare
+    import orchestrator.sim
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(orchestrator.sim, "run_sim", interrupted)
+    monkeypatch.setattr(orchestrator.compare, "run_sim", interrupted)
+    assert main([command, str(tiny), "--out", str(tmp_path / "run")]) == 130
+    captured = capsys.readouterr()
+    assert captured.err == "interrupted (SIGINT)\n"
+    assert not (tmp_path / "run" / "summary.json").exists()
+
+
 def test_sim_exits_zero_whatever_the_verdict(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

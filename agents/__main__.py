@@ -57,6 +57,12 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
     p.add_argument(
         "--tls-ca", type=Path, metavar="FILE", help="CA certificate of a tls/<host>:<port> router"
     )
+    p.add_argument(
+        "--setup",
+        type=Path,
+        metavar="FILE",
+        help="the model's set-up matrices (model_setup.json of the run folder; default: computed)",
+    )
     # tests of the shutdown escalation only: ignore SIGTERM and the stop command
     p.add_argument("--ignore-sigterm", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
@@ -93,6 +99,7 @@ def parse_args(argv: list[str] | None = None) -> VehicleOptions:
         stagger=a.stagger,
         run_id=a.run_id,
         epoch=a.epoch,
+        setup=a.setup,
     )
 
 

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -89,6 +88,8 @@ def zoh_axis(damping: float, dt: float) -> tuple[float, float, float, float]:
         raise ValueError(f"damping must be >= 0 (got {damping})")
     # exp([[Ac, Bc], [0, 0]] dt) of the axis (p, v | u): robust for every damping, where the
     # closed form (dt/c - (1 - e^{-c dt})/c^2) cancels catastrophically for small c dt
+    import scipy.linalg  # here: the import costs a vehicle 0.1 s (agents/model_setup.py)
+
     M = np.array([[0.0, 1.0, 0.0], [0.0, -damping, 1.0], [0.0, 0.0, 0.0]]) * dt
     E = scipy.linalg.expm(M)
     return float(E[0, 1]), float(E[1, 1]), float(E[0, 2]), float(E[1, 2])
@@ -96,7 +97,14 @@ def zoh_axis(damping: float, dt: float) -> tuple[float, float, float, float]:
 
 def discretize(damping: float, dt: float, u_max: float, v_max: float) -> DiscreteModel:
     """The exact zero-order-hold model of the damped double integrator in 2-D."""
-    a_pv, a_vv, b_p, b_v = zoh_axis(damping, dt)
+    return model_of_axis(zoh_axis(damping, dt), damping, dt, u_max, v_max)
+
+
+def model_of_axis(
+    axis: tuple[float, float, float, float], damping: float, dt: float, u_max: float, v_max: float
+) -> DiscreteModel:
+    """The 2-D model of the per-axis discretization ``axis = zoh_axis(damping, dt)``."""
+    a_pv, a_vv, b_p, b_v = axis
     A = np.array(
         [
             [1.0, 0.0, a_pv, 0.0],
@@ -115,6 +123,8 @@ def terminal_weight(model: DiscreteModel, Q: FloatArray, R: FloatArray) -> Float
 
     A position weight of zero leaves position undetectable; a tiny floor keeps the DARE
     well-posed without changing the cost noticeably."""
+    import scipy.linalg  # here: the import costs a vehicle 0.1 s (agents/model_setup.py)
+
     Qr = Q + 1e-6 * np.eye(NX)
     P = scipy.linalg.solve_discrete_are(model.A, model.B, Qr, R)
     return np.asarray(0.5 * (P + P.T), dtype=np.float64)

@@ -15,8 +15,9 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.controller import ControllerConfig
-from agents.dynamics import NX, DiscreteModel, discretize, terminal_weight
+from agents.dynamics import NX, DiscreteModel, discretize, model_of_axis, terminal_weight
 from agents.fault_detector import DetectorParams
+from agents.model_setup import ModelSetup, cost_weights
 from agents.qp_data import QpWeights
 from agents.scenario import Formation, Scenario
 from bus.channel import ChannelParams
@@ -196,14 +197,20 @@ def _read_only(a: FloatArray) -> FloatArray:
     return a
 
 
-def mission_for(scenario: Scenario, vid: int) -> Mission:
-    """The mission of vehicle ``vid`` in ``scenario``."""
+def mission_for(scenario: Scenario, vid: int, setup: ModelSetup | None = None) -> Mission:
+    """The mission of vehicle ``vid`` in ``scenario``; the model and terminal weight come from
+    ``setup`` when it was computed from this scenario's inputs, else they are computed here
+    (the same bits either way: agents/model_setup.py)."""
     t, v, w = scenario.timing, scenario.vehicle, scenario.weights
-    model = discretize(v.damping, t.dt, v.u_max, v.v_max)
-    Q = np.diag([w.q_position, w.q_position, w.q_velocity, w.q_velocity])
-    R = np.diag([w.r, w.r])
+    Q, R = cost_weights(scenario)
+    if setup is not None and setup.fits(v.damping, t.dt, Q, R):
+        model = model_of_axis(setup.axis, v.damping, t.dt, v.u_max, v.v_max)
+        P = np.array(setup.P)
+    else:
+        model = discretize(v.damping, t.dt, v.u_max, v.v_max)
+        P = terminal_weight(model, Q, R)
     S = np.diag([w.s_position, w.s_position, w.s_velocity, w.s_velocity])
-    weights = QpWeights(Q, R, terminal_weight(model, Q, R), S, w.slack_linear, w.slack_quadratic)
+    weights = QpWeights(Q, R, P, S, w.slack_linear, w.slack_quadratic)
     rc = scenario.reconfiguration
     controller = ControllerConfig(
         model=model,

@@ -27,6 +27,7 @@ from agents.control_gate import ControlGate
 from agents.dynamics import DiscreteModel
 from agents.lifeline import EXIT_OK, EXIT_ORPHANED, Lifeline
 from agents.mission import Mission, channel_params, mission_for
+from agents.model_setup import setup_from
 from agents.profiling import from_env
 from agents.scenario import Scenario, load_scenario
 from agents.vehicle import VehicleNode
@@ -65,6 +66,7 @@ class VehicleOptions:
     stagger: float = 0.0  # fraction of the step over which the fleet spreads its computations
     run_id: str = ""  # the orchestrator's run: control of any other run id is ignored
     epoch: float | None = None  # restart: the run's start epoch (wall s), no start awaited
+    setup: Path | None = None  # the model's set-up matrices (agents/model_setup.py)
 
 
 MAX_STAGGER = 0.8
@@ -145,7 +147,7 @@ def _fly(opts: VehicleOptions, stop: _Stop) -> int:
     scenario = load_scenario(opts.scenario)
     if opts.algorithm:
         scenario = scenario.with_algorithm(opts.algorithm)
-    mission = mission_for(scenario, opts.vehicle)
+    mission = mission_for(scenario, opts.vehicle, setup_from(opts.setup))
     keys = KeyBuilder(opts.namespace)
     speed = opts.speed
     epoch = [time.time()]  # replaced by the start command

@@ -35,6 +35,7 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
+from agents.model_setup import SETUP_FILE, ModelSetup
 from agents.scenario import ProcessFault, Scenario
 from bus.keys import KeyBuilder
 from bus.messages import Channel, TelemetryMsg
@@ -114,7 +115,9 @@ class LiveRun:
             LiveClock(opts.speed),
             LiveEvents(out / EVENTS_FILE),
             frozenset(opts.external),
+            setup_file=out / SETUP_FILE,
         )
+        ModelSetup.of(scenario).write(out / SETUP_FILE)  # read by every spawned vehicle
         self._intake = LiveIntake(self.ctx, out / TELEMETRY_FILE)
         self.recording: LiveRecording | None = None
         if opts.record:

@@ -116,6 +116,7 @@ class RunContext:
     events: LiveEvents
     external: frozenset[int]  # vehicles started by hand: their processes are not ours
     present: set[int] = field(default_factory=set)
+    setup_file: Path | None = None  # the model's set-up matrices for the spawned vehicles
 
     def now(self) -> float:
         """s on the shared time axis (negative before step 0)."""

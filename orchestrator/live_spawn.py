@@ -65,8 +65,10 @@ class VehicleLauncher:
             "--stagger",
             repr(opts.stagger),
         ]
-        if vid not in ctx.external:
+        if vid not in ctx.external:  # (an external vehicle computes its set-up itself)
             argv += ["--parent-pid", str(os.getpid())]
+            if ctx.setup_file is not None:
+                argv += ["--setup", str(ctx.setup_file)]
         for ep in self.connection.endpoints:
             argv += ["--connect", ep]
         secrets = self.connection.secrets

@@ -5,9 +5,10 @@ BIN := $(VENV)/bin
 SCENARIO ?= scenarios/paper_triangle.toml
 ALGORITHM ?= reconfigurable
 ARGS ?=
-# pytest-xdist workers of `make test` (0: one process). Two suit this 2-core machine: a live
-# test mostly waits on the fleet's wall clock, so one runs beside a CPU-bound one.
-JOBS ?= 2
+# pytest-xdist workers of `make test` (0: one process). Three suit this 2-core machine: a live
+# test mostly waits on the fleet's wall clock, so two CPU-bound ones run beside it
+# (the README, "Development", has the measurements).
+JOBS ?= 3
 
 .PHONY: install test test-long lint bench compare fleet sim clean
 

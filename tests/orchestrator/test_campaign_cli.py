@@ -18,8 +18,7 @@ from orchestrator.campaign import run_campaign
 from orchestrator.campaign_csv import CSV_FILE
 from orchestrator.cli import main
 from orchestrator.families import draw_family, family_scenario
-from orchestrator.supervisor import pid_alive
-from tests.orchestrator.campaign_processes import child_pids
+from tests.orchestrator.campaign_processes import child_pids, end_and_check_gone, wait_gone
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
@@ -126,7 +125,6 @@ def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture
 def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Path) -> None:
     """SIGKILL of the campaign process runs none of its cleanup: its spawn-started workers
     notice the orphaning themselves and end (no orphan keeps a core busy)."""
-    import signal
     import subprocess
 
     from tests.helpers import wait_until
@@ -141,19 +139,9 @@ def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Pa
         workers = child_pids(proc.pid)
         proc.kill()
         proc.wait(timeout=30.0)
-        wait_until(
-            lambda: not any(pid_alive(w) for w in workers),
-            timeout=30.0,
-            interval=0.05,
-            message=f"orphaned workers {[w for w in workers if pid_alive(w)]}",
-        )
+        wait_gone(workers, 30.0)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for w in workers:
-            if pid_alive(w):
-                os.kill(w, signal.SIGKILL)
+        end_and_check_gone(proc, workers)
 
 
 def _cmdline(pid: int) -> bytes:

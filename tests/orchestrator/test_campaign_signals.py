@@ -16,9 +16,13 @@ import pytest
 
 from bench.short_campaign import short_families_toml
 from orchestrator.cli import main
-from orchestrator.supervisor import pid_alive
 from tests.helpers import wait_until
-from tests.orchestrator.campaign_processes import child_pids, logged_indices
+from tests.orchestrator.campaign_processes import (
+    child_pids,
+    end_and_check_gone,
+    logged_indices,
+    wait_gone,
+)
 
 RUNS = 3  # two workers start draws 0 and 1: the signal comes before draw 2 is done
 SEED = 3
@@ -68,19 +72,9 @@ def test_a_signalled_campaign_ends_its_workers_and_resumes_to_the_same_report(
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=END_TIMEOUT)
         assert proc.returncode == 128 + signum, err
-        wait_until(
-            lambda: not any(pid_alive(c) for c in children),
-            timeout=END_TIMEOUT,
-            interval=0.05,
-            message=f"children left behind: {[c for c in children if pid_alive(c)]}",
-        )
+        wait_gone(children, END_TIMEOUT)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        for c in children:
-            if pid_alive(c):
-                os.kill(c, signal.SIGKILL)
+        end_and_check_gone(proc, children)
     logged = logged_indices(tmp_path)
     assert 1 <= len(logged) < RUNS and len(set(logged)) == len(logged)
     assert err.splitlines() == [

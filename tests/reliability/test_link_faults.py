@@ -295,10 +295,12 @@ def test_duplicates_and_reordering_paper_triangle(paper: Scenario) -> None:
 # -- flapping fast channel ---------------------------------------------------------------------------
 
 
-def test_flapping_fast_channel(paper: Scenario) -> None:
+@pytest.mark.parametrize("duration", [20.0, pytest.param(60.0, marks=pytest.mark.long)])
+def test_flapping_fast_channel(paper: Scenario, duration: float) -> None:
     """Vehicle 2's fast channel randomly fails and comes back (on/off durations U(50, 500) ms)
-    for 60 s, the formation change at 2 s kept. Mode changes are bounded by the hysteresis, no
-    pair goes below d_min, and memory does not grow over the second half of the run.
+    for ``duration`` s (the 60 s soak in ``make test-long``), the formation change at 2 s kept.
+    Mode changes are bounded by the hysteresis, no pair goes below d_min, and memory does not
+    grow over the second half of the run.
 
     Memory: tracemalloc over the whole run (the record's per-step lists are not kept, they grow
     by design), current and peak of the second half against the first. A full collection every
@@ -307,7 +309,6 @@ def test_flapping_fast_channel(paper: Scenario) -> None:
     figures would measure when the interpreter last ran one (a full collection finds no
     unreachable object here: nothing of the fleet's is garbage waiting for the cycle collector).
     """
-    duration = 60.0
     script = flapping_script(vehicle=2, duration=duration, seed=4)
     sc = validated(replace(with_duration(paper, duration), faults=script))
     ids = sc.vehicle_ids
@@ -355,7 +356,7 @@ def test_flapping_fast_channel(paper: Scenario) -> None:
         rows.append([vid, changes, cycles, recoveries, bound, f"{100 * normal:.1f} %"])
     fails = sum(1 for e in script if e.action is FaultAction.FAIL)
     table(
-        f"flapping fast channel of vehicle 2, 60 s, {fails} fail events (U(50, 500) ms on/off),"
+        f"flapping fast channel of vehicle 2, {duration:.0f} s, {fails} fail events (U(50, 500) ms on/off),"
         f" down at {100 * down_steps / steps:.1f} % of the {steps} steps; predicted {alarms} alarms,"
         f" {recoveries} recoveries",
         [
@@ -391,7 +392,7 @@ def test_flapping_fast_channel(paper: Scenario) -> None:
             ]
         ],
     )
-    assert fails > 100
+    assert fails >= 1.5 * duration  # U(50, 500) ms on and off: about one cycle per 0.55 s
     assert all(c <= bound for c in cycles_by_vehicle.values())
     # vehicle 2 hears both neighbours exactly when they hear it (latency 0): each detector
     # follows the hysteresis exactly (normal -> fault -> normal, two mode changes per cycle)

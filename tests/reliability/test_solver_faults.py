@@ -37,6 +37,7 @@ from orchestrator.metrics import distance_stats
 from orchestrator.sim import RunRecord, run_sim
 from tests import figures
 from tests.controller_support import hover_plan, situation
+from tests.reliability.link_fault_tools import with_duration
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper_triangle.toml"
 VICTIM = 1
@@ -59,9 +60,14 @@ FIGURE_HEAD = (
 )
 
 
+AFTER_S = 3.5  # s flown after the longest fault (20 steps from FIRST): recovery and d_min
+
+
 @pytest.fixture(scope="module")
 def paper() -> Scenario:
-    return load_scenario(PAPER)
+    """paper_triangle cut to the longest fault's end plus AFTER_S (8 s of its 12 s)."""
+    sc = load_scenario(PAPER)
+    return with_duration(sc, round((FIRST + 20) * sc.timing.dt + AFTER_S, 6))
 
 
 @pytest.fixture(scope="module")

@@ -29,7 +29,7 @@ from bus.decode_limits import (
 )
 from bus.field_checks import DECODE_PLAN, FieldReader
 from bus.messages import FloatArray, Message
-from bus.wire import FIELD_KEYS, LE_F64, MAX_FIELDS, SCHEMA_VERSION, WIRE, Kind
+from bus.wire import FIELD_KEYS, LE_F64, MAX_FIELDS, OPTIONAL_KEYS, SCHEMA_VERSION, WIRE, Kind
 
 __all__ = [
     "DEFAULT_LIMITS",
@@ -110,10 +110,12 @@ _ENCODERS: dict[Kind, Callable[[Any], Any]] = {
     Kind.FLOAT_LIST: lambda v: [_float(x) for x in v],
     Kind.AGE_MAP: lambda v: {str(_int(k)): _int(x) for k, x in v.items()},
     Kind.COUNT_MAP: lambda v: {_str(k): _int(x) for k, x in v.items()},
+    Kind.STEP_SETS: lambda v: {str(_int(k)): [_int(x) for x in s] for k, s in v.items()},
 }
 
-# per kind, compiled from the table once: (key, shape key or "", attribute getter, converter)
-_ENCODE_PLAN: dict[object, tuple[str, list[tuple[str, str, Callable[[Any], Any], Any]]]] = {
+# per kind, compiled from the table once: (key, shape key or "", attribute getter, converter,
+# optional: left out when None)
+_ENCODE_PLAN: dict[object, tuple[str, list[tuple[str, str, Callable[[Any], Any], Any, bool]]]] = {
     cls: (
         kind,
         [
@@ -126,6 +128,7 @@ _ENCODE_PLAN: dict[object, tuple[str, list[tuple[str, str, Callable[[Any], Any],
                 else _enum_encoder(f.enum)
                 if f.enum is not None
                 else _ENCODERS[f.kind],
+                f.optional,
             )
             for f in fields
         ],
@@ -142,9 +145,13 @@ def _wire_map(msg: Message) -> dict[str, Any]:
             raise TypeError(f"not a bus message: {type(msg).__name__}")
     kind, fields = compiled
     wire: dict[str, Any] = {"v": SCHEMA_VERSION, "k": kind}
-    for key, shape_key, get, convert in fields:
+    for key, shape_key, get, convert, optional in fields:
         if shape_key:
             wire[key], wire[shape_key] = convert(get(msg))
+        elif optional:
+            value = get(msg)
+            if value is not None:
+                wire[key] = convert(value)
         else:
             wire[key] = convert(get(msg))
     return wire
@@ -230,7 +237,7 @@ def _kind_of(wire: dict[Any, Any]) -> str:
     if kind not in WIRE:
         reject(RejectReason.SCHEMA, f"unknown kind {kind!r}")
     expected, present = FIELD_KEYS[kind], frozenset(wire)
-    if present != expected:
+    if present - OPTIONAL_KEYS[kind] != expected:
         missing, unknown = sorted(expected - present), sorted(present - expected)
         reject(RejectReason.SCHEMA, f"{kind}: missing fields {missing}, unknown fields {unknown}")
     return kind

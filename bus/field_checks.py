@@ -17,7 +17,7 @@ import numpy as np
 
 from bus.decode_limits import MAX_INT, DecodeLimits, RejectReason, reject
 from bus.messages import Channel, FaultAction, FloatArray, Message, VehicleMode
-from bus.wire import LE_F64, WIRE, Field, Kind
+from bus.wire import LE_F64, MAX_STEP_SET, WIRE, Field, Kind
 
 __all__ = ["DECODE_PLAN", "FieldReader"]
 
@@ -119,9 +119,35 @@ class FieldReader:
             out[_check_int(int(k), f"{f.key} key")] = _check_int(v, f"{f.key}[{k}]", signed=True)
         return out
 
+    def step_sets(self, f: Field) -> dict[int, tuple[int, ...]]:
+        """A map of canonical vehicle ids to lists of at most ``MAX_STEP_SET`` steps (>= -1)."""
+        value = _typed(self.wire[f.key], f.key, dict, "map")
+        out: dict[int, tuple[int, ...]] = {}
+        for k, steps in value.items():
+            if not isinstance(k, str) or _ID_KEY_RE.fullmatch(k) is None:
+                reject(RejectReason.MALFORMED, f"{f.key}: key {k!r} is not a canonical vehicle id")
+            _typed(steps, f"{f.key}[{k}]", list, "list")
+            if len(steps) > MAX_STEP_SET:
+                reject(RejectReason.MAGNITUDE, f"{f.key}[{k}]: {len(steps)} > {MAX_STEP_SET} steps")
+            checked = tuple(_check_int(s, f"{f.key}[{k}]", signed=True) for s in steps)
+            if any(s < -1 for s in checked):
+                reject(RejectReason.MAGNITUDE, f"{f.key}[{k}]: a step below -1")
+            out[_check_int(int(k), f"{f.key} key")] = checked
+        return out
+
 
 def _field_reader(f: Field) -> Callable[[FieldReader], Any]:
-    """The check of one field, compiled from its table entry."""
+    """The check of one field, compiled from its table entry (an optional field absent from
+    the map reads as None)."""
+    read = _present_reader(f)
+    if not f.optional:
+        return read
+    key = f.key
+    return lambda r: read(r) if key in r.wire else None
+
+
+def _present_reader(f: Field) -> Callable[[FieldReader], Any]:
+    """The check of one field present in the map."""
     key, kind = f.key, f.kind
     if kind is Kind.INT:
         return lambda r: _check_int(r.wire[key], key)
@@ -156,6 +182,8 @@ def _field_reader(f: Field) -> Callable[[FieldReader], Any]:
             )
 
         return floats
+    if kind is Kind.STEP_SETS:
+        return lambda r: r.step_sets(f)
     return lambda r: r.int_map(f)
 
 

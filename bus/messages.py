@@ -53,6 +53,8 @@ class PlanMsg:
     degraded: bool = False  # True when no solve produced this plan this step: the shifted last
     # solved plan (the QP failed or overran), or braking; what the sender really flies, but not
     # a fresh solution of its problem
+    acks: dict[int, tuple[int, ...]] | None = None  # neighbour id -> steps of the separating
+    # planes the sender holds with it (agents.planes; None: the option is off, not on the wire)
 
     @property
     def horizon(self) -> int:

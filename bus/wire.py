@@ -33,6 +33,8 @@ __all__ = [
     "FIELD_KEYS",
     "LE_F64",
     "MAX_FIELDS",
+    "MAX_STEP_SET",
+    "OPTIONAL_KEYS",
     "SCHEMA_VERSION",
     "WIRE",
     "Field",
@@ -41,6 +43,8 @@ __all__ = [
 ]
 
 SCHEMA_VERSION = 1
+MAX_STEP_SET = 16
+"""The most steps one entry of a :attr:`Kind.STEP_SETS` field may list."""
 LE_F64 = np.dtype("<f8")
 """The dtype of every array on the wire: little-endian float64."""
 
@@ -60,6 +64,7 @@ class Kind(Enum):
     FLOAT_LIST = "list of float"
     AGE_MAP = "map id -> signed int"  # keys: canonical decimal vehicle ids
     COUNT_MAP = "map str -> signed int"
+    STEP_SETS = "map id -> list of steps"  # steps >= -1 (-1: the start), at most MAX_STEP_SET
 
 
 class ShapeReader(Protocol):
@@ -85,6 +90,7 @@ class Field:
     shape: Shape | None = None  # the expected array shape, read from the reader if needed
     lo: float | None = None
     hi: float | None = None
+    optional: bool = False  # absent from the wire map when the attribute is None
 
 
 def _plan_horizon(r: ShapeReader) -> int:
@@ -121,6 +127,7 @@ WIRE: dict[str, tuple[Callable[..., Message], tuple[Field, ...]]] = {
             Field("m", "mode", Kind.ENUM, VehicleMode),
             Field("r", "rate_limited", _B),
             Field("g", "degraded", _B),
+            Field("pa", "acks", Kind.STEP_SETS, optional=True),
         ),
     ),
     "tele": (
@@ -168,9 +175,17 @@ WIRE: dict[str, tuple[Callable[..., Message], tuple[Field, ...]]] = {
 """Per kind: the message type and its fields in wire order (the msgpack map's key order)."""
 
 FIELD_KEYS: dict[str, frozenset[str]] = {
-    kind: frozenset({"v", "k"} | {f.key for f in fields} | {f.shape_key for f in fields} - {""})
+    kind: frozenset(
+        {"v", "k"}
+        | {f.key for f in fields if not f.optional}
+        | {f.shape_key for f in fields} - {""}
+    )
     for kind, (_, fields) in WIRE.items()
 }
-"""Per kind: every key of its wire map (``v``, ``k``, the fields and the shape keys)."""
-MAX_FIELDS = max(len(keys) for keys in FIELD_KEYS.values())
+"""Per kind: every key its wire map must have (``v``, ``k``, the fields and the shape keys)."""
+OPTIONAL_KEYS: dict[str, frozenset[str]] = {
+    kind: frozenset(f.key for f in fields if f.optional) for kind, (_, fields) in WIRE.items()
+}
+"""Per kind: the keys its wire map may have besides :data:`FIELD_KEYS`."""
+MAX_FIELDS = max(len(FIELD_KEYS[kind] | OPTIONAL_KEYS[kind]) for kind in WIRE)
 """The most keys any kind's map has."""

@@ -44,6 +44,7 @@ from bus.messages import (
     TelemetryMsg,
     VehicleMode,
 )
+from bus.wire import OPTIONAL_KEYS
 
 # -- strategies --------------------------------------------------------------------------------
 
@@ -55,6 +56,13 @@ small_text = st.text(max_size=30)
 
 def float_arrays(shape: tuple[int, ...]) -> st.SearchStrategy[np.ndarray]:
     return hnp.arrays(np.float64, shape, elements=finite)
+
+
+plane_acks = st.dictionaries(
+    st.integers(min_value=0, max_value=MAX_INT),
+    st.lists(st.integers(min_value=-1, max_value=MAX_INT), max_size=16).map(tuple),
+    max_size=8,
+)
 
 
 @st.composite
@@ -71,6 +79,7 @@ def plans(draw: st.DrawFn, max_horizon: int = 12) -> PlanMsg:
         mode=draw(st.sampled_from(VehicleMode)),
         rate_limited=draw(st.booleans()),
         degraded=draw(st.booleans()),
+        acks=draw(st.one_of(st.none(), plane_acks)),
     )
 
 
@@ -385,7 +394,7 @@ def _reference_wire(msg: Message) -> dict[str, Any]:
     if isinstance(msg, PlanMsg):
         x, xs = arr(msg.states)
         u, us = arr(msg.inputs)
-        return {
+        plan: dict[str, Any] = {
             "v": 1,
             "k": "plan",
             "s": int(msg.sender),
@@ -401,6 +410,9 @@ def _reference_wire(msg: Message) -> dict[str, Any]:
             "r": bool(msg.rate_limited),
             "g": bool(msg.degraded),
         }
+        if msg.acks is not None:
+            plan["pa"] = {str(int(k)): [int(t) for t in v] for k, v in msg.acks.items()}
+        return plan
     if isinstance(msg, TelemetryMsg):
         x, xs = arr(msg.state)
         a, as_ = arr(msg.applied)
@@ -699,6 +711,28 @@ CASES: list[tuple[str, Callable[[], bytes], RejectReason]] = [
     ("vehicle-negative", lambda: _mutated(_F, i=-2), RejectReason.MAGNITUDE),
 ]
 
+_A = dataclasses.replace(sample_plan(3), acks={2: (-1, 38, 39)})
+CASES += [
+    ("acks-not-map", lambda: _mutated(_A, pa=[1, 2]), RejectReason.MALFORMED),
+    ("acks-id-not-canonical", lambda: _mutated(_A, pa={"02": [1]}), RejectReason.MALFORMED),
+    ("acks-steps-not-list", lambda: _mutated(_A, pa={"2": 3}), RejectReason.MALFORMED),
+    ("acks-step-float", lambda: _mutated(_A, pa={"2": [1.0]}), RejectReason.MALFORMED),
+    ("acks-step-below-start", lambda: _mutated(_A, pa={"2": [-2]}), RejectReason.MAGNITUDE),
+    ("acks-too-many", lambda: _mutated(_A, pa={"2": list(range(17))}), RejectReason.MAGNITUDE),
+    ("acks-unknown-twin", lambda: _mutated(_A, pb={"2": [1]}), RejectReason.SCHEMA),
+]
+
+
+def test_plane_acks_are_optional_on_the_wire() -> None:
+    """Absent (the option off) they leave the plan's wire map and bytes as they were; present
+    they round-trip as a map of ids to step tuples."""
+    assert "pa" not in wire(sample_plan(3))
+    assert wire(_A)["pa"] == {"2": [-1, 38, 39]}
+    back = decode(encode(_A))
+    assert isinstance(back, PlanMsg) and back.acks == {2: (-1, 38, 39)}
+    assert decode(encode(sample_plan(3))).acks is None  # type: ignore[union-attr]
+
+
 RESERVED = {
     RejectReason.SENDER_MISMATCH,
     RejectReason.STALE,
@@ -932,11 +966,14 @@ def test_fuzz_structurally_mutated_messages(msg: Message, data: st.DataObject) -
     if action == "replace":
         w[data.draw(st.sampled_from(sorted(w)))] = data.draw(msgpack_values)
     elif action == "delete":
-        del w[data.draw(st.sampled_from(sorted(w)))]
+        deleted = data.draw(st.sampled_from(sorted(w)))
+        del w[deleted]
     else:
         w[data.draw(st.text(max_size=4).filter(lambda k: k not in w))] = data.draw(msgpack_values)
     result = _decode_or_reject(pack(w))
-    if action in ("delete", "add"):
+    if action == "delete" and deleted in OPTIONAL_KEYS.get(str(w.get("k")), frozenset()):
+        assert isinstance(result, PlanMsg) and result.acks is None  # an optional field
+    elif action in ("delete", "add"):
         assert result is None
 
 

@@ -5,8 +5,9 @@ and the fault detector's verdict, and returns the input (m/s^2) to apply and the
 publish; time enters as the step index ``k``. Each step: the latched failsafe, else Problem 1
 or 3 (eqs. 5, 11, 19), the fallback when a solve is refused, the failsafe QP when that plan has
 run out. The row rules are :mod:`agents.row_rules`, the per-neighbour terms
-:mod:`agents.neighbour_terms`. What a step does and why: ``docs/controller.md``. One class of
-~350 lines: the step's branches share the controller's state and are read together.
+:mod:`agents.neighbour_terms`, the agreed separating planes (an option)
+:mod:`agents.plane_terms`. What a step does and why: ``docs/controller.md``. One class of
+~360 lines: the step's branches share the controller's state and are read together.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from agents.controller_data import ControllerConfig, Decision, HeldPlan, Problem
 from agents.dynamics import NX, DiscreteModel, braking_input
 from agents.neighbour_terms import NeighbourTerms
 from agents.plan_memory import PlanMemory
+from agents.plane_terms import PlaneTerms
 from agents.plans import braking_rollout
 from agents.qp import DrhcQp, all_finite
 from agents.qp_data import FaultKind, Neighbours, QpData, QpResult, QpStructure
@@ -62,6 +64,7 @@ class Controller:
     _solver_update_s: float = field(default=0.0, init=False)  # s in PIQP's update calls
     _by_tails: dict[tuple[tuple[int, ...], bool], DrhcQp] = field(default_factory=dict, init=False)
     _everyone: frozenset[int] = field(init=False)
+    _planes: PlaneTerms | None = field(default=None, init=False)  # the option, or None
 
     def __post_init__(self) -> None:
         c = self.config
@@ -69,6 +72,8 @@ class Controller:
         self._everyone = frozenset(c.neighbours)
         self._memory = PlanMemory(c.model, c.horizon, c.mu)
         self._neighbour_terms = NeighbourTerms(c, self._tube, self._memory.prediction)
+        if c.planes is not None and c.algorithm == Algorithm.RECONFIGURABLE:
+            self._planes = PlaneTerms(c, ROW_EPS)
 
     def step(self, x: FloatArray, s: Situation) -> Decision:
         """Decide step ``s.k`` from the measured state ``x`` (4,): the input to apply over
@@ -82,6 +87,9 @@ class Controller:
             return self._paper_step(x, s, t0, ages)
         reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
         everyone_lost = bool(c.neighbours) and s.lost >= self._everyone
+        if self._planes is not None:  # our next QP's feasible point: the shifted previous plan
+            m = self._memory
+            self._planes.begin_step(s, m.shifted_previous(x, s.k) if m.inputs is not None else None)
 
         if self.failsafe_latched and not (everyone_lost or s.lost or s.faulty or s.own_fault):
             self.release_failsafe()  # the detector is normal again: its hysteresis has decided
@@ -111,6 +119,7 @@ class Controller:
         tails = tuple(i for i, j in enumerate(c.neighbours) if j in tube_set) if reconfigure else ()
         rate_limited = reconfigurable and self._memory.inputs is not None
         nbs = self._terms(x, s, tube_set, tails, rated_neighbours(c, s, tube_set, rate_limited))
+        planes = self._planes.rows(s, tube_set, nbs) if self._planes is not None else None
         u_lo, u_hi = self._memory.rate_box(s.k, rate_limited)
         d_min = c.d_min + ROW_EPS if reconfigurable else c.d_min  # Problem 1 as the paper's
         retreat = reconfigure and relax_unreachable_rows(
@@ -127,7 +136,7 @@ class Controller:
             c, previous, nbs, d_min, rated_mask(c, s), row_caps(c, s, tube_set)
         )
         qp = self._qp(tails, certified and can_end_at_rest(c, x, previous))
-        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, nbs, d_min), s.k)
+        result = self._solve(qp, QpData(x, s.target, u_lo, u_hi, nbs, d_min, planes), s.k)
         if result.ok:
             return self._commit(
                 s.k,
@@ -240,6 +249,7 @@ class Controller:
         reconfigurable = c.algorithm == Algorithm.RECONFIGURABLE
         rated = rated_neighbours(c, s, tube_set, rate_limited) if reconfigurable else frozenset()
         nbs = self._terms(x, s, tube_set, (), rated)
+        planes = self._planes.rows(s, tube_set, nbs) if self._planes is not None else None
         u_lo, u_hi = self._memory.rate_box(s.k, rate_limited)
         d_min = c.d_min + ROW_EPS if reconfigurable else c.d_min
         every = list(range(len(c.neighbours)))
@@ -257,9 +267,10 @@ class Controller:
         if self._failsafe_qp is None:
             w = c.weights
             weights = replace(w, S=np.zeros_like(w.S))  # no formation: only stop and keep clear
-            self._failsafe_qp = DrhcQp(model, weights, QpStructure(H, len(c.neighbours)))
+            structure = QpStructure(H, len(c.neighbours), plane_slots=self._plane_slots)
+            self._failsafe_qp = DrhcQp(model, weights, structure)
         failsafe_qp = self._failsafe_qp
-        result = self._solve(failsafe_qp, QpData(x, target, u_lo, u_hi, nbs, d_min), s.k)
+        result = self._solve(failsafe_qp, QpData(x, target, u_lo, u_hi, nbs, d_min, planes), s.k)
         latched = self.failsafe_latched
         if result.ok:
             if retreat:
@@ -314,6 +325,8 @@ class Controller:
         if not (all_finite(states) and all_finite(inputs)):
             raise AssertionError("a non-finite plan reached commit")
         self._memory.remember(k, states, inputs, solved=problem in (Problem.P1, Problem.P3))
+        if self._planes is not None:
+            self._planes.book.remember_own(k, states)
         if problem != Problem.FAILSAFE:
             self._rest = None
         return Decision(
@@ -332,7 +345,12 @@ class Controller:
             rejected=rejected,
             solver_ms=self._solver_s * 1e3,
             solver_update_ms=self._solver_update_s * 1e3,
+            planes=self._planes.book.acks() if self._planes is not None else None,
         )
+
+    @property
+    def _plane_slots(self) -> int:
+        return self._planes.book.slots if self._planes is not None else 0
 
     def release_failsafe(self) -> None:
         self.failsafe_latched = False
@@ -352,9 +370,8 @@ class Controller:
         qp = self._by_tails.get(key)
         if qp is None:
             c = self.config
-            s = QpStructure(
-                c.horizon, len(c.neighbours), tails, c.tail_length if tails else 0, rest
-            )
+            L, slots = c.tail_length if tails else 0, self._plane_slots
+            s = QpStructure(c.horizon, len(c.neighbours), tails, L, rest, slots)
             qp = self._qps.get(s)
             if qp is None:
                 qp = self._qps[s] = DrhcQp(c.model, c.weights, s)

@@ -15,6 +15,7 @@ import numpy.typing as npt
 
 from agents.algorithm import Algorithm
 from agents.dynamics import DiscreteModel
+from agents.planes import PlaneStart
 from agents.qp_data import QpResult, QpWeights, SolverFault
 
 FloatArray = npt.NDArray[np.float64]
@@ -46,6 +47,8 @@ class ControllerConfig:
     solve_budget_s: float | None = None  # s: a solve slower than this is discarded (overrun);
     # None in simulated runs (wall time is not part of the model, and runs stay deterministic)
     solver_fault: SolverFault | None = None  # injected solver faults (tests)
+    planes: PlaneStart | None = None  # Algorithm 2 only: agreed separating planes replace the
+    # healthy neighbours' tube rows (agents.planes); None: off
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +59,7 @@ class HeldPlan:
     states: FloatArray  # (H+1, 4)
     rate_limited: bool | None = None  # the plan's ``r`` flag: its sender obeyed (19f) making it
     # (None: not known; a reconfiguring vehicle then assumes it did, see ``Controller.step``)
+    acks: tuple[int, ...] | None = None  # the steps of the planes its sender holds with us
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,3 +95,4 @@ class Decision:
     rejected: QpResult | None = None  # the refused solver output (diagnostics; never published)
     solver_ms: float = 0.0  # wall time inside PIQP's solve calls this step, ms (part of solve_ms)
     solver_update_ms: float = 0.0  # wall time inside PIQP's update/setup calls this step, ms
+    planes: dict[int, tuple[int, ...]] | None = None  # neighbour -> steps of the planes held

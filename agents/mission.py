@@ -17,6 +17,7 @@ import numpy.typing as npt
 from agents.controller import ControllerConfig
 from agents.dynamics import NX, DiscreteModel, discretize, terminal_weight
 from agents.fault_detector import DetectorParams
+from agents.planes import PlaneStart
 from agents.qp_data import QpWeights
 from agents.scenario import Formation, Scenario
 from bus.channel import ChannelParams
@@ -217,11 +218,19 @@ def mission_for(scenario: Scenario, vid: int) -> Mission:
         use_tube=rc.tube,
         lost_after=rc.lost_after,
         max_age=rc.max_age,
+        planes=_plane_start(scenario, vid) if rc.planes else None,
     )
     detector = DetectorParams(
         t_c=scenario.channels.t_c, recovery_hold=rc.recovery_hold, lost_after=rc.lost_after
     )
     return Mission(scenario, vid, model, controller, detector)
+
+
+def _plane_start(scenario: Scenario, vid: int) -> PlaneStart:
+    """The initial positions the planes start from (m): ours and our neighbours'."""
+    own = scenario.vehicle_init(vid).position
+    others = {j: scenario.vehicle_init(j).position for j in scenario.neighbours(vid)}
+    return PlaneStart((own[0], own[1]), {j: (p[0], p[1]) for j, p in others.items()})
 
 
 def channel_params(scenario: Scenario) -> tuple[ChannelParams, ChannelParams]:

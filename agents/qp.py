@@ -146,7 +146,10 @@ class DrhcQp:
         self._u_hi = self.x_u[self.layout.iu : self.layout.ix]
         self._u_lower = self._u_lo.reshape(H, NU)
         self._u_upper = self._u_hi.reshape(H, NU)
-        self._h_l_rows = self.h_l.reshape(self.N, H)  # the rows' lower bounds, per neighbour
+        N, S = self.N, self.structure.plane_slots
+        self._h_l_rows = self.h_l[: N * H].reshape(N, H)  # the rows' lower bounds, per neighbour
+        self._h_l_planes = self.h_l[N * H :].reshape(N, S, H)  # the plane rows' lower bounds
+        self._g_planes = self._g_values[self.layout.g_plane].reshape(N, S, H, 2)
         self._tails: dict[int, _TailViews] = {}
         for j, (gy, _pairs) in self.layout.g_y.items():
             slot = self.layout.tail_slot[j]
@@ -257,6 +260,8 @@ class DrhcQp:
             self._g_p[off] = self._unit_normal
             self._g_slack[off] = 1.0
             h_l[off] = data.x0[0] - _OFF
+        if self.structure.plane_slots:
+            self._write_planes(data)
         for j, views in self._tails.items():
             views.gy[:] = 0.0
             tail = nbs.tails.get(j)
@@ -282,6 +287,18 @@ class DrhcQp:
             np.multiply(tt[: a - 1] @ w.Q, -2.0, out=cy[: a - 1])
             np.multiply(w.P @ tt[a - 1], -2.0, out=cy[a - 1])
             cy[:a] += S2 * offset
+
+    def _write_planes(self, data: QpData) -> None:
+        """The plane rows (hard): normals into G, bounds into h_l; an inactive slot gets the
+        unit normal and a bound far below (it asks nothing)."""
+        planes, g, h = data.planes, self._g_planes, self._h_l_planes
+        g[:] = self._unit_normal
+        h[:] = data.x0[0] - _OFF
+        if planes is None:
+            return
+        on = planes.active
+        g[on] = planes.normals[on]
+        h[on] = planes.bounds[on]
 
     def _check_solver_input(self, p_values: FloatArray, g_values: FloatArray) -> None:
         """The assertion in front of the solver: every value PIQP is about to receive is finite

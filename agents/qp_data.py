@@ -69,6 +69,7 @@ class QpStructure:
     tails: tuple[int, ...] = ()  # indices into the neighbour list that have tail variables
     tail_length: int = 0  # L, steps
     terminal_rest: bool = False  # two equality rows: the plan's last velocity is zero
+    plane_slots: int = 0  # hard plane rows per neighbour and step (agents.planes; 0: none)
 
 
 @dataclass(slots=True)
@@ -156,6 +157,16 @@ class Neighbours:
         return (self[i] for i in range(len(self)))
 
 
+@dataclass(frozen=True, slots=True)
+class PlaneRows:
+    """The agreed separating planes' rows ``n . p_tau >= bound``, hard, per neighbour, slot and
+    our step ``tau = 1..H`` (:mod:`agents.planes`); an inactive slot asks nothing."""
+
+    normals: FloatArray  # (N, S, H, 2) unit vectors
+    bounds: FloatArray  # (N, S, H) m
+    active: npt.NDArray[np.bool_]  # (N, S)
+
+
 @dataclass(slots=True)
 class QpData:
     x0: FloatArray  # (4,) measured own state
@@ -164,6 +175,7 @@ class QpData:
     u_upper: FloatArray  # (H, 2)
     neighbours: Neighbours
     d_min: float
+    planes: PlaneRows | None = None  # for a structure with plane slots (None: all inactive)
 
 
 @dataclass(frozen=True, slots=True)

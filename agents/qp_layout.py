@@ -6,6 +6,8 @@ a :class:`agents.qp_data.QpStructure` and the model once. Layout of ``z`` (block
     x_1 .. x_H              own predicted states                   (4H)
     s_{j,2} .. s_{j,H}      collision slack per neighbour, m       (N (H-1))
     per tail neighbour f:   v_0 .. v_{L-1}, y_1 .. y_L             (6L each)
+
+Inequality rows: the collision rows (N H), then the plane rows (N S H, hard; S plane slots).
 """
 
 from __future__ import annotations
@@ -235,7 +237,12 @@ class QpLayout:
                         yr.append(j * H + tau - 1)
                         yc.append(self.y_index(slot, q) + d)
                 self.g_y[j] = (b.add(yr, yc), np.array(pairs, dtype=np.int64).reshape(-1, 2))
-        self.n_ineq = N * H
+        # the plane rows (rows N H onwards): per neighbour and slot, n^T on p_tau of every step
+        S = self.structure.plane_slots
+        prow = np.repeat(np.arange(N * H, N * H + N * S * H), 2)
+        pcol = np.tile([self.x_index(t) + d for t in range(1, H + 1) for d in range(2)], N * S)
+        self.g_plane = b.add(prow, pcol)
+        self.n_ineq = N * H + N * S * H
         self.G = b.pattern((max(self.n_ineq, 1) if N else 0, self.nz))
         # the executed-step rows (tau = 1 of every neighbour), checked after each solve: their
         # entries as (value slot, column, neighbour), in the column order of the CSC product

@@ -252,7 +252,8 @@ class VehicleNode:
             return None
         # the plan's r flag goes with it: a plan its sender made without (19f) bounds nothing
         # of its replans since, and the controller bounds it by its reachable box instead
-        return HeldPlan(best.step, best.states, best.rate_limited)
+        acks = best.acks.get(self.mission.vid) if best.acks is not None else None
+        return HeldPlan(best.step, best.states, best.rate_limited, acks)
 
     def begin_step(self, k: int, now: float) -> bool:
         """Start step ``k`` at ``now`` (s); call it before feeding the step's payloads (else
@@ -326,6 +327,7 @@ class VehicleNode:
             mode=mode,
             rate_limited=decision.rate_limited,
             degraded=decision.degraded,
+            acks=decision.planes,
         )
         self.sent += 1
         rejected = self.rejected

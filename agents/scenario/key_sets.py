@@ -158,6 +158,7 @@ RUN_KEY_SETS: tuple[KeySet, ...] = (
             number("lost_after", "s", "> channels.t_c: silent this long: lost.", le=MAX_TIME),
             Key("max_age", "integer", "steps", "Older plans are never used.", ge=1, le=MAX_STEPS),
             optional("tube", "boolean", "", "false drops the tube margin (ablation).", True),
+            optional("planes", "boolean", "", "Agreed separating planes (Alg. 2).", False),
         ),
     ),
     KeySet(

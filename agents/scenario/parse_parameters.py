@@ -100,7 +100,7 @@ def parse_channels(raw: Any, path: str, timing: Timing | None) -> Channels:
 def parse_reconfiguration(raw: Any, path: str, channels: Channels | None) -> Reconfiguration:
     """``[reconfiguration]``: the rate bound ``mu`` (m/s^2, eq. 19f), the recovery and lost
     times (s, ``lost_after`` > ``t_c``, unchecked when ``[channels]`` is invalid), ``max_age``
-    (steps) and the ``tube`` switch."""
+    (steps), the ``tube`` switch and the ``planes`` option."""
     t = Table(raw, path, key_set("reconfiguration"))
     mu = t.number("mu")
     recovery_hold = t.number("recovery_hold")
@@ -112,6 +112,7 @@ def parse_reconfiguration(raw: Any, path: str, channels: Channels | None) -> Rec
         )
     max_age = t.integer("max_age")
     tube = t.flag("tube")
+    planes = t.flag("planes")
     t.close()
     return Reconfiguration(
         mu=known(mu),
@@ -119,4 +120,5 @@ def parse_reconfiguration(raw: Any, path: str, channels: Channels | None) -> Rec
         lost_after=known(lost_after),
         max_age=known(max_age),
         tube=known(tube),
+        planes=known(planes),
     )

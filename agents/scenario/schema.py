@@ -199,7 +199,7 @@ class Scenario:
             "vehicle": asdict(self.vehicle),
             "weights": asdict(self.weights),
             "safety": asdict(self.safety),
-            "reconfiguration": asdict(self.reconfiguration),
+            "reconfiguration": _reconfiguration_dict(self.reconfiguration),
             "channels": asdict(self.channels),
             "target": {
                 "position": list(self.target.position),
@@ -217,3 +217,12 @@ class Scenario:
             "faults": faults,
             **({} if self.campaign is None else {"campaign": self.campaign.to_dict()}),
         }
+
+
+def _reconfiguration_dict(r: Reconfiguration) -> dict[str, Any]:
+    """``[reconfiguration]`` as a plain dict, with the ``planes`` option only when it is on
+    (off, the dump keeps the keys of a file that does not name it)."""
+    out = asdict(r)
+    if not r.planes:
+        del out["planes"]
+    return out

@@ -86,6 +86,7 @@ class Reconfiguration:
     lost_after: float  # s, > channels.t_c: silent on both channels this long -> lost
     max_age: int  # steps, >= 1: plans older than this are never used
     tube: bool = True  # ablation switch: False drops the tube margin (rate limit and tails stay)
+    planes: bool = False  # agreed separating planes for healthy pairs (agents.planes)
 
 
 @dataclass(frozen=True, slots=True)

@@ -134,7 +134,13 @@ def _count_unsafe(result: dict[str, Any], labels: list[str], unsafe: dict[str, i
 
 
 def _replay(
-    scenario: Scenario, seed: int, index: int, first: int, out: Path, console: Console
+    scenario: Scenario,
+    seed: int,
+    index: int,
+    first: int,
+    out: Path,
+    console: Console,
+    pictures: bool = True,
 ) -> None:
     from orchestrator.compare import compare_records, render_compare_table
 
@@ -151,7 +157,7 @@ def _replay(
         records = run_draw_records(scenario, draw)
         drawn = draw.to_dict()
     run_dir = out / f"run-{index}"
-    result = compare_records(records, run_dir)
+    result = compare_records(records, run_dir, pictures=pictures)
     write_json(run_dir / "draw.json", drawn)
     write_json(run_dir / "scenario.json", flown.to_dict())
     console.print(f"draw {index}: {drawn}", soft_wrap=True)
@@ -190,7 +196,7 @@ def campaign_command(args: Any, console: Console) -> int:
     out = args.out if args.out is not None else _default_folder(scenario.name, args.resume)
     first = all_algorithms_first(scenario, args.all_algorithms_first)
     if args.index is not None:
-        _replay(scenario, seed, args.index, first, out, console)
+        _replay(scenario, seed, args.index, first, out, console, not args.no_pictures)
         return 0
     jobs = args.jobs if args.jobs is not None else default_jobs()
     runner = _cluster_runner(args)
@@ -217,7 +223,9 @@ def campaign_command(args: Any, console: Console) -> int:
                 result = run_with_progress(
                     scenario, args.runs, seed, jobs, console, first, log, runner, stop
                 )
-                report = _write_report(scenario, seed, first, result, out, console)
+                report = _write_report(
+                    scenario, seed, first, result, out, console, not args.no_pictures
+                )
         except ClusterError as exc:
             error(f"{exc} (draws so far: {out / LOG_FILE})")
             return EXIT_IO
@@ -234,10 +242,16 @@ def campaign_command(args: Any, console: Console) -> int:
 
 
 def _write_report(
-    scenario: Scenario, seed: int, first: int, result: CampaignResult, out: Path, console: Console
+    scenario: Scenario,
+    seed: int,
+    first: int,
+    result: CampaignResult,
+    out: Path,
+    console: Console,
+    pictures: bool = True,
 ) -> dict[str, Any]:
-    """Write the campaign's files into ``out``, print its table and lines; returns the
-    report."""
+    """Write the campaign's files into ``out`` (``campaign.png`` unless ``pictures`` is
+    false), print its table and lines; returns the report."""
     if campaign_of(scenario).families is not None:
         report = family_report(scenario, seed, first, result.runs)
         table = render_family_table(report)
@@ -246,7 +260,7 @@ def _write_report(
         table = render_campaign_table(report)
     write_campaign(out, report, result)
     per_draw = write_campaign_csv(out, report)
-    picture = write_campaign_picture(report, out)
+    picture = write_campaign_picture(report, out) if pictures else None
     console.print(table)
     for label, indices in report["not_collision_free"].items():
         if indices:

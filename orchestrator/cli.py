@@ -217,6 +217,11 @@ def _configure_campaign(p: argparse.ArgumentParser) -> None:
         help="keep the draws already in OUT/draws.jsonl (an interrupted or shorter campaign"
         " with the same file, seed and K) and fly only the others",
     )
+    p.add_argument(
+        "--no-pictures",
+        action="store_true",
+        help="do not draw campaign.png, nor with --index the replayed runs' pictures",
+    )
     add_fail_on_violation(p, "a fault-free or algorithm 2 draw")
 
 

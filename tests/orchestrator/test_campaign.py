@@ -351,7 +351,7 @@ def test_campaign_is_a_command() -> None:
 def test_six_run_campaign_is_deterministic_and_prints_the_table(
     short_toml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    args = [str(short_toml), "--runs", "6", "--seed", "3", "--jobs", "2"]
+    args = [str(short_toml), "--runs", "6", "--seed", "3", "--no-pictures", "--jobs", "2"]
     assert main(["campaign", *args, "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
     first = (tmp_path / "a" / CAMPAIGN_FILE).read_bytes()
@@ -427,6 +427,7 @@ def test_replaying_one_run_gives_its_campaign_figures(
                 "8",
                 "--jobs",
                 "1",
+                "--no-pictures",
                 "--out",
                 str(tmp_path),
             ]
@@ -434,10 +435,8 @@ def test_replaying_one_run_gives_its_campaign_figures(
         == 0
     )
     report = json.loads((tmp_path / CAMPAIGN_FILE).read_text())
-    assert (
-        main(["campaign", str(short_toml), "--seed", "8", "--index", "2", "--out", str(tmp_path)])
-        == 0
-    )
+    replay = ["campaign", str(short_toml), "--seed", "8", "--index", "2", "--no-pictures"]
+    assert main([*replay, "--out", str(tmp_path)]) == 0
     capsys.readouterr()
     replay = json.loads((tmp_path / "run-2" / "compare.json").read_text())
     for label in ("algorithm 1", "algorithm 2"):

@@ -75,7 +75,8 @@ def test_family_campaign_writes_json_csv_and_the_table(
     assert (tmp_path / "campaign_timing.json").exists()
 
     # --index replays a draw with the labels the campaign flew for it, to the same figures
-    replay = ["campaign", str(short_toml), "--seed", "2", "--index", "1", "--out", str(tmp_path)]
+    replay = ["campaign", str(short_toml), "--seed", "2", "--index", "1", "--no-pictures"]
+    replay += ["--out", str(tmp_path)]
     assert main([*replay, "--all-algorithms-first", "1"]) == 0
     capsys.readouterr()
     compare = json.loads((tmp_path / "run-1" / "compare.json").read_text())
@@ -106,7 +107,7 @@ def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture
     """The shipped file, as a user would: draw 3 of seed 1 (the file's seed; a fast-channel fault
     in a 3-vehicle ring, the smallest fleet among the first draws), all four cases."""
     args = ["campaign", str(FAMILIES_TOML), "--runs", "4", "--index", "3", "--out", str(tmp_path)]
-    assert main(args) == 0
+    assert main([*args, "--no-pictures"]) == 0
     capsys.readouterr()
     run_dir = tmp_path / "run-3"
     sc = load_scenario(FAMILIES_TOML)
@@ -120,6 +121,7 @@ def test_replay_of_one_family_draw(tmp_path: Path, capsys: pytest.CaptureFixture
     assert compare["cases"]["fault-free"]["faults"] is False
     assert compare["cases"]["paper"]["algorithm"] == "paper"
     assert not (tmp_path / "campaign.json").exists()  # a replay flies one draw only
+    assert not list(run_dir.rglob("*.png"))  # --no-pictures
 
 
 def test_workers_of_a_killed_campaign_end_with_it(short_toml: Path, tmp_path: Path) -> None:

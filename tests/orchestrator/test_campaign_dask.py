@@ -45,7 +45,8 @@ def in_process() -> Iterator[Any]:
 
 
 def _campaign(short_toml: Path, out: Path, *extra: str) -> list[str]:
-    return ["campaign", str(short_toml), "--runs", "2", "--seed", "4", "--out", str(out), *extra]
+    argv = ["campaign", str(short_toml), "--runs", "2", "--seed", "4", "--no-pictures"]
+    return [*argv, "--out", str(out), *extra]
 
 
 LOCAL_CAMPAIGN = """

@@ -110,6 +110,7 @@ def test_a_resumed_campaign_writes_the_same_report(
 ) -> None:
     toml = short_families_toml(tmp_path / "short.toml")
     base = ["campaign", str(toml), "--seed", "5", "--jobs", "1", "--all-algorithms-first", "1"]
+    base.append("--no-pictures")
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     assert main([*base, "--runs", "4", "--out", str(whole)]) == 0
     assert main([*base, "--runs", "2", "--out", str(parts)]) == 0

@@ -38,7 +38,7 @@ def short_toml(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _args(short_toml: Path, out: Path) -> list[str]:
     base = ["campaign", str(short_toml), "--runs", str(RUNS), "--seed", str(SEED)]
-    return [*base, "--all-algorithms-first", "0", "--out", str(out)]
+    return [*base, "--all-algorithms-first", "0", "--no-pictures", "--out", str(out)]
 
 
 @pytest.fixture(scope="module")

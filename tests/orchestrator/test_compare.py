@@ -164,7 +164,7 @@ def test_render_compare_table(result: dict[str, Any]) -> None:
 def test_compare_end_to_end(tmp_path: Path) -> None:
     s = load_scenario(PAPER)
     short = dataclasses.replace(s, timing=dataclasses.replace(s.timing, duration=2.0))
-    result = compare(short, tmp_path)
+    result = compare(short, tmp_path, pictures=False)
     assert result["case_order"] == list(CASES)
     assert (tmp_path / "compare.json").is_file()
     assert all((tmp_path / slug(label) / "summary.json").is_file() for label in CASES)

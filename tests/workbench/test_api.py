@@ -57,7 +57,7 @@ def test_compare_verdicts_and_compare_json(
     assert cases["algorithm 1"].scenario.algorithm is Algorithm.NAIVE
     assert cases["fault-free"].scenario.faults == ()
     records = {label: run.record for label, run in cases.items() if run.record is not None}
-    written = compare_records(records, tmp_path)
+    written = compare_records(records, tmp_path, pictures=False)
     on_disk = json.loads((tmp_path / COMPARE_FILE).read_text())
     assert on_disk == written
     del on_disk["plot"]

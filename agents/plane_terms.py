@@ -65,12 +65,12 @@ def step_planes(
             continue
         t = plan.step
 
-        def keeps(own: FloatArray, theirs: FloatArray, t: int = t) -> bool:
+        def keeps(own: FloatArray, theirs: FloatArray, t: int = t, j: int = j) -> bool:
             assert previous is not None
             rows = plane_rows(
                 positions_at(own, t, k, H), positions_at(theirs, t, k, H), config.d_min, eps
             )
-            if rows is None:
+            if rows is None or _repeats(book, j, k, H, rows, config.d_min, eps):
                 return False
             normals, bounds = rows
             return bool((np.einsum("hk,hk->h", normals, previous[1:, :2]) >= bounds).all())
@@ -108,4 +108,33 @@ def free_healthy_rows(
 
 
 def _never(own: FloatArray, theirs: FloatArray) -> bool:
+    return False
+
+
+REPEAT_TOL = 1e-3  # m (bounds) and unit-vector components (normals): a plane whose rows are a
+# held plane's to this tolerance is not added; not adding is always allowed by the protocol
+
+
+def _repeats(
+    book: PlaneBook,
+    j: int,
+    k: int,
+    H: int,
+    rows: tuple[FloatArray, FloatArray],
+    d_min: float,
+    eps: float,
+) -> bool:
+    """True when the rows ``rows`` of a new plane with ``j`` are, at step ``k``, those of a
+    plane already held with it: a stopped or steady pair makes the same plane every step,
+    and near-identical rows only slow the solver down (its iteration limit)."""
+    normals, bounds = rows
+    for t, (own, theirs) in book.sets[j].items():
+        held = plane_rows(positions_at(own, t, k, H), positions_at(theirs, t, k, H), d_min, eps)
+        if held is None:
+            continue
+        if (
+            np.abs(held[0] - normals).max() <= REPEAT_TOL
+            and np.abs(held[1] - bounds).max() <= REPEAT_TOL
+        ):
+            return True
     return False

@@ -122,3 +122,28 @@ def test_the_two_sides_rows_are_exact_mirrors(a: list[float], b: list[float]) ->
     )
     # the two bounds sum to d_min + 2 eps (up to the rounding of adding d_min/2 + eps)
     np.testing.assert_allclose(mine[1] + mirror[1], 4.0 + 2e-6, atol=1e-9)
+
+
+def test_a_plane_repeating_a_held_one_is_not_added_and_a_new_one_is() -> None:
+    """A steady pair makes the same plane every step: its rows repeat a held plane's (to
+    REPEAT_TOL) and it is not added (refusing is always allowed); a plane that differs is."""
+    from types import SimpleNamespace
+
+    from agents.plane_terms import step_planes
+
+    book = _book(2)
+    config = SimpleNamespace(horizon=H, neighbours=(2,), d_min=4.0)
+
+    def at_rest(x: float, y: float) -> np.ndarray:
+        states = np.zeros((H + 1, 4))
+        states[:, :2] = (x, y)
+        return states
+
+    ours = at_rest(0.0, 0.0)  # where the start plane has us, and where we stay
+    for k, theirs in enumerate((at_rest(5.0, 0.0), at_rest(5.0, 0.0), at_rest(5.0, 3.0))):
+        book.remember_own(k, ours)
+        plan = SimpleNamespace(step=k, states=theirs, acks=None)
+        situation = SimpleNamespace(k=k + 1, plans={2: plan})
+        step_planes(book, config, situation, ours, 1e-6)  # type: ignore[arg-type]
+        held = sorted(book.sets[2])
+        assert held == ([BOOTSTRAP] if k < 2 else [BOOTSTRAP, 2]), (k, held)

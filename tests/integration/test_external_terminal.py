@@ -19,7 +19,7 @@ from tests.integration.procs import ProcessTracker, short_scenario
 pytest.importorskip("pexpect")
 pytest.importorskip("pyte")
 
-from tests.integration.test_dashboard_terminal import (
+from tests.integration.dashboard_terminal import (
     START_TIMEOUT,
     flying_dashboard,
     spawn,

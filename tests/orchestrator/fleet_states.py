@@ -73,3 +73,14 @@ def flying(scenario: Scenario, steps: int, *, events: int = 0) -> FleetState:
     for n in range(events):
         s.log(1.0 + 0.1 * n, kinds[n % len(kinds)], f"vehicle {first}: note number {n:03d}")
     return s
+
+
+def argv_of(vid: int) -> tuple[str, ...]:
+    """A vehicle's command line as long as a real one in a test's folder."""
+    folder = "/tmp/pytest-of-someone/pytest-12/test_external0"
+    return (
+        "/work/repo/.venv/bin/python", "-m", "agents", f"{folder}/paper_triangle.toml",
+        "--vehicle", str(vid), "--namespace", "f0123456789", "--run-id", "0123456789abcdef",
+        "--algorithm", "reconfigurable", "--speed", "1.0", "--stagger", "0.5",
+        "--connect", "tcp/127.0.0.1:40123", "--credentials", f"{folder}/creds/vehicle-{vid}.json",
+    )  # fmt: skip

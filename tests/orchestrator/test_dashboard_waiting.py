@@ -19,6 +19,7 @@ from agents.scenario import Scenario, load_scenario
 from orchestrator.dashboard import render
 from orchestrator.dashboard_waiting import ExternalCommand, Waiting, folded_command
 from orchestrator.fleet_state import FleetState, ProcessState
+from tests.orchestrator.fleet_states import argv_of
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 TRIANGLE = load_scenario(SCENARIOS / "paper_triangle.toml")
@@ -32,17 +33,6 @@ SAFE_WORD = st.text(
     min_size=1,
     max_size=90,
 )
-
-
-def argv_of(vid: int) -> tuple[str, ...]:
-    """A vehicle's command line as long as a real one in a test's folder."""
-    folder = "/tmp/pytest-of-someone/pytest-12/test_external0"
-    return (
-        "/work/repo/.venv/bin/python", "-m", "agents", f"{folder}/paper_triangle.toml",
-        "--vehicle", str(vid), "--namespace", "f0123456789", "--run-id", "0123456789abcdef",
-        "--algorithm", "reconfigurable", "--speed", "1.0", "--stagger", "0.5",
-        "--connect", "tcp/127.0.0.1:40123", "--credentials", f"{folder}/creds/vehicle-{vid}.json",
-    )  # fmt: skip
 
 
 def unfold(lines: list[str]) -> list[str]:

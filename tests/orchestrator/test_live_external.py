@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.live_external import EXTERNAL_FILE, ExternalVehicles
-from tests.orchestrator.test_dashboard_waiting import argv_of
+from tests.orchestrator.fleet_states import argv_of
 
 
 def test_the_commands_are_written_one_a_line_printed_and_printed_again_if_missing(

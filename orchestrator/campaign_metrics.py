@@ -15,7 +15,7 @@ from agents.scenario import TIME_EPS, Channel, FaultAction, Scenario
 from bus.messages import TelemetryMsg
 from orchestrator.metrics import DetectorSeries, detection_missed, detector_series
 from orchestrator.results import summarize
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 __all__ = ["count_false_alarms", "false_alarms", "num", "run_metrics"]
 

@@ -63,7 +63,7 @@ from orchestrator.live_spawn import VehicleLauncher
 from orchestrator.recorder import EVENTS_FILE
 from orchestrator.recording import RECORDING_FILE
 from orchestrator.results import TELEMETRY_FILE
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 from orchestrator.supervisor import Supervisor
 
 __all__ = [

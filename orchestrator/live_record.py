@@ -18,7 +18,7 @@ import numpy as np
 from agents.dynamics import discretize
 from agents.scenario import FaultEvent, Scenario
 from bus.messages import Channel, FaultAction, TelemetryMsg
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 __all__ = ["ground_truth", "key_faults", "live_record"]
 

@@ -26,7 +26,7 @@ from orchestrator.live_context import LiveOptions
 from orchestrator.live_external import EXTERNAL_FILE
 from orchestrator.live_screen import LiveScreen
 from orchestrator.results import SUMMARY_FILE, TIMING_FILE, write_json, write_run
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 PROGRESS_S = 1.0  # s between two headless progress lines
 

@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 from agents.scenario import Scenario
 from orchestrator.run_folder import load_run, write_run_inputs
+from orchestrator.run_record import RunRecord
 from orchestrator.run_result import RunResult, result_of_record
-from orchestrator.sim import RunRecord
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

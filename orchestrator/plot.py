@@ -18,7 +18,7 @@ from typing import Any
 
 from agents.scenario import Scenario
 from orchestrator.metrics import pair_distances
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 __all__ = ["MAX_PANELS", "pair_order", "plot_distances", "plot_run"]
 

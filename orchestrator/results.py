@@ -29,7 +29,7 @@ from orchestrator.metrics import (
     percentiles_ms,
     rms,
 )
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 __all__ = [
     "DECIMALS",

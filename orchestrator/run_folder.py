@@ -22,9 +22,9 @@ from agents.scenario import Scenario, load_scenario
 from orchestrator.live_record import ground_truth
 from orchestrator.recorder import EVENTS_FILE
 from orchestrator.results import SUMMARY_FILE, TELEMETRY_FILE
+from orchestrator.run_record import RunRecord
 from orchestrator.run_result import RunResult, TelemetryFields, result_of_rows
 from orchestrator.scenario_toml import write_scenario
-from orchestrator.sim import RunRecord
 
 __all__ = ["SCENARIO_FILE", "RunFolderError", "load_run", "read_jsonl", "write_run_inputs"]
 

@@ -22,7 +22,7 @@ import numpy.typing as npt
 from agents.scenario import Scenario
 from bus.messages import TelemetryMsg
 from orchestrator.metrics import pair_distances
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 if TYPE_CHECKING:
     import pandas as pd

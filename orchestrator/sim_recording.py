@@ -16,7 +16,7 @@ from orchestrator.flat_telemetry import flat_row
 from orchestrator.recording import McapFile, Transitions, seconds_ns
 from orchestrator.recording_schemas import EVENTS_TOPIC, telemetry_topic
 from orchestrator.results import json_rows
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 __all__ = ["sim_messages", "write_sim_recording"]
 

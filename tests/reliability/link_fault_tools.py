@@ -24,7 +24,7 @@ from agents.vehicle import StepOutput, VehicleNode
 from bus.channel import DualChannel
 from bus.messages import Channel, FaultAction, VehicleMode
 from orchestrator.metrics import distance_stats
-from orchestrator.sim import RunRecord
+from orchestrator.run_record import RunRecord
 
 EPS = 1e-9  # s, the detector's tolerance of time comparisons
 

@@ -115,8 +115,8 @@ class PlaneBook:
         plane of its plan ``plan`` (step, states) when ``keeps(own, theirs)`` (the plane's two
         plans' states) says our next QP's feasible point keeps the plane's rows."""
         held = self.sets[j]
-        c = confirmed(held, acked)
-        for t in [t for t in held if t not in kept_after_drop(held, c)]:
+        kept = set(kept_after_drop(held, confirmed(held, acked)))
+        for t in [t for t in held if t not in kept]:
             del held[t]
         if plan is None:
             return
